@@ -42,22 +42,26 @@ def main() -> None:
         s = run_cosim(sc, cfg)
         t = s["timing"]
         full.append(t["cycles_per_s"])
-        shares.append((t["fmu_median_us"], t["bus_median_us"], t["cycle_median_us"]))
+        shares.append((t["fmu_median_us"], t["bus_median_us"], t["cycle_median_us"], t["log_median_us"]))
         s2, _ = run_inprocess(sc, cfg, fmu_cache=str(tmp / ".fmu-cache"))
         base.append(s2["timing"]["cycles_per_s"])
     fmu_us = statistics.median(x[0] for x in shares)
     bus_us = statistics.median(x[1] for x in shares)
     cyc_us = statistics.median(x[2] for x in shares)
+    log_us = statistics.median(x[3] for x in shares)
+    per_cycle_us = 1e6 / statistics.median(full)
     print(f"\n## Lock-step throughput, {args.cycles} cycles at {rate:g} Hz, median of {args.repeats}")
     print("| setup | cycles/s | ratio to in-process |")
     print("|---|---|---|")
     print(f"| in-process controller, no bus, no log (baseline) | {statistics.median(base):.0f} | 1.00 |")
     print(f"| controller process + rotorbus + MCAP log | {statistics.median(full):.0f} | "
           f"{statistics.median(full) / statistics.median(base):.2f} |")
-    rest = cyc_us - fmu_us - bus_us
-    print(f"\nShare of the median cycle ({cyc_us:.0f} us): FMU step {fmu_us:.0f} us ({100 * fmu_us / cyc_us:.0f} %), "
-          f"bus exchange incl. controller {bus_us:.0f} us ({100 * bus_us / cyc_us:.0f} %), "
-          f"logging and bookkeeping {rest:.0f} us ({100 * rest / cyc_us:.0f} %)")
+    rest = per_cycle_us - cyc_us
+    print(f"\nMedian cycle {cyc_us:.0f} us (mean {per_cycle_us:.0f} us = 1 / throughput): "
+          f"FMU step {fmu_us:.0f} us ({100 * fmu_us / cyc_us:.0f} %), "
+          f"exchange with the controller process {bus_us:.0f} us ({100 * bus_us / cyc_us:.0f} %), "
+          f"of which MCAP logging of the previous sample {log_us:.0f} us (overlapped with the controller's "
+          f"work); mean minus median (scheduler outliers) {rest:.0f} us")
     if args.replay_minutes > 0:
         replay_bench(sc, tmp, args.replay_minutes)
 

@@ -7,6 +7,7 @@ from enum import IntEnum, StrEnum
 import can
 
 from buscontract import e2e
+from buscontract.bitlayout import FrameLayout
 from buscontract.messages import (
     Command,
     ControllerMode,
@@ -64,8 +65,9 @@ class Codec:
     """Stateless codec for the four contract frames.
 
     ``encode_*`` validate every value against the DBC range (raising
-    :class:`SignalRangeError`), encode with cantools (``strict=False`` since the
-    range check is done here) and apply the E2E profile 5 CRC for the given counter.
+    :class:`SignalRangeError`), pack the bits as cantools ``encode(strict=False)`` would
+    (by :mod:`buscontract.bitlayout`, which the tests hold to cantools bit for bit) and
+    apply the E2E profile 5 CRC for the given counter.
     :meth:`validate` checks format, DLC and CRC of a received frame; :meth:`decode`
     turns its payload into the typed dataclass.
     """
@@ -88,8 +90,10 @@ class Codec:
             PlantStatus: self.plant_status,
             ControllerStatus: self.controller_status,
         }
+        self._layouts: dict[str, FrameLayout] = {}
         for spec in self.contract.frames.values():
             e2e.self_check(spec.length, spec.data_id)
+            self._layouts[spec.name] = FrameLayout(spec.message)
 
     # ---------------------------------------------------------------- helpers
     def spec_for_id(self, frame_id: int) -> FrameSpec | None:
@@ -114,11 +118,10 @@ class Codec:
             raise SignalRangeError(frame, signal, value, 0, _U32)
         return int(self._check(frame, signal, value))
 
-    @staticmethod
-    def _finish(spec: FrameSpec, values: dict[str, float], counter: int) -> bytearray:
+    def _finish(self, spec: FrameSpec, values: dict[str, float], counter: int) -> bytearray:
         values[spec.counter_signal] = counter & 0xFF
         values[spec.crc_signal] = 0
-        payload = bytearray(spec.message.encode(values, strict=False))
+        payload = self._layouts[spec.name].pack(values)  # = spec.message.encode(values, strict=False)
         return e2e.apply_profile5(payload, spec.data_id)
 
     # ---------------------------------------------------------------- encoders
@@ -228,7 +231,7 @@ class Codec:
 
     def decode(self, spec: FrameSpec, data: bytes | bytearray) -> Payload:
         """Decode a validated payload into its dataclass."""
-        v = spec.message.decode(data, decode_choices=False)
+        v = self._layouts[spec.name].unpack(data)  # = spec.message.decode(data, decode_choices=False)
         name = spec.name
         if name == MEASUREMENT:
             return Measurement(

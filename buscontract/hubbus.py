@@ -46,6 +46,8 @@ from buscontract.hub import DEFAULT_GRACE
 
 DEFAULT_CHANNEL = "rotor"
 ENV_GRACE = "ROTORBUS_GRACE"
+ENV_BUSY_POLL = "ROTORBUS_BUSY_POLL_US"
+MAX_BUSY_POLL_US = 100_000.0
 _RECV_SIZE = 256 * 1024
 _COMPACT_AT = 64 * 1024
 
@@ -98,6 +100,22 @@ def _recv_exact(sock: socket.socket, n: int, timeout: float) -> bytes:
         sock.settimeout(None)
 
 
+def _busy_poll_seconds(value: float | str | None) -> float:
+    """Validate ``busy_poll_us`` (argument, config string or environment) and convert to s."""
+    source = "busy_poll_us"
+    if value is None:
+        value = os.environ.get(ENV_BUSY_POLL, "0")
+        source = f"${ENV_BUSY_POLL}"
+    try:
+        us = float(value)
+    except ValueError:
+        raise CanInitializationError(f"{source} must be a number of microseconds, got {value!r}")\
+            from None
+    if not 0.0 <= us <= MAX_BUSY_POLL_US:
+        raise CanInitializationError(f"{source} must be in [0, {MAX_BUSY_POLL_US:g}] us, got {value}")
+    return us * 1e-6
+
+
 class HubBus(can.BusABC):
     """python-can bus on a rotorbus channel (interface name ``"rotorbus"``).
 
@@ -109,6 +127,11 @@ class HubBus(can.BusABC):
     :param hub_grace: seconds a hub started by this bus lingers after its last client
         (default ``$ROTORBUS_GRACE`` or 1.0).
     :param connect_timeout: seconds to wait for the lock, the hub start and the handshake.
+    :param busy_poll_us: before sleeping in ``recv``, poll the socket without blocking for up
+        to this many microseconds (default ``$ROTORBUS_BUSY_POLL_US`` or 0). A sleeping
+        process on a virtual machine takes tens of microseconds to wake up; spinning a little
+        trades CPU time for that latency in lock-step loops (the idea of Linux's
+        ``SO_BUSY_POLL``, which unix sockets lack). At most 100000.
 
     Other keyword arguments of python-can configs (``bitrate``, ``fd``, ``data_bitrate``, …)
     are accepted and ignored: the software bus has no bit timing and always carries CAN FD.
@@ -122,6 +145,7 @@ class HubBus(can.BusABC):
         socket_dir: str | os.PathLike[str] | None = None,
         hub_grace: float | None = None,
         connect_timeout: float = 10.0,
+        busy_poll_us: float | str | None = None,
         **kwargs: Any,
     ) -> None:
         self.channel = str(channel) if channel is not None else DEFAULT_CHANNEL
@@ -138,6 +162,7 @@ class HubBus(can.BusABC):
                 ) from None
         if not 0.0 <= hub_grace <= 3600.0:
             raise CanInitializationError(f"hub_grace must be in [0, 3600] s, got {hub_grace}")
+        self.busy_poll_s = _busy_poll_seconds(busy_poll_us)
         self.receive_own_messages = bool(receive_own_messages)
         self.channel_info = f"rotorbus channel '{self.channel}' ({self.socket_path})"
         self._can_protocol = CanProtocol.CAN_FD
@@ -255,10 +280,35 @@ class HubBus(can.BusABC):
             return bool(select.select(self._rlist, (), (), timeout)[0])
         return bool(self._poll.poll(None if timeout is None else timeout * 1000.0))
 
+    def _busy_poll(self, duration_s: float) -> can.Message | None:
+        """Spin on non-blocking receives for up to ``duration_s``; the first whole frame or None."""
+        sock = self._sock
+        end = time.perf_counter() + duration_s
+        while True:
+            try:
+                chunk = sock.recv(_RECV_SIZE, socket.MSG_DONTWAIT)
+            except (BlockingIOError, InterruptedError):
+                if time.perf_counter() >= end:
+                    return None
+                os.sched_yield()  # let a runnable peer (the hub, the other end) have this CPU first
+                continue
+            except OSError as exc:
+                raise CanOperationError(f"rotorbus receive failed: {exc}") from exc
+            if not chunk:
+                raise CanOperationError(f"rotorbus hub of channel {self.channel} went away")
+            self._buf += chunk
+            msg = self._take()
+            if msg is not None:
+                return msg
+
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         msg = self._take()
         if msg is not None:
             return msg, False
+        if self.busy_poll_s > 0.0 and (timeout is None or timeout > 0.0):
+            msg = self._busy_poll(self.busy_poll_s if timeout is None else min(timeout, self.busy_poll_s))
+            if msg is not None:
+                return msg, False
         deadline = None if timeout is None else time.monotonic() + timeout
         wait = None if timeout is None else max(timeout, 0.0)
         while True:

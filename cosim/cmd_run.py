@@ -26,6 +26,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep")
     p.add_argument("--bus", metavar="INTERFACE[:CHANNEL]",
                    help="python-can bus, e.g. socketcan:vcan0 (default: python-can config, else rotorbus)")
+    p.add_argument("--busy-poll-us", type=float, default=200.0,
+                   help="lock-step on the embedded bus: spin this long before sleeping in a receive, us "
+                        "(default 200; 0 = always sleep)")
     p.add_argument("--log", metavar="PATH", help="MCAP log path (default logs/<timestamp>-<name>.mcap)")
     p.add_argument("--start-amplitude", type=float, help="start on the CMR cycle at this RMS/c_r")
     p.add_argument("--on-controller-failure", choices=["stop", "open-loop"], default="stop")
@@ -57,6 +60,7 @@ def config_from_args(args: argparse.Namespace):
             gamma=-8e13 if args.gamma is None else args.gamma, force_limit_n=args.force_limit,
             sample_rate_hz=args.sample_rate, delay_samples=args.delay_samples, mode=args.mode,
             start_amplitude=args.start_amplitude, bus_interface=iface or None, bus_channel=chan,
+            busy_poll_us=args.busy_poll_us,
             log_path=Path(args.log) if args.log else None, faults=faults,
             on_controller_failure=args.on_controller_failure, plots=not args.no_plots,
         )

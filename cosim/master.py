@@ -60,6 +60,7 @@ class RunRecord:
     cycle_wall_s: np.ndarray
     fmu_wall_s: np.ndarray
     bus_wall_s: np.ndarray
+    log_wall_s: np.ndarray  # logging this sample, done while the controller computes the next one
     n: int = 0
     end_reason: str = "completed"
     end_detail: str = ""
@@ -71,14 +72,14 @@ class RunRecord:
     def allocate(cls, n: int) -> RunRecord:
         z2 = np.zeros((2, n))
         return cls(np.zeros(n), z2.copy(), z2.copy(), z2.copy(), np.zeros((2, n), bool), np.zeros(n, bool),
-                   z2.copy(), np.zeros(n), np.zeros(n), np.zeros(n))
+                   z2.copy(), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n))
 
     def trimmed(self) -> RunRecord:
         n = self.n
         return RunRecord(self.t[:n], self.relative1[:, :n], self.u_yf[:, :n], self.force[:, :n],
                          self.saturated[:, :n], self.failsafe[:n], self.eccentricity[:, :n], self.cycle_wall_s[:n],
-                         self.fmu_wall_s[:n], self.bus_wall_s[:n], n, self.end_reason, self.end_detail,
-                         self.missed_commands, self.deadline_misses, self.wall_s)
+                         self.fmu_wall_s[:n], self.bus_wall_s[:n], self.log_wall_s[:n], n, self.end_reason,
+                         self.end_detail, self.missed_commands, self.deadline_misses, self.wall_s)
 
 
 class _Interrupted(Exception):
@@ -144,6 +145,40 @@ def run_loop(plant: PlantFMU, link, tap: TapBus, controller_alive, log: RunLog, 
     open_loop = False
     t_start = time.perf_counter()
     next_deadline = t_start
+    pending: list = []  # the last sample, logged during the next exchange (or at the end)
+
+    def flush() -> None:
+        """Log the pending sample: /plant, /controller and /timing, and the in-memory record."""
+        if not pending:
+            return
+        l0 = time.perf_counter()
+        t1, raw, f, sat, fs, st, c0, b0, f0, f1, late, misses = pending
+        pending.clear()
+        pbuf[0], pbuf[1] = t1, speed_rad_s
+        pbuf[2:26] = raw
+        pbuf[26:28] = f
+        log.write_raw("/plant", t1, encode_f64_block(pbuf))
+        rejected = 0 if st is None else (st.rejected_dlc + st.rejected_id + st.rejected_crc + st.rejected_counter
+                                         + st.rejected_format)
+        log.write("/controller", t1, t1, f, bool(sat[0]), bool(sat[1]), bool(fs),
+                  rejected % (1 << 32), 0 if st is None else st.lost_frames % (1 << 32))
+        i = rec.n
+        rec.t[i] = t1
+        rec.relative1[:, i] = raw[0:2] - raw[4:6]
+        rec.u_yf[:, i] = raw[4], raw[6]
+        rec.force[:, i] = f
+        rec.saturated[:, i] = sat
+        rec.failsafe[i] = fs
+        rec.eccentricity[:, i] = raw[16:18]
+        rec.fmu_wall_s[i] = f1 - f0
+        rec.bus_wall_s[i] = f0 - b0
+        rec.cycle_wall_s[i] = f1 - c0
+        rec.n += 1
+        wall = f1 - t_start
+        rec.log_wall_s[i] = time.perf_counter() - l0  # all but the /timing write itself
+        log.write("/timing", t1, t1, f1 - f0, f0 - b0, f1 - c0, t1 / wall if wall > 0 else 0.0,
+                  late, misses)
+
     try:
         for k in range(n_steps):
             if stop["sig"] is not None:
@@ -164,10 +199,11 @@ def run_loop(plant: PlantFMU, link, tap: TapBus, controller_alive, log: RunLog, 
             if not open_loop:
                 meas = Measurement(k % (1 << 32), u, speed_rad_s)
                 try:
+                    link.send_measurement(meas)
+                    flush()  # log the previous sample while the controller computes this one
                     if opts.mode == "lockstep":
-                        cmd = link.exchange(meas, timeout=opts.command_timeout_s)
+                        cmd = link.wait_command(meas.sample_index, timeout=opts.command_timeout_s)
                     else:
-                        link.send_measurement(meas)
                         cmd = _latest_command(link)
                     if cmd is not None:
                         force, saturated, failsafe = cmd.force, cmd.saturated, cmd.failsafe
@@ -188,6 +224,8 @@ def run_loop(plant: PlantFMU, link, tap: TapBus, controller_alive, log: RunLog, 
                     else:
                         rec.end_reason, rec.end_detail = "controller_failure", why
                         break
+            else:
+                flush()
             f0 = time.perf_counter()
             try:
                 sample = plant.step(t, dt, force)
@@ -197,37 +235,15 @@ def run_loop(plant: PlantFMU, link, tap: TapBus, controller_alive, log: RunLog, 
                 rec.end_reason, rec.end_detail = kind, str(exc)
                 break
             f1 = time.perf_counter()
-            t1 = t + dt
-            raw = sample.raw
-            pbuf[0], pbuf[1] = t1, speed_rad_s
-            pbuf[2:26] = raw
-            pbuf[26:28] = force
-            log.write_raw("/plant", t1, encode_f64_block(pbuf))
-            st = link.last_status
-            rejected = 0 if st is None else (st.rejected_dlc + st.rejected_id + st.rejected_crc + st.rejected_counter
-                                             + st.rejected_format)
-            log.write("/controller", t1, t1, force, bool(saturated[0]), bool(saturated[1]), bool(failsafe),
-                      rejected % (1 << 32), 0 if st is None else st.lost_frames % (1 << 32))
-            i = rec.n
-            rec.t[i] = t1
-            rec.relative1[:, i] = raw[0:2] - raw[4:6]
-            rec.u_yf[:, i] = raw[4], raw[6]
-            rec.force[:, i] = force
-            rec.saturated[:, i] = saturated
-            rec.failsafe[i] = failsafe
-            rec.eccentricity[:, i] = raw[16:18]
-            rec.fmu_wall_s[i] = f1 - f0
-            rec.bus_wall_s[i] = f0 - b0
-            c1 = time.perf_counter()
-            rec.cycle_wall_s[i] = c1 - c0
-            rec.n += 1
-            wall = c1 - t_start
-            log.write("/timing", t1, t1, f1 - f0, f0 - b0, c1 - c0, t1 / wall if wall > 0 else 0.0,
-                      max(0.0, c0 - (next_deadline - dt)) if opts.mode == "realtime" else 0.0, rec.deadline_misses)
+            late = max(0.0, c0 - (next_deadline - dt)) if opts.mode == "realtime" else 0.0
+            pending[:] = (t + dt, sample.raw, force, saturated, failsafe, link.last_status, c0, b0, f0, f1, late,
+                          rec.deadline_misses)
     except _Interrupted as exc:
+        flush()
         rec.end_reason, rec.end_detail = "interrupted", str(exc)
         log.write("/events", state["t"], state["t"], "interrupted", str(exc))
     finally:
+        flush()
         for s, h in previous.items():
             signal.signal(s, h)
     rec.wall_s = time.perf_counter() - t_start

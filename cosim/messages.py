@@ -32,8 +32,8 @@ CAN_FRAME = MessageType("rotor_cosim/msg/CanFrame", (
 TIMING = MessageType("rotor_cosim/msg/Timing", (
     ("float64", "t"),
     ("float64", "fmu_step_wall_s"),  # fmpy doStep + get/set of this controller cycle
-    ("float64", "bus_wall_s"),  # send measurement .. receive command
-    ("float64", "cycle_wall_s"),  # whole controller cycle
+    ("float64", "bus_wall_s"),  # send measurement .. receive command (logging the last sample overlaps it)
+    ("float64", "cycle_wall_s"),  # whole controller cycle: exchange + FMU step
     ("float64", "realtime_factor"),  # simulated / wall time so far
     ("float64", "jitter_s"),  # realtime mode: lateness of this cycle's start
     ("uint32", "deadline_misses"),

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from fmu_export import variables as V
+from fmu_export.stepper import FMUStepError, PlantStepper
 
 # every real output, in one getReal call: 16 motions, 2 eccentricities, 4 bearing forces, 2 control forces
 OUT_VRS = (*V.VR_OUTPUTS, *V.VR_EPS, *V.VR_FB, *V.VR_FCTL)
@@ -71,11 +72,7 @@ class PlantFMU:
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance_name)
         self._callbacks = self._make_callbacks()  # kept alive as long as the instance
         self.fmu.instantiate(loggingOn=True, callbacks=self._callbacks)
-        self._vr_out = (ctypes.c_uint * N_OUT)(*OUT_VRS)
-        self._out = np.zeros(N_OUT)
-        self._out_c = self._out.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
-        self._vr_in = (ctypes.c_uint * 2)(*V.VR_FC)
-        self._in = (ctypes.c_double * 2)()
+        self._stepper = PlantStepper(self.fmu, inputs=V.VR_FC, outputs=OUT_VRS)
         self._contact_vr = (ctypes.c_uint * 1)(V.VRB_CONTACT)
         self._contact = (ctypes.c_int * 1)()
         self.guid = self.md.guid
@@ -130,19 +127,19 @@ class PlantFMU:
 
     def step(self, t: float, dt: float, force: tuple[float, float]) -> PlantSample:
         """Apply the actuator forces (N) and advance by dt; returns the outputs at t + dt."""
-        self._in[0], self._in[1] = force
-        f = self.fmu
-        status = f.fmi2SetReal(f.component, self._vr_in, 2, self._in)
-        if status <= 1:
-            status = f.fmi2DoStep(f.component, ctypes.c_double(t), ctypes.c_double(dt), 1)
-        if status > 1:
-            raise PlantError(self._why(None))
-        return self.read()
+        st = self._stepper
+        st.inputs[0], st.inputs[1] = force
+        try:
+            return PlantSample(st.step(t, dt).copy())
+        except FMUStepError as exc:
+            raise PlantError(self._why(exc)) from None
 
     def read(self) -> PlantSample:
-        f = self.fmu
-        f.fmi2GetReal(f.component, self._vr_out, N_OUT, self._out_c)
-        return PlantSample(self._out.copy())
+        """The outputs now (one getReal of all of them)."""
+        try:
+            return PlantSample(self._stepper.read().copy())
+        except FMUStepError as exc:
+            raise PlantError(self._why(exc)) from None
 
     def contact(self) -> bool:
         f = self.fmu

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import time
 from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime
@@ -48,6 +49,7 @@ class RunConfig:
     start_state: tuple[float, ...] | None = None  # a full (x, v) state; overrides start_amplitude
     bus_interface: str | None = None  # None: python-can config, else the embedded rotorbus
     bus_channel: str | None = None
+    busy_poll_us: float = 200.0  # lock-step on the embedded bus: spin this long before sleeping in recv
     log_dir: Path = Path("logs")
     log_path: Path | None = None
     faults: FaultPlan = field(default_factory=FaultPlan)
@@ -66,6 +68,7 @@ class RunConfig:
             ("mode", self.mode in ("lockstep", "realtime"), "lockstep or realtime"),
             ("on_controller_failure", self.on_controller_failure in ("stop", "open-loop"), "stop or open-loop"),
             ("command_timeout_s", 0 < self.command_timeout_s <= 10, "(0, 10] s"),
+            ("busy_poll_us", 0 <= self.busy_poll_us <= 100_000, "[0, 100000] us"),
         ]
         for name, ok, allowed in checks:
             if not ok:
@@ -101,6 +104,28 @@ def _start_state(model, speed: float, cfg: RunConfig, ref: Reference) -> tuple[n
     kind = "cycle" if ref.cycle is not None else "perturbed"
     w0, _ = start_state(model, speed, kind, amp, gamma=cfg.gamma, order=cfg.reference_order)
     return w0, f"{kind} at RMS {amp:.4g} c_r"
+
+
+def _busy_poll(cfg: RunConfig) -> tuple[dict, dict[str, str] | None]:
+    """Bus keyword arguments of the master and the controller's environment for ``cfg.busy_poll_us``.
+
+    Only the embedded bus in lock-step spins: there both ends wait for each other every sample, and a
+    sleeping process on a VM takes tens of microseconds to wake. A busy-poll set in the python-can config
+    (``busy_poll_us``) or ``$ROTORBUS_BUSY_POLL_US`` takes precedence.
+    """
+    from buscontract.busconfig import resolve_bus_config
+    from buscontract.hubbus import ENV_BUSY_POLL
+
+    try:
+        config = resolve_bus_config(cfg.bus_interface, cfg.bus_channel)
+    except Exception:  # noqa: BLE001 - open_bus reports a bad configuration with its reason
+        return {}, None
+    if cfg.mode != "lockstep" or config.get("interface") != "rotorbus" or "busy_poll_us" in config \
+            or ENV_BUSY_POLL in os.environ:
+        return {}, None
+    env = dict(os.environ)
+    env[ENV_BUSY_POLL] = repr(cfg.busy_poll_us)
+    return {"busy_poll_us": cfg.busy_poll_us}, env
 
 
 def run_cosim(scenario: Scenario, cfg: RunConfig) -> dict:
@@ -154,8 +179,9 @@ def run_cosim(scenario: Scenario, cfg: RunConfig) -> dict:
     attachments = {"scenario.json": ("application/json", json.dumps(scenario.to_dict(), indent=2).encode()),
                    "rotor.dbc": ("text/plain", dbc)}
     setup_s = time.perf_counter() - t_setup
+    bus_kwargs, ctrl_env = _busy_poll(cfg)
     try:
-        raw_bus = open_bus(cfg.bus_interface, cfg.bus_channel)
+        raw_bus = open_bus(cfg.bus_interface, cfg.bus_channel, **bus_kwargs)
     except Exception as exc:
         plant.close()
         raise RunError(f"cannot open the CAN bus: {exc}") from None
@@ -165,7 +191,7 @@ def run_cosim(scenario: Scenario, cfg: RunConfig) -> dict:
                                   delay_samples=cfg.delay_samples, mode=cfg.mode,
                                   watchdog_timeout=cfg.watchdog_timeout_s, bus_interface=cfg.bus_interface,
                                   bus_channel=cfg.bus_channel)
-    controller = ControllerProcess(ctrl_opts)
+    controller = ControllerProcess(ctrl_opts, env=ctrl_env)
     stats: dict = {}
     rec: RunRecord | None = None
     try:
@@ -280,6 +306,7 @@ def summarize(model, rec: RunRecord, ref: Reference, speed: float, omega_w: floa
         "cycle_p99_us": float(np.percentile(cyc, 99) * 1e6) if rec.n else 0.0,
         "fmu_median_us": float(np.median(rec.fmu_wall_s) * 1e6) if rec.n else 0.0,
         "bus_median_us": float(np.median(rec.bus_wall_s) * 1e6) if rec.n else 0.0,
+        "log_median_us": float(np.median(rec.log_wall_s) * 1e6) if rec.n else 0.0,
         "deadline_misses": rec.deadline_misses,
     }
     if tap is not None:

@@ -65,3 +65,9 @@ class PlantStepper:
         if self._get(c, self._out_vr, self._n_out, self._out) > 1:
             raise FMUStepError("fmi2GetReal", 3, t)
         return self.outputs
+
+    def read(self) -> np.ndarray:
+        """Read the outputs without stepping (after initialization, say) into ``self.outputs``."""
+        if self._get(self._component, self._out_vr, self._n_out, self._out) > 1:
+            raise FMUStepError("fmi2GetReal", 3, float("nan"))
+        return self.outputs

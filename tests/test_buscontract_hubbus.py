@@ -304,3 +304,31 @@ def test_socketcan_without_af_can_gives_a_clear_error() -> None:
     """Oracle: facts.md — AF_CAN fails with errno 97; we must name it and the fallback."""
     with pytest.raises(BusUnavailableError, match="rotorbus"):
         open_bus("socketcan", "vcan0")
+
+
+def test_busy_poll_delivers_like_sleeping_and_respects_timeouts(bus_dir: Path) -> None:
+    """Oracle: vcan semantics are unchanged by spinning; recv(timeout) still returns None on time."""
+    with HubBus("spin") as a, HubBus("spin", busy_poll_us=100_000) as b:
+        assert b.busy_poll_s == pytest.approx(0.1)
+        sent = [frame(1, i) for i in range(40)]
+        for m in sent:
+            a.send(m)
+        got = [b.recv(2.0) for _ in sent]
+        assert [key(m) for m in got] == [key(m) for m in sent]
+        t0 = time.monotonic()
+        assert b.recv(0.02) is None  # the spin is bounded by the timeout, not by busy_poll_us
+        assert time.monotonic() - t0 < 0.09
+        assert b.recv(0.0) is None
+
+
+def test_busy_poll_bad_values_are_refused_with_the_range(bus_dir: Path,
+                                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    """A user's mistake (argument or environment) names the parameter and its allowed range."""
+    with pytest.raises(can.CanInitializationError, match=r"busy_poll_us must be in \[0, 100000\] us"):
+        HubBus("bad", busy_poll_us=-1)
+    monkeypatch.setenv("ROTORBUS_BUSY_POLL_US", "fast")
+    with pytest.raises(can.CanInitializationError, match=r"\$ROTORBUS_BUSY_POLL_US must be a number"):
+        HubBus("bad")
+    monkeypatch.setenv("ROTORBUS_BUSY_POLL_US", "250")
+    with HubBus("bad") as bus:
+        assert bus.busy_poll_s == pytest.approx(250e-6)

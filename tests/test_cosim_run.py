@@ -178,3 +178,20 @@ def test_realtime_mode_paces_to_the_wall_clock_and_counts_misses(base):
     assert 0.3 < t["realtime_factor"] <= 1.1
     assert isinstance(t["deadline_misses"], int) and 0 <= t["deadline_misses"] <= 500
     assert r["control_force_peak_n"] == 0.0  # gamma = 0 in this base config: the zero-order hold kept zero
+
+
+def test_busy_poll_applies_to_lockstep_on_the_embedded_bus_only(monkeypatch):
+    """Both ends spin only where they wait for each other every sample; explicit settings win."""
+    from cosim.run import _busy_poll
+
+    for var in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_CONFIG", "ROTORBUS_BUSY_POLL_US"):
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.setenv("HOME", "/nonexistent")  # no ~/can.conf
+    kwargs, env = _busy_poll(RunConfig(busy_poll_us=150.0, bus_interface="rotorbus"))
+    assert kwargs == {"busy_poll_us": 150.0} and env["ROTORBUS_BUSY_POLL_US"] == "150.0"
+    assert _busy_poll(RunConfig(mode="realtime", bus_interface="rotorbus")) == ({}, None)
+    assert _busy_poll(RunConfig(bus_interface="socketcan", bus_channel="vcan0")) == ({}, None)
+    monkeypatch.setenv("ROTORBUS_BUSY_POLL_US", "0")
+    assert _busy_poll(RunConfig(bus_interface="rotorbus")) == ({}, None)
+    with pytest.raises(ValueError, match=r"busy_poll_us = -5.0 is outside its allowed range \[0, 100000\] us"):
+        RunConfig(busy_poll_us=-5.0).validate()

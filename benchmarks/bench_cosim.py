@@ -30,19 +30,21 @@ def main() -> None:
     ap.add_argument("--cycles", type=int, default=20000)
     ap.add_argument("--replay-minutes", type=float, default=0.0, help="also record and replay a log this long")
     args = ap.parse_args()
-    print(f"python {platform.python_version()}, {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.2f}")
+    print(f"python {platform.python_version()}, {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.2f} "
+          f"(1-min average at start)")
     sc = apply_overrides(load_scenario(), ["bearing.length=0.0175"])
     tmp = Path(tempfile.mkdtemp(prefix="bench-cosim-"))
     rate = 5000.0
     cfg = RunConfig(name="bench", speed_offset_rpm=2.0, duration_s=args.cycles / rate, gamma=-8e13,
                     sample_rate_hz=rate, log_dir=tmp, plots=False)
     run_cosim(sc, RunConfig(**{**cfg.__dict__, "duration_s": 0.05}))  # build/cache the FMU
-    full, base, shares = [], [], []
+    full, sleeping, base, shares = [], [], [], []
     for _ in range(args.repeats):
         s = run_cosim(sc, cfg)
         t = s["timing"]
         full.append(t["cycles_per_s"])
         shares.append((t["fmu_median_us"], t["bus_median_us"], t["cycle_median_us"], t["log_median_us"]))
+        sleeping.append(run_cosim(sc, RunConfig(**{**cfg.__dict__, "busy_poll_us": 0.0}))["timing"]["cycles_per_s"])
         s2, _ = run_inprocess(sc, cfg, fmu_cache=str(tmp / ".fmu-cache"))
         base.append(s2["timing"]["cycles_per_s"])
     fmu_us = statistics.median(x[0] for x in shares)
@@ -54,8 +56,11 @@ def main() -> None:
     print("| setup | cycles/s | ratio to in-process |")
     print("|---|---|---|")
     print(f"| in-process controller, no bus, no log (baseline) | {statistics.median(base):.0f} | 1.00 |")
-    print(f"| controller process + rotorbus + MCAP log | {statistics.median(full):.0f} | "
-          f"{statistics.median(full) / statistics.median(base):.2f} |")
+    print(f"| controller process + rotorbus + MCAP log, busy-poll 0 (both ends sleep in recv) | "
+          f"{statistics.median(sleeping):.0f} | {statistics.median(sleeping) / statistics.median(base):.2f} |")
+    print(f"| controller process + rotorbus + MCAP log, busy-poll {cfg.busy_poll_us:g} us (the default) | "
+          f"{statistics.median(full):.0f} | {statistics.median(full) / statistics.median(base):.2f} |")
+    print(f"\nPer-run cycles/s: default {[round(x) for x in full]}, busy-poll 0 {[round(x) for x in sleeping]}")
     rest = per_cycle_us - cyc_us
     print(f"\nMedian cycle {cyc_us:.0f} us (mean {per_cycle_us:.0f} us = 1 / throughput): "
           f"FMU step {fmu_us:.0f} us ({100 * fmu_us / cyc_us:.0f} %), "

@@ -20,6 +20,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import can
 import numpy as np
 
 from cosim.cdr import encode_f64_block
@@ -86,34 +87,55 @@ class _Interrupted(Exception):
     pass
 
 
-def attach_log(log: RunLog, tap: TapBus, reference: Reference, detail: str) -> dict:
+class FrameLog:
+    """Every frame the tap sees, stamped with the simulated time, written to ``/can`` on :meth:`flush`.
+
+    The master flushes while it waits for the controller, so the frames' log writes stay off the
+    critical path of a lock-step cycle; write order (and so ``log_time``) never decreases.
+    """
+
+    def __init__(self, log: RunLog) -> None:
+        self.log = log
+        self.t = 0.0  # the simulated time that stamps frames now
+        self._queue: list[tuple[float, can.Message, bool]] = []
+
+    def on_frame(self, msg: can.Message, is_rx: bool) -> None:
+        self._queue.append((self.t, msg, is_rx))
+
+    def flush(self) -> None:
+        queue, write = self._queue, self.log.write
+        for t, msg, is_rx in queue:
+            write("/can", t, t, msg.arbitration_id, msg.is_extended_id, msg.is_fd, is_rx, msg.dlc, bytes(msg.data))
+        queue.clear()
+
+
+def attach_log(log: RunLog, tap: TapBus, reference: Reference, detail: str) -> FrameLog:
     """Write the first chunk (run_started + reference) and route every frame through the log.
 
-    Returns the shared simulated clock that stamps the frames; call it before the controller starts,
-    so its first status frame is logged too.
+    Returns the frame log whose ``t`` stamps the frames; attach it before the controller starts, so its
+    first status frame is logged too, and flush it after the last receive.
     """
-    clock = {"t": 0.0}
-
-    def on_frame(msg, is_rx: bool) -> None:
-        t = clock["t"]
-        log.write("/can", t, t, msg.arbitration_id, msg.is_extended_id, msg.is_fd, is_rx, msg.dlc, bytes(msg.data))
-
+    frames = FrameLog(log)
     log.started("/events", 0.0, 0.0, "run_started", detail)
     log.write("/reference", 0.0, *reference_message(reference))
-    tap.on_frame = on_frame
-    return clock
+    tap.on_frame = frames.on_frame
+    return frames
 
 
-def drain(tap: TapBus, quiet_s: float = 0.2) -> int:
+def drain(tap: TapBus, frames: FrameLog | None = None, quiet_s: float = 0.2) -> int:
     """Receive (and so log) what is still on the bus until it is quiet for ``quiet_s``."""
     n = 0
-    while tap.recv(quiet_s) is not None:
-        n += 1
+    try:
+        while tap.recv(quiet_s) is not None:
+            n += 1
+    finally:
+        if frames is not None:
+            frames.flush()
     return n
 
 
 def run_loop(plant: PlantFMU, link, tap: TapBus, controller_alive, log: RunLog, *, speed_rad_s: float,
-             duration_s: float, opts: LoopOptions, clock: dict) -> RunRecord:
+             duration_s: float, opts: LoopOptions, frames: FrameLog) -> RunRecord:
     """Step plant and controller for ``duration_s``; returns the in-memory record. The log is written as it goes.
 
     ``controller_alive()`` tells whether the controller process still runs (None: not ours to watch).
@@ -123,7 +145,6 @@ def run_loop(plant: PlantFMU, link, tap: TapBus, controller_alive, log: RunLog, 
     dt = 1.0 / opts.sample_rate_hz
     n_steps = int(round(duration_s * opts.sample_rate_hz))
     rec = RunRecord.allocate(n_steps)
-    state = clock
 
     # Ctrl-C and SIGTERM end the loop between samples, so the log is finished cleanly
     stop = {"sig": None}
@@ -149,9 +170,10 @@ def run_loop(plant: PlantFMU, link, tap: TapBus, controller_alive, log: RunLog, 
 
     def flush() -> None:
         """Log the pending sample: /plant, /controller and /timing, and the in-memory record."""
+        l0 = time.perf_counter()
+        frames.flush()
         if not pending:
             return
-        l0 = time.perf_counter()
         t1, raw, f, sat, fs, st, c0, b0, f0, f1, late, misses = pending
         pending.clear()
         pbuf[0], pbuf[1] = t1, speed_rad_s
@@ -175,7 +197,7 @@ def run_loop(plant: PlantFMU, link, tap: TapBus, controller_alive, log: RunLog, 
         rec.cycle_wall_s[i] = f1 - c0
         rec.n += 1
         wall = f1 - t_start
-        rec.log_wall_s[i] = time.perf_counter() - l0  # all but the /timing write itself
+        rec.log_wall_s[i] = time.perf_counter() - l0  # frames, /plant, /controller; not the /timing write itself
         log.write("/timing", t1, t1, f1 - f0, f0 - b0, f1 - c0, t1 / wall if wall > 0 else 0.0,
                   late, misses)
 
@@ -184,7 +206,7 @@ def run_loop(plant: PlantFMU, link, tap: TapBus, controller_alive, log: RunLog, 
             if stop["sig"] is not None:
                 raise _Interrupted(signal.Signals(stop["sig"]).name)
             t = k * dt
-            state["t"] = t
+            frames.t = t
             c0 = time.perf_counter()
             if opts.mode == "realtime":
                 lateness = c0 - next_deadline
@@ -241,7 +263,7 @@ def run_loop(plant: PlantFMU, link, tap: TapBus, controller_alive, log: RunLog, 
     except _Interrupted as exc:
         flush()
         rec.end_reason, rec.end_detail = "interrupted", str(exc)
-        log.write("/events", state["t"], state["t"], "interrupted", str(exc))
+        log.write("/events", frames.t, frames.t, "interrupted", str(exc))
     finally:
         flush()
         for s, h in previous.items():
@@ -249,7 +271,7 @@ def run_loop(plant: PlantFMU, link, tap: TapBus, controller_alive, log: RunLog, 
     rec.wall_s = time.perf_counter() - t_start
     if opts.mode == "lockstep":
         rec.deadline_misses = int(np.sum(rec.cycle_wall_s[: rec.n] > dt))  # cycles slower than real time
-    log.write("/events", state["t"], state["t"], "run_finished", f"{rec.end_reason}: {rec.end_detail}")
+    log.write("/events", frames.t, frames.t, "run_finished", f"{rec.end_reason}: {rec.end_detail}")
     return rec
 
 

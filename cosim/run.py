@@ -196,7 +196,7 @@ def run_cosim(scenario: Scenario, cfg: RunConfig) -> dict:
     rec: RunRecord | None = None
     try:
         with open_log(log_path, metadata=metadata, attachments=attachments) as log:
-            clock = attach_log(log, tap, ref, f"speed_rad_s={speed!r} mode={cfg.mode} start={start_desc}")
+            frames = attach_log(log, tap, ref, f"speed_rad_s={speed!r} mode={cfg.mode} start={start_desc}")
             controller.start()
             try:
                 link.wait_for_controller(15.0)
@@ -204,10 +204,10 @@ def run_cosim(scenario: Scenario, cfg: RunConfig) -> dict:
                                    command_timeout_s=cfg.command_timeout_s,
                                    on_controller_failure=cfg.on_controller_failure, faults=cfg.faults)
                 rec = run_loop(plant, link, tap, lambda: controller.proc.poll() is None, log, speed_rad_s=speed,
-                               duration_s=cfg.duration_s, opts=opts, clock=clock)
+                               duration_s=cfg.duration_s, opts=opts, frames=frames)
             finally:
                 stats = _stop_controller(controller, log, rec)
-                drain(tap)  # the controller's last status frame is logged too
+                drain(tap, frames)  # the controller's last status frame is logged too
     finally:
         plant.close()
         tap.shutdown()

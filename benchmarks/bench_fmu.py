@@ -81,7 +81,10 @@ class Plant:
         s.enterInitializationMode()
         s.setReal([V.VR_OMEGA, V.VR_GAMMA], [speed, GAMMA])
         for k, v in params.items():
-            s.setReal([self.vr[k]], [v])
+            if k == "tangent_reuse":
+                s.setInteger([V.VRI_TANGENT_REUSE], [int(v)])
+            else:
+                s.setReal([self.vr[k]], [v])
         if state is None:
             s.setInteger([V.VRI_INIT_MODE], [1])
             s.setReal([V.VR_INIT_AMPLITUDE], [0.06])
@@ -109,20 +112,36 @@ def median_time(fn, repeats: int) -> float:
     return statistics.median(times)
 
 
-def speed_figures(plant: Plant, speed: float, w0: np.ndarray, n_steps: int, repeats: int) -> dict:
-    """Seconds per 1e-4 s communication step: inside C, preallocated ctypes, fmpy FMU2Slave."""
+C_MASTER = Path(__file__).resolve().parent / "c" / "fmi_master.c"
+
+
+def build_c_master(tmp: Path) -> Path:
+    """Compile benchmarks/c/fmi_master.c (a minimal FMI 2.0 master in C) with the system gcc."""
+    import fmpy
+
+    exe = tmp / "fmi_master"
+    include = Path(fmpy.__file__).parent / "c-code"
+    subprocess.run(["gcc", "-O2", "-std=c99", f"-I{include}", str(C_MASTER), "-o", str(exe), "-ldl"], check=True)
+    return exe
+
+
+def c_master_figures(exe: Path, plant: Plant, speed: float, n_steps: int, reuse: int) -> dict:
+    """Seconds per 1e-4 s step from a C master: set + doStep + get, doStep only, one long doStep."""
+    so = Path(plant.dir) / "binaries" / "linux64" / "rotor.so"
+    uri = (Path(plant.dir) / "resources").as_uri()
+    out = {}
+    for key, mode in (("c_master_set_step_get", 0), ("c_master_step", 1), ("c_integrator", 2)):
+        r = subprocess.run([str(exe), str(so), uri, plant.md.guid, repr(speed), str(10 * n_steps), repr(H),
+                            str(mode), str(reuse)], capture_output=True, text=True, check=True)
+        out[key] = float(r.stdout) * 1e-9
+    return out
+
+
+def speed_figures(plant: Plant, speed: float, w0: np.ndarray, n_steps: int, repeats: int, exe: Path) -> dict:
+    """Seconds per 1e-4 s communication step: from a C master, preallocated ctypes, fmpy FMU2Slave."""
     out_vrs = list(V.VR_OUTPUTS + V.VR_EPS + V.VR_FB)
-    res = {}
-
-    s = plant.start(speed, w0, max_step=H)
-    t = [0.0]
-
-    def one_call():  # one doStep over n_steps internal steps: the C integrator alone
-        s.doStep(t[0], n_steps * H)
-        t[0] += n_steps * H
-
-    res["c_integrator"] = median_time(one_call, repeats) / n_steps
-    s.freeInstance()
+    res = c_master_figures(exe, plant, speed, n_steps, V.DEFAULT_TANGENT_REUSE)
+    res.update({f"{k}_reuse1": v for k, v in c_master_figures(exe, plant, speed, n_steps, 1).items()})
 
     s = plant.start(speed, w0)
     st = PlantStepper(s, outputs=out_vrs)
@@ -217,13 +236,31 @@ def window_amplitude(out: np.ndarray, r_e: np.ndarray, c: float, window: int) ->
     return np.sqrt(d2.mean(axis=1)) / c
 
 
-def accuracy(plants: dict, model, speed: float, w0: np.ndarray, t_end: float) -> dict:
-    c = model.bearing.clearance
+def _amplitude_setup(model, speed: float) -> tuple[np.ndarray, int]:
     sc = load_scenario().replace(**{"control.gamma": GAMMA})
     eq = solve_equilibrium(build_model(sc), speed)
     r_e = eq.x[model.journal_dofs[0]] - eq.x[model.foundation_dofs[0]]
     omega_cycle = abs(np.imag(instability_speed(model).critical_eigenvalue))
-    window = int(round(2 * np.pi / omega_cycle / H))
+    return r_e, int(round(2 * np.pi / omega_cycle / H))
+
+
+def reuse_check(plants: dict, model, speed: float, w0: np.ndarray, t_end: float) -> dict:
+    """The default tangent_reuse against tangent_reuse = 1 (which equals the Radau-checked integrator)."""
+    c = model.bearing.clearance
+    r_e, window = _amplitude_setup(model, speed)
+    res: dict = {"t_end": t_end}
+    for label, plant in plants.items():
+        a = fmu_outputs(plant, speed, w0, t_end)
+        b = fmu_outputs(plant, speed, w0, t_end, tangent_reuse=1)
+        amp_a, amp_b = window_amplitude(a, r_e, c, window), window_amplitude(b, r_e, c, window)
+        res[label] = {"amplitude_rel_diff_max": float(np.max(np.abs(amp_a - amp_b) / amp_b)),
+                      "displacement_diff_max_per_cr": float(np.abs(a[:, :8] - b[:, :8]).max() / c)}
+    return res
+
+
+def accuracy(plants: dict, model, speed: float, w0: np.ndarray, t_end: float) -> dict:
+    c = model.bearing.clearance
+    r_e, window = _amplitude_setup(model, speed)
     t0 = time.perf_counter()
     ref = reference(model, speed, w0, t_end)
     wall_ref = time.perf_counter() - t0
@@ -257,7 +294,11 @@ def report(info: dict, speed: float, omega_w: float, fig: dict, sci: dict, acc: 
              "## Time per 1e-4 s communication step", "",
              "| path | Omega a basis speed (fast path) | Omega off the basis speeds (default export) |",
              "|---|---|---|"]
-    names = {"c_integrator": "C integrator alone (one doStep over many steps)",
+    names = {"c_integrator": "C integrator alone (one doStep over many internal steps, from C)",
+             "c_master_step": "C master: doStep(1e-4 s) per step",
+             "c_master_set_step_get": "C master: set 2 inputs + doStep(1e-4 s) + get 22 outputs per step",
+             "c_integrator_reuse1": "C integrator alone, tangent_reuse = 1 (tangent every step)",
+             "c_master_set_step_get_reuse1": "C master: set + doStep + get, tangent_reuse = 1",
              "ctypes_preallocated": "set 2 inputs + doStep + get 22 outputs, preallocated ctypes (PlantStepper)",
              "fmpy_set_dostep_get": "same through fmpy FMU2Slave.setReal/doStep/getReal",
              "ctypes_call_floor": "floor: one empty ctypes call (fmi2GetVersion)"}
@@ -266,12 +307,23 @@ def report(info: dict, speed: float, omega_w: float, fig: dict, sci: dict, acc: 
         lines.append(f"| {label} | {a * us:.2f} us ({H / a:.0f}x real time) "
                      f"| {b * us:.2f} us ({H / b:.0f}x real time) |")
     lines += ["", "scipy on the same model (plant.model.rhs, exact Jacobian), wall time per 1e-4 s simulated:", "",
-              "| integrator | per 1e-4 s | vs real time | vs FMU C integrator (fast path) |", "|---|---|---|---|"]
+              "| integrator | per 1e-4 s | vs real time | vs the FMU from a C master (set + doStep + get, fast path) |",
+              "|---|---|---|---|"]
     for key, label in (("radau_rtol1e-6", "Radau rtol 1e-6 (plant.transient defaults)"),
                        ("radau_rtol1e-10", "Radau rtol 1e-10, atol 1e-10 (c_r, c_r Omega)")):
         v = sci[key]
-        lines.append(f"| {label} | {v * 1e3:.2f} ms | {H / v:.3g}x | {v / fig['basis']['c_integrator']:.0f}x slower |")
-    if acc:
+        lines.append(f"| {label} | {v * 1e3:.2f} ms | {H / v:.3g}x | {v / fig['basis']['c_master_set_step_get']:.0f}x "
+                     "slower |")
+    if acc and "reuse" in acc:
+        r = acc["reuse"]
+        lines += ["", f"## tangent_reuse = {V.DEFAULT_TANGENT_REUSE} (default) against tangent_reuse = 1 over "
+                  f"{r['t_end']:.0f} s", "",
+                  "Both FMUs stepped at 1e-4 s from the same settled state; the per-period amplitude as below.", "",
+                  "| Omega | max rel. amplitude difference | max displacement difference / c_r |", "|---|---|---|"]
+        for label in ("basis", "default"):
+            lines.append(f"| {label} | {r[label]['amplitude_rel_diff_max']:.2e} "
+                         f"| {r[label]['displacement_diff_max_per_cr']:.2e} |")
+    if acc and "t_end" in acc:
         lines += ["", f"## Limit-cycle accuracy over {acc['t_end']:.0f} s", "",
                   "Reference: scipy Radau on plant.model.rhs, rtol 1e-10, atol 1e-10 (c_r, c_r Omega), "
                   f"{acc['reference_wall_s'] / 60:.1f} min wall. Amplitude: RMS of the bearing-1 relative orbit about "
@@ -289,6 +341,8 @@ def report(info: dict, speed: float, omega_w: float, fig: dict, sci: dict, acc: 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--accuracy", action="store_true", help="also run the 10 s limit-cycle comparison (~15 min)")
+    ap.add_argument("--reuse-check", action="store_true",
+                    help="also compare the default tangent_reuse with tangent_reuse = 1 over --t-end (~1 min)")
     ap.add_argument("--t-end", type=float, default=10.0, help="accuracy horizon, s (default 10)")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--steps", type=int, default=5000, help="communication steps per timed run")
@@ -303,12 +357,15 @@ def main(argv: list[str] | None = None) -> int:
         basis = Plant(build_fmu(load_scenario(), Path(tmp) / "basis.fmu",
                                 basis_speeds=(*default_basis_speeds(omega_w), speed)))
         w0 = basis.settled_state(speed, model.n_dof)
-        fig = {"basis": speed_figures(basis, speed, w0, args.steps, args.repeats),
-               "default": speed_figures(default, speed, w0, args.steps, args.repeats)}
+        exe = build_c_master(Path(tmp))
+        fig = {"basis": speed_figures(basis, speed, w0, args.steps, args.repeats, exe),
+               "default": speed_figures(default, speed, w0, args.steps, args.repeats, exe)}
         sci = scipy_figures(model, speed, w0)
         acc = None
+        if args.reuse_check:
+            acc = {"reuse": reuse_check({"basis": basis, "default": default}, model, speed, w0, args.t_end)}
         if args.accuracy:
-            acc = accuracy({"fast path (Omega a basis speed)": (basis, {}),
+            acc = (acc or {}) | accuracy({"fast path (Omega a basis speed)": (basis, {}),
                             "default export (Omega off the basis speeds)": (default, {}),
                             "fast path, max_step 5e-5": (basis, {"max_step": 5e-5})},
                            model, speed, w0, args.t_end)

@@ -2,8 +2,9 @@
 
 fmpy's ``FMU2Slave.setReal/doStep/getReal`` build ctypes arrays and check the status in Python on
 every call. :class:`PlantStepper` calls the same FMI functions of the same instance through ctypes
-with preallocated arrays and exposes the outputs as a numpy view, which roughly halves the
-per-sample overhead (see benchmarks/RESULTS_fmu.md). The slave stays usable through fmpy.
+with preallocated ctypes arguments and exposes the outputs as a numpy view: the Python overhead of a
+sample drops from about 9 us to about 1.5 us (see benchmarks/RESULTS_fmu.md). The slave stays usable
+through fmpy.
 """
 
 from __future__ import annotations
@@ -34,32 +35,35 @@ class PlantStepper:
     """
 
     def __init__(self, slave, inputs: Sequence[int] = VR_FC, outputs: Sequence[int] = DEFAULT_OUTPUTS):
-        dll = slave.dll
-        self._component = slave.component
-        self._set = dll.fmi2SetReal
-        self._set.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t,
-                              ctypes.POINTER(ctypes.c_double)]
-        self._set.restype = ctypes.c_int
-        self._get = dll.fmi2GetReal
-        self._get.argtypes = self._set.argtypes
-        self._get.restype = ctypes.c_int
-        self._step = dll.fmi2DoStep
-        self._step.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
-        self._step.restype = ctypes.c_int
+        # The same library (dlopen returns the loaded handle), with its own function objects: no argtypes,
+        # so every argument is a prebuilt ctypes object and no per-call conversion runs (about half the
+        # cost of a call with argtypes). size_t arguments are c_size_t objects, never bare ints.
+        lib = ctypes.CDLL(slave.dll._name)
+        self._set, self._get, self._step = lib.fmi2SetReal, lib.fmi2GetReal, lib.fmi2DoStep
+        for fn in (self._set, self._get, self._step):
+            fn.restype = ctypes.c_int
+        self._slave = slave  # keeps the instance (and its library) alive
+        self._component = ctypes.c_void_p(slave.component)
+        self._t = ctypes.c_double(0.0)
+        self._h = ctypes.c_double(0.0)
+        self._no_rollback = ctypes.c_int(1)
         self._in_vr = (ctypes.c_uint * len(inputs))(*inputs)
         self._in = (ctypes.c_double * len(inputs))()
         self._out_vr = (ctypes.c_uint * len(outputs))(*outputs)
         self._out = (ctypes.c_double * len(outputs))()
-        self._n_in, self._n_out = len(inputs), len(outputs)
+        self._n_in, self._n_out = ctypes.c_size_t(len(inputs)), ctypes.c_size_t(len(outputs))
+        self._has_inputs = len(inputs) > 0
         self.inputs = np.frombuffer(self._in, dtype=np.float64)  # write inputs here (live view)
         self.outputs = np.frombuffer(self._out, dtype=np.float64)  # read outputs here (live view)
 
     def step(self, t: float, h: float) -> np.ndarray:
         """Set ``self.inputs``, advance from ``t`` by ``h`` s, read into ``self.outputs`` (returned)."""
         c = self._component
-        if self._n_in and self._set(c, self._in_vr, self._n_in, self._in) > 1:
+        if self._has_inputs and self._set(c, self._in_vr, self._n_in, self._in) > 1:
             raise FMUStepError("fmi2SetReal", 3, t)
-        st = self._step(c, t, h, 1)
+        self._t.value = t
+        self._h.value = h
+        st = self._step(c, self._t, self._h, self._no_rollback)
         if st > 1:
             raise FMUStepError("fmi2DoStep", st, t)
         if self._get(c, self._out_vr, self._n_out, self._out) > 1:

@@ -38,6 +38,7 @@ VR_V = 40000
 VRI_INIT_MODE = 0
 VRI_SUBSTEPS = 1
 VRI_BASIS = 2
+VRI_TANGENT_REUSE = 3
 # Boolean
 VRB_CONTACT = 0
 VRB_ADAPTIVE = 1
@@ -52,6 +53,7 @@ OUTPUT_NAMES = (
 DEFAULT_MAX_STEP = 1e-4  # s (also in set_defaults() of the C shell)
 DEFAULT_TOLERANCE = 1e-5  # local error per step, per c_r
 DEFAULT_CONTACT_LIMIT = 0.98  # as plant.transient
+DEFAULT_TANGENT_REUSE = 4  # base steps per bearing tangent in W (TANGENT_REUSE_DEFAULT in the C shell)
 
 
 @dataclass(frozen=True)
@@ -141,6 +143,10 @@ def model_variables(model: RotorModel, *, speed_rad_s: float, omega_w: float, x_
                  min=0.0, max=1.0),
         Variable("adaptive", VRB_ADAPTIVE, "Boolean", "parameter", "tunable",
                  "halve internal steps when the embedded error estimate exceeds tolerance", start=True),
+        Variable("tangent_reuse", VRI_TANGENT_REUSE, "Integer", "parameter", "fixed",
+                 "internal steps (at the full step size) for which the bearing tangent in the Rosenbrock-W "
+                 "matrix is kept; 1 = re-evaluate every step (halved steps always re-evaluate)",
+                 start=DEFAULT_TANGENT_REUSE, min=1, max=64),
         Variable("contact_limit", VR_CONTACT_LIMIT, "Real", "parameter", "fixed",
                  "eccentricity ratio treated as the bearing wall: reaching it ends the run with fmi2Error",
                  "1", DEFAULT_CONTACT_LIMIT, min=0.0, max=1.0),

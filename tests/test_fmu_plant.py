@@ -92,7 +92,8 @@ def initialize(s: FMU2Slave, vr: dict, *, omega, mode=0, amp=0.0, phase=0.0, gam
     s.setInteger([vr["init_mode"]], [mode])
     s.setReal([vr["init_amplitude"], vr["init_phase"]], [amp, phase])
     for k, v in params.items():
-        (s.setBoolean if isinstance(v, bool) else s.setReal)([vr[k]], [v])
+        setter = s.setBoolean if isinstance(v, bool) else s.setInteger if isinstance(v, int) else s.setReal
+        setter([vr[k]], [v])
     if state is not None:
         n = len(state) // 2
         s.setReal([V.VR_X0 + i for i in range(n)] + [V.VR_V0 + i for i in range(n)], list(state))
@@ -434,6 +435,31 @@ def test_fmu_state_rollback_reproduces_the_trajectory_bit_for_bit(fmu, omega_w):
     np.testing.assert_array_equal(first, third)
 
 
+def test_tangent_reuse_changes_w_not_the_solution(fmu, model, omega_w):
+    """Oracle: a Rosenbrock-W method keeps its order for any W (Rang & Angermann 2005), so keeping
+    the bearing tangent for several steps must move the solution far less than the method's own
+    error, measured against the same integrator at a quarter of the step (tangent_reuse = 1 is the
+    integrator held to scipy's Radau). Journal-minus-foundation motion on a 0.3 c_r orbit, with a
+    force pulse."""
+    _, _, vr = fmu
+    c = model.bearing.clearance
+    pulse = lambda k: (20.0 if 50 <= k < 53 else 0.0, 0.0)  # noqa: E731
+    rel = {}
+    for reuse, max_step in ((1, H), (4, H), (16, H), (1, H / 4)):
+        s = slave(fmu)
+        initialize(s, vr, omega=1.05 * omega_w, mode=1, amp=0.3, tangent_reuse=reuse, max_step=max_step)
+        assert s.getInteger([vr["tangent_reuse"]]) == [reuse]
+        out = run(s, 1000, fc=pulse)
+        rel[(reuse, max_step)] = (out[:, 0:4] - out[:, 4:8]) / c
+        s.freeInstance()
+    own_error = np.abs(rel[(1, H)] - rel[(1, H / 4)]).max()
+    d4 = np.abs(rel[(4, H)] - rel[(1, H)]).max()
+    d16 = np.abs(rel[(16, H)] - rel[(1, H)]).max()
+    # the default (4) is far inside the error; 16 is of the error's own size on this large orbit
+    assert d4 < 0.05 * own_error and d4 < d16 < 2 * own_error, (d4, d16, own_error)
+    assert np.abs(rel[(1, H)]).max() > 0.2  # a large orbit really was integrated
+
+
 def test_plant_stepper_matches_fmpy_calls(fmu, omega_w):
     """Oracle: the same steps through FMU2Slave.setReal/doStep/getReal."""
     _, _, vr = fmu
@@ -514,6 +540,7 @@ def test_contact_returns_error_with_a_logged_message(fmu, model, omega_w, force,
     ("Real", "tolerance", 0.0, "tolerance"),
     ("Real", "gamma", float("nan"), "not finite"),
     ("Integer", "init_mode", 7, "init_mode"),
+    ("Integer", "tangent_reuse", 0, "tangent_reuse"),
 ])
 def test_bad_parameter_values_are_rejected_with_a_reason(fmu, kind, name, value, fragment):
     """Oracle: the documented ranges of the variables (fmi2Error and a logged reason)."""

@@ -18,8 +18,10 @@
  *
  * Each internal step is one step of the L-stable Rosenbrock-W method ROS34PW2 (Rang & Angermann
  * 2005, order 3, 4 stages, embedded order 2) with W = I/(h gamma) - Lambda - U dJ C, where
- * dJ = dg/dy(y_n) - J_k is the (exact) change of the 6x10 bearing/control tangent.  W^-1 is applied
- * with the Woodbury identity: block-diagonal solve plus a 6x6 capacitance system per step.
+ * dJ = dg/dy(y_j) - J_k is the change of the 6x10 bearing/control tangent, taken at y_j = y_n every
+ * tangent_reuse (default 4) full-size steps and at every halved step.  W^-1 is applied with the
+ * Woodbury identity: block-diagonal solve plus a 6x6 capacitance system, factored once per tangent.
+ * y_j is part of the FMU state, so a rolled-back instance repeats its trajectory bit for bit.
  * The gyroscopic term off a basis speed is left out of W (a W-method keeps its order with any W).
  * Hot kernels are compiled twice (target_clones: x86-64-v3 = AVX2 + FMA, and the baseline) and the
  * loader picks the one the CPU supports, so one binary is both portable and fast.
@@ -53,13 +55,15 @@
 #define NG 6      /* Fy1 Fz1 Fy2 Fz2 (film force on journal b), Fc1 Fc2 (on foundation b, y) */
 #define NOUT 16   /* journal b y z, foundation b y z (b = 1, 2), then the same velocities */
 #define NSTAGE 4
+#define TANGENT_REUSE_DEFAULT 4  /* base steps per bearing tangent in W (parameter tangent_reuse) */
+#define TANGENT_REUSE_MAX 64
 #define JMAX 12   /* up to 2^12 internal steps per base step */
 #define PI_ 3.14159265358979323846
 #define DATA_FILE "plant.bin"
 #define DATA_MAGIC "ROTORFMU"
 #define DATA_VERSION 1u
 #define STATE_MAGIC 0x52435354u /* "RCST" */
-#define STATE_VERSION 1u
+#define STATE_VERSION 2u
 #define MSG_LEN 1024
 
 /* value references (mirrored by fmu_export/variables.py) */
@@ -73,7 +77,7 @@ enum {
     VR_OMEGA_W = 200, VR_OMEGA_NOM = 201, VR_CLEARANCE = 202,
     VR_X0 = 10000, VR_V0 = 20000, VR_X = 30000, VR_V = 40000
 };
-enum { VRI_INIT_MODE = 0, VRI_SUBSTEPS = 1, VRI_BASIS = 2 };
+enum { VRI_INIT_MODE = 0, VRI_SUBSTEPS = 1, VRI_BASIS = 2, VRI_TANGENT_REUSE = 3 };
 enum { VRB_CONTACT = 0, VRB_ADAPTIVE = 1 };
 enum { LOG_EVENTS = 1, LOG_WARNING = 2, LOG_ERROR = 4, LOG_ALL = 8 };
 enum { PH_INSTANTIATED, PH_INIT, PH_STEP, PH_TERMINATED, PH_ERROR };
@@ -101,6 +105,8 @@ typedef struct {
     double time, t_start, omega, fc[2];
     double gamma, amp, phase, max_step, tol, climit;
     int init_mode, adaptive, k, level, contact, substeps, phase_state, initialized, init_dirty;
+    int reuse, jage;  /* tangent_reuse; base steps since the bearing tangent was taken at yj */
+    double yj[NY];    /* the bearing coordinates at which the tangent in W was taken */
     double *z, *x0, *v0;
 } State;
 
@@ -131,6 +137,10 @@ typedef struct {
     int *piv;
     double cu[NSTAGE][NY];
     int out_valid;
+    /* Kc^-1 dJ of the tangent at s.yj for level m6_L at (m6_om, m6_gam): a cache, rebuilt from the state */
+    double m6[NG * NY], m6_om, m6_gam;
+    const Level *m6_L;
+    int m6_valid;
     double out[NOUT], yout[NY], eps[2], fb[4], fctl[2];
 } Instance;
 
@@ -695,6 +705,7 @@ static void invalidate_levels(Instance *in)
 {
     int j;
     for (j = 0; j <= JMAX; j++) in->lev[j].valid = 0;
+    in->m6_valid = 0;
 }
 
 /* ---------------------------------------------------------------------------------------- */
@@ -708,26 +719,45 @@ HOT static int ros_step(Instance *in, const Basis *B, const Level *L, double *y_
     const double h = L->h, om = in->s.omega, gam = in->s.gamma, dom = om - B->speed;
     const double *z = in->s.z;
     double y0[NY], ys[NY], g[NG], gq[NG], dJ[NG * NY], Kc[NG * NG], Ki[NG * NG], M6[NG * NY], t[NY], q[NG], e[NY];
-    int i, j, k, st;
+    int i, j, k, st, fresh;
 
     gemv_rows(B->C, z, y0, NY, ns);
     for (k = 0; k < NY; k++) y0[k] += B->y_eq[k];
-    if (!forces_tangent(md, y0, om, gam, in->s.fc, g, dJ, bad)) return 0;
-    for (k = 0; k < NG * NY; k++) dJ[k] -= B->J[k];
-    /* Woodbury capacitance Kc = I - dJ E, and M6 = Kc^-1 dJ (so q = M6 t below) */
-    for (i = 0; i < NG; i++)
-        for (j = 0; j < NG; j++) {
-            double s1 = (i == j) ? 1.0 : 0.0;
-            for (k = 0; k < NY; k++) s1 -= dJ[i * NY + k] * L->E[k * NG + j];
-            Kc[i * NG + j] = s1;
-        }
-    if (!invert_small(Kc, NG, Ki)) { *bad = -1; return 0; }
-    for (i = 0; i < NG; i++)
-        for (k = 0; k < NY; k++) {
-            double s1 = 0.0;
-            for (j = 0; j < NG; j++) s1 += Ki[i * NG + j] * dJ[j * NY + k];
-            M6[i * NY + k] = s1;
-        }
+    /* W's bearing tangent: taken at y0 every s.reuse base steps (and at every halved step), else kept
+       (a W-method keeps its order with any W). Everything here is a function of the FMU state. */
+    fresh = in->s.jage <= 0 || in->s.jage >= in->s.reuse || in->s.level > 0;
+    if (fresh) {
+        memcpy(in->s.yj, y0, sizeof y0);
+        in->s.jage = 0;
+        in->m6_valid = 0;
+    }
+    if (!(in->m6_valid && in->m6_L == L && in->m6_om == om && in->m6_gam == gam)) {
+        if (!forces_tangent(md, in->s.yj, om, gam, in->s.fc, g, dJ, bad)) return 0;
+        for (k = 0; k < NG * NY; k++) dJ[k] -= B->J[k];
+        /* Woodbury capacitance Kc = I - dJ E, and M6 = Kc^-1 dJ (so q = M6 t below) */
+        for (i = 0; i < NG; i++)
+            for (j = 0; j < NG; j++) {
+                double s1 = (i == j) ? 1.0 : 0.0;
+                for (k = 0; k < NY; k++) s1 -= dJ[i * NY + k] * L->E[k * NG + j];
+                Kc[i * NG + j] = s1;
+            }
+        if (!invert_small(Kc, NG, Ki)) { *bad = -1; return 0; }
+        for (i = 0; i < NG; i++)
+            for (k = 0; k < NY; k++) {
+                double s1 = 0.0;
+                for (j = 0; j < NG; j++) s1 += Ki[i * NG + j] * dJ[j * NY + k];
+                M6[i * NY + k] = s1;
+            }
+        memcpy(in->m6, M6, sizeof M6);
+        in->m6_L = L;
+        in->m6_om = om;
+        in->m6_gam = gam;
+        in->m6_valid = 1;
+    } else {
+        memcpy(M6, in->m6, sizeof M6);
+    }
+    if (!fresh && !forces(md, y0, om, gam, in->s.fc, g, bad)) return 0;
+    in->s.jage++;
     if (dom != 0.0) gemv_rows(B->Rv, z, in->rz, nr, ns);
 
     for (st = 0; st < NSTAGE; st++) {
@@ -839,7 +869,7 @@ static int nearest_basis(const ModelData *md, double om)
     return best;
 }
 
-static void update_outputs(Instance *in)
+HOT static void update_outputs(Instance *in)
 {
     const ModelData *md = &in->md;
     const Basis *B = &md->basis[in->s.k];
@@ -1000,6 +1030,7 @@ static fmi2Status initialize_state(Instance *in)
     in->s.contact = 0;
     in->s.substeps = 0;
     in->s.initialized = 1;
+    in->s.jage = 0;
     in->s.init_dirty = 0;
     in->out_valid = 0;
     invalidate_levels(in);
@@ -1021,6 +1052,8 @@ static void set_defaults(Instance *in)
     in->s.climit = 0.98;
     in->s.init_mode = 0;
     in->s.adaptive = 1;
+    in->s.reuse = TANGENT_REUSE_DEFAULT;
+    in->s.jage = 0;
     in->s.k = nearest_basis(md, in->s.omega);
     in->s.level = 0;
     in->s.contact = 0;
@@ -1278,6 +1311,7 @@ fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
         if (vr[i] == VRI_INIT_MODE) value[i] = in->s.init_mode;
         else if (vr[i] == VRI_SUBSTEPS) value[i] = in->s.substeps;
         else if (vr[i] == VRI_BASIS) value[i] = in->s.k;
+        else if (vr[i] == VRI_TANGENT_REUSE) value[i] = in->s.reuse;
         else return FAIL(in, "fmi2GetInteger: unknown value reference %u", (unsigned)vr[i]);
     }
     return fmi2OK;
@@ -1372,6 +1406,14 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
     size_t i;
     if (!in) return fmi2Error;
     for (i = 0; i < nvr; i++) {
+        if (vr[i] == VRI_TANGENT_REUSE) {
+            if (!settable_parameter(in, "tangent_reuse")) return fmi2Error;
+            if (value[i] < 1 || value[i] > TANGENT_REUSE_MAX)
+                return FAIL(in, "tangent_reuse = %d must be in [1, %d] base steps", (int)value[i], TANGENT_REUSE_MAX);
+            in->s.reuse = value[i];
+            in->s.jage = 0;
+            continue;
+        }
         if (vr[i] != VRI_INIT_MODE) return FAIL(in, "fmi2SetInteger: reference %u is not settable", (unsigned)vr[i]);
         if (!settable_parameter(in, "init_mode")) return fmi2Error;
         if (value[i] < 0 || value[i] > 2)
@@ -1409,12 +1451,12 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 /* FMU state                                                                                */
 /* ---------------------------------------------------------------------------------------- */
 #define N_SCALARS 11
-#define N_INTS 9
+#define N_INTS 11
 
 static size_t state_bytes(const ModelData *md)
 {
     return 4 * sizeof(uint32_t) + N_SCALARS * sizeof(double) + N_INTS * sizeof(int32_t)
-         + ((size_t)md->ns + 2 * (size_t)md->n_dof) * sizeof(double);
+         + ((size_t)md->ns + 2 * (size_t)md->n_dof + NY) * sizeof(double);
 }
 
 static void pack_state(const Instance *in, unsigned char *p)
@@ -1424,13 +1466,14 @@ static void pack_state(const Instance *in, unsigned char *p)
     double sc[N_SCALARS] = {s->time, s->t_start, s->omega, s->fc[0], s->fc[1], s->gamma, s->amp, s->phase,
                             s->max_step, s->tol, s->climit};
     int32_t iv[N_INTS] = {s->init_mode, s->adaptive, s->k, s->level, s->contact, s->substeps, s->phase_state,
-                          s->initialized, s->init_dirty};
+                          s->initialized, s->init_dirty, s->reuse, s->jage};
     memcpy(p, head, sizeof head); p += sizeof head;
     memcpy(p, sc, sizeof sc); p += sizeof sc;
     memcpy(p, iv, sizeof iv); p += sizeof iv;
     memcpy(p, s->z, sizeof(double) * in->md.ns); p += sizeof(double) * in->md.ns;
     memcpy(p, s->x0, sizeof(double) * in->md.n_dof); p += sizeof(double) * in->md.n_dof;
-    memcpy(p, s->v0, sizeof(double) * in->md.n_dof);
+    memcpy(p, s->v0, sizeof(double) * in->md.n_dof); p += sizeof(double) * in->md.n_dof;
+    memcpy(p, s->yj, sizeof s->yj);
 }
 
 static int unpack_state(Instance *in, const unsigned char *p, size_t size)
@@ -1446,14 +1489,17 @@ static int unpack_state(Instance *in, const unsigned char *p, size_t size)
         return 0;
     memcpy(sc, p, sizeof sc); p += sizeof sc;
     memcpy(iv, p, sizeof iv); p += sizeof iv;
-    if (iv[2] < 0 || iv[2] >= in->md.n_basis || iv[3] < 0 || iv[3] > JMAX) return 0;
+    if (iv[2] < 0 || iv[2] >= in->md.n_basis || iv[3] < 0 || iv[3] > JMAX || iv[9] < 1 || iv[9] > TANGENT_REUSE_MAX)
+        return 0;
     s->time = sc[0]; s->t_start = sc[1]; s->omega = sc[2]; s->fc[0] = sc[3]; s->fc[1] = sc[4];
     s->gamma = sc[5]; s->amp = sc[6]; s->phase = sc[7]; s->max_step = sc[8]; s->tol = sc[9]; s->climit = sc[10];
     s->init_mode = iv[0]; s->adaptive = iv[1]; s->k = iv[2]; s->level = iv[3]; s->contact = iv[4];
     s->substeps = iv[5]; s->phase_state = iv[6]; s->initialized = iv[7]; s->init_dirty = iv[8];
+    s->reuse = iv[9]; s->jage = iv[10];
     memcpy(s->z, p, sizeof(double) * in->md.ns); p += sizeof(double) * in->md.ns;
     memcpy(s->x0, p, sizeof(double) * in->md.n_dof); p += sizeof(double) * in->md.n_dof;
-    memcpy(s->v0, p, sizeof(double) * in->md.n_dof);
+    memcpy(s->v0, p, sizeof(double) * in->md.n_dof); p += sizeof(double) * in->md.n_dof;
+    memcpy(s->yj, p, sizeof s->yj);
     in->out_valid = 0;
     invalidate_levels(in);
     return 1;

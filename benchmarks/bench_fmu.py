@@ -125,15 +125,22 @@ def build_c_master(tmp: Path) -> Path:
     return exe
 
 
-def c_master_figures(exe: Path, plant: Plant, speed: float, n_steps: int, reuse: int) -> dict:
-    """Seconds per 1e-4 s step from a C master: set + doStep + get, doStep only, one long doStep."""
+def c_master_figures(exe: Path, plant: Plant, speed: float, n_steps: int, reuse: int, runs: int = 5) -> dict:
+    """Seconds per 1e-4 s step from a C master: set + doStep + get, doStep only, one long doStep.
+
+    Each figure is the median over ``runs`` processes (each itself the median of 11 repeats): the
+    figure varies more between processes (memory placement) than within one.
+    """
     so = Path(plant.dir) / "binaries" / "linux64" / "rotor.so"
     uri = (Path(plant.dir) / "resources").as_uri()
     out = {}
     for key, mode in (("c_master_set_step_get", 0), ("c_master_step", 1), ("c_integrator", 2)):
-        r = subprocess.run([str(exe), str(so), uri, plant.md.guid, repr(speed), str(10 * n_steps), repr(H),
-                            str(mode), str(reuse)], capture_output=True, text=True, check=True)
-        out[key] = float(r.stdout) * 1e-9
+        per = []
+        for _ in range(runs):
+            r = subprocess.run([str(exe), str(so), uri, plant.md.guid, repr(speed), str(10 * n_steps), repr(H),
+                                str(mode), str(reuse)], capture_output=True, text=True, check=True)
+            per.append(float(r.stdout) * 1e-9)
+        out[key] = statistics.median(per)
     return out
 
 

@@ -6,7 +6,7 @@
  * communication step h); mode 1: doStep(h) only; mode 2: one doStep over steps*h.
  * The instance starts on init_mode 1 (equilibrium + 0.06 c_r along the critical mode) at gamma
  * -8.75e13 and is settled for 0.3 s first. Prints the wall time per h of simulated time in ns
- * (median of 5 repeats).
+ * (median of 11 repeats).
  */
 #define _POSIX_C_SOURCE 200809L
 #include <dlfcn.h>
@@ -16,6 +16,8 @@
 #include <time.h>
 
 #include "fmi2Functions.h"
+
+#define REPEATS 11
 
 static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
                    fmi2String message, ...)
@@ -67,7 +69,7 @@ int main(int argc, char **argv)
     const fmi2Integer init_mode = 1;
     fmi2ValueReference vr_out[22];
     for (int i = 0; i < 22; i++) vr_out[i] = 10 + i; /* 16 motions, 2 eps, 4 film forces */
-    double in[2] = {0.01, -0.01}, out[22], t = 0.0, per[5];
+    double in[2] = {0.01, -0.01}, out[22], t = 0.0, per[REPEATS];
     if (SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0) > fmi2Warning) return 3;
     if (EnterInitializationMode(c) > fmi2Warning) return 3;
     SetReal(c, vr_par, 3, par);
@@ -79,7 +81,7 @@ int main(int argc, char **argv)
     if (ExitInitializationMode(c) > fmi2Warning) return 3;
     if (DoStep(c, t, 0.3, fmi2True) > fmi2Warning) return 4;
     t = 0.3;
-    for (int r = 0; r < 5; r++) {
+    for (int r = 0; r < REPEATS; r++) {
         double t0 = now();
         if (mode == 2) {
             if (DoStep(c, t, steps * h, fmi2True) > fmi2Warning) return 4;
@@ -94,8 +96,8 @@ int main(int argc, char **argv)
         }
         per[r] = (now() - t0) / steps;
     }
-    qsort(per, 5, sizeof per[0], cmp);
-    printf("%.1f\n", per[2] * 1e9);
+    qsort(per, REPEATS, sizeof per[0], cmp);
+    printf("%.1f\n", per[REPEATS / 2] * 1e9);
     FreeInstance(c);
     return 0;
 }

@@ -10,43 +10,25 @@ two's complement when signed, times scale plus offset. The tests hold this modul
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 from cantools.database.can.message import Message as DbcMessage
-
-
-@dataclass(frozen=True)
-class SignalField:
-    """One signal: bit position, width, sign and linear scaling (identity when scale 1, offset 0)."""
-
-    name: str
-    start: int
-    length: int
-    signed: bool
-    scale: float
-    offset: float
-
-    @property
-    def identity(self) -> bool:
-        return self.scale == 1 and self.offset == 0
 
 
 class FrameLayout:
     """The bit layout of one DBC message; raises ValueError for layouts it does not cover."""
 
     def __init__(self, message: DbcMessage) -> None:
-        fields = []
+        plan = []
         for s in message.signals:
             if s.byte_order != "little_endian" or s.is_float or s.is_multiplexer or s.multiplexer_ids:
                 raise ValueError(f"{message.name}.{s.name}: only little-endian, integer, non-multiplexed "
                                  "signals are supported")
-            fields.append(SignalField(s.name, s.start, s.length, s.is_signed, float(s.scale), float(s.offset)))
+            scale, offset = float(s.scale), float(s.offset)
+            # (name, start, mask, sign bit or 0, scale, offset, identity) for the loops below
+            plan.append((s.name, s.start, (1 << s.length) - 1, (1 << (s.length - 1)) if s.is_signed else 0,
+                         scale, offset, scale == 1 and offset == 0))
         self.name = message.name
         self.length = message.length
-        self.fields = tuple(fields)
-        # (name, start, mask, sign bit or 0, scale, offset, identity) for the loops below
-        self._plan = tuple((f.name, f.start, (1 << f.length) - 1, (1 << (f.length - 1)) if f.signed else 0,
-                            f.scale, f.offset, f.identity) for f in fields)
+        self._plan = tuple(plan)
 
     def pack(self, values: dict[str, float]) -> bytearray:
         """Encode scaled values (every signal named) like cantools ``encode(strict=False)``."""

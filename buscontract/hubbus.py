@@ -280,24 +280,33 @@ class HubBus(can.BusABC):
             return bool(select.select(self._rlist, (), (), timeout)[0])
         return bool(self._poll.poll(None if timeout is None else timeout * 1000.0))
 
+    def _read_some(self, flags: int = 0) -> can.Message | None:
+        """One ``recv`` from the hub into the buffer; the first whole frame now buffered, or None.
+
+        With ``MSG_DONTWAIT`` an empty socket raises BlockingIOError (the caller's to handle).
+        """
+        try:
+            chunk = self._sock.recv(_RECV_SIZE, flags)
+        except (BlockingIOError, InterruptedError):
+            raise
+        except OSError as exc:
+            raise CanOperationError(f"rotorbus receive failed: {exc}") from exc
+        if not chunk:
+            raise CanOperationError(f"rotorbus hub of channel {self.channel} went away")
+        self._buf += chunk
+        return self._take()
+
     def _busy_poll(self, duration_s: float) -> can.Message | None:
         """Spin on non-blocking receives for up to ``duration_s``; the first whole frame or None."""
-        sock = self._sock
         end = time.perf_counter() + duration_s
         while True:
             try:
-                chunk = sock.recv(_RECV_SIZE, socket.MSG_DONTWAIT)
+                msg = self._read_some(socket.MSG_DONTWAIT)
             except (BlockingIOError, InterruptedError):
                 if time.perf_counter() >= end:
                     return None
                 os.sched_yield()  # let a runnable peer (the hub, the other end) have this CPU first
                 continue
-            except OSError as exc:
-                raise CanOperationError(f"rotorbus receive failed: {exc}") from exc
-            if not chunk:
-                raise CanOperationError(f"rotorbus hub of channel {self.channel} went away")
-            self._buf += chunk
-            msg = self._take()
             if msg is not None:
                 return msg
 
@@ -315,13 +324,9 @@ class HubBus(can.BusABC):
             if not self._wait(wait):
                 return None, False
             try:
-                chunk = self._sock.recv(_RECV_SIZE)
-            except OSError as exc:
-                raise CanOperationError(f"rotorbus receive failed: {exc}") from exc
-            if not chunk:
-                raise CanOperationError(f"rotorbus hub of channel {self.channel} went away")
-            self._buf += chunk
-            msg = self._take()
+                msg = self._read_some()
+            except InterruptedError:
+                msg = None
             if msg is not None:
                 return msg, False
             if deadline is not None:

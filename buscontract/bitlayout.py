@@ -31,11 +31,17 @@ class FrameLayout:
         self._plan = tuple(plan)
 
     def pack(self, values: dict[str, float]) -> bytearray:
-        """Encode scaled values (every signal named) like cantools ``encode(strict=False)``."""
+        """Encode scaled values (every signal named) like cantools ``encode(strict=False)``.
+
+        A value whose raw integer does not fit its bits raises OverflowError, as in cantools.
+        """
         word = 0
-        for name, start, mask, _sign, scale, offset, identity in self._plan:
+        for name, start, mask, sign, scale, offset, identity in self._plan:
             v = values[name]
             raw = round(v) if identity else round((v - offset) / scale)
+            if not (-sign if sign else 0) <= raw <= (sign - 1 if sign else mask):
+                raise OverflowError(f"{self.name}.{name} = {v!r} needs raw value {raw}, outside "
+                                    f"[{-sign if sign else 0}, {sign - 1 if sign else mask}]")
             word |= (raw & mask) << start
         return bytearray(word.to_bytes(self.length, "little"))
 

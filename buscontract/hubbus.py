@@ -314,12 +314,12 @@ class HubBus(can.BusABC):
         msg = self._take()
         if msg is not None:
             return msg, False
+        deadline = None if timeout is None else time.monotonic() + timeout
         if self.busy_poll_s > 0.0 and (timeout is None or timeout > 0.0):
             msg = self._busy_poll(self.busy_poll_s if timeout is None else min(timeout, self.busy_poll_s))
             if msg is not None:
                 return msg, False
-        deadline = None if timeout is None else time.monotonic() + timeout
-        wait = None if timeout is None else max(timeout, 0.0)
+        wait = None if deadline is None else max(deadline - time.monotonic(), 0.0)  # the spin counts
         while True:
             if not self._wait(wait):
                 return None, False

@@ -17,6 +17,7 @@ import contextlib
 import os
 import signal
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -97,16 +98,18 @@ class FrameLog:
     def __init__(self, log: RunLog) -> None:
         self.log = log
         self.t = 0.0  # the simulated time that stamps frames now
-        self._queue: list[tuple[float, can.Message, bool]] = []
+        self._queue: deque[tuple[float, can.Message, bool]] = deque()
 
     def on_frame(self, msg: can.Message, is_rx: bool) -> None:
         self._queue.append((self.t, msg, is_rx))
 
     def flush(self) -> None:
+        """Write the queued frames in order; a frame leaves the queue once written."""
         queue, write = self._queue, self.log.write
-        for t, msg, is_rx in queue:
+        while queue:
+            t, msg, is_rx = queue[0]
             write("/can", t, t, msg.arbitration_id, msg.is_extended_id, msg.is_fd, is_rx, msg.dlc, bytes(msg.data))
-        queue.clear()
+            queue.popleft()
 
 
 def attach_log(log: RunLog, tap: TapBus, reference: Reference, detail: str) -> FrameLog:
@@ -201,6 +204,19 @@ def run_loop(plant: PlantFMU, link, tap: TapBus, controller_alive, log: RunLog, 
         log.write("/timing", t1, t1, f1 - f0, f0 - b0, f1 - c0, t1 / wall if wall > 0 else 0.0,
                   late, misses)
 
+    newest_event = [0.0]
+
+    def last_time() -> float:
+        """The simulated time of the newest logged message (after flushing the pending sample)."""
+        flush()
+        return max(frames.t, float(rec.t[rec.n - 1]) if rec.n else 0.0, newest_event[0])
+
+    def event(t: float, kind: str, detail: str) -> None:
+        """An /events message at ``t``, after everything queued before it (log_time never decreases)."""
+        frames.flush()
+        log.write("/events", t, t, kind, detail)
+        newest_event[0] = max(newest_event[0], t)
+
     try:
         for k in range(n_steps):
             if stop["sig"] is not None:
@@ -233,16 +249,16 @@ def run_loop(plant: PlantFMU, link, tap: TapBus, controller_alive, log: RunLog, 
                 except TimeoutError:
                     rec.missed_commands += 1
                     consecutive_missed += 1
-                    log.write("/events", t, t, "missed_command", f"sample {k}: no command within "
-                              f"{opts.command_timeout_s} s; holding the last force")
+                    event(t, "missed_command", f"sample {k}: no command within {opts.command_timeout_s} s; "
+                          "holding the last force")
                 dead = controller_alive is not None and not controller_alive()
                 if consecutive_missed >= opts.max_missed or dead:
                     why = "controller process exited" if dead else f"controller silent for {consecutive_missed} samples"
-                    log.write("/events", t, t, "controller_failure", why)
+                    event(t, "controller_failure", why)
                     if opts.on_controller_failure == "open-loop":
                         open_loop = True
                         force, saturated, failsafe = (0.0, 0.0), (False, False), True
-                        log.write("/events", t, t, "open_loop", "continuing with zero actuator force")
+                        event(t, "open_loop", "continuing with zero actuator force")
                     else:
                         rec.end_reason, rec.end_detail = "controller_failure", why
                         break
@@ -253,7 +269,7 @@ def run_loop(plant: PlantFMU, link, tap: TapBus, controller_alive, log: RunLog, 
                 sample = plant.step(t, dt, force)
             except PlantError as exc:
                 kind = "contact" if plant.contact() or "wall" in str(exc) or "contact" in str(exc) else "plant_error"
-                log.write("/events", t + dt, t + dt, kind, str(exc))
+                event(t + dt, kind, str(exc))
                 rec.end_reason, rec.end_detail = kind, str(exc)
                 break
             f1 = time.perf_counter()
@@ -261,9 +277,8 @@ def run_loop(plant: PlantFMU, link, tap: TapBus, controller_alive, log: RunLog, 
             pending[:] = (t + dt, sample.raw, force, saturated, failsafe, link.last_status, c0, b0, f0, f1, late,
                           rec.deadline_misses)
     except _Interrupted as exc:
-        flush()
         rec.end_reason, rec.end_detail = "interrupted", str(exc)
-        log.write("/events", frames.t, frames.t, "interrupted", str(exc))
+        event(last_time(), "interrupted", str(exc))
     finally:
         flush()
         for s, h in previous.items():
@@ -271,7 +286,8 @@ def run_loop(plant: PlantFMU, link, tap: TapBus, controller_alive, log: RunLog, 
     rec.wall_s = time.perf_counter() - t_start
     if opts.mode == "lockstep":
         rec.deadline_misses = int(np.sum(rec.cycle_wall_s[: rec.n] > dt))  # cycles slower than real time
-    log.write("/events", frames.t, frames.t, "run_finished", f"{rec.end_reason}: {rec.end_detail}")
+    frames.t = last_time()  # frames drained after the loop carry the time of the last sample
+    event(frames.t, "run_finished", f"{rec.end_reason}: {rec.end_detail}")
     return rec
 
 

@@ -206,7 +206,7 @@ def run_cosim(scenario: Scenario, cfg: RunConfig) -> dict:
                 rec = run_loop(plant, link, tap, lambda: controller.proc.poll() is None, log, speed_rad_s=speed,
                                duration_s=cfg.duration_s, opts=opts, frames=frames)
             finally:
-                stats = _stop_controller(controller, log, rec)
+                stats = _stop_controller(controller, log, frames)
                 drain(tap, frames)  # the controller's last status frame is logged too
     finally:
         plant.close()
@@ -223,8 +223,10 @@ def run_cosim(scenario: Scenario, cfg: RunConfig) -> dict:
     return summary
 
 
-def _stop_controller(controller, log, rec) -> dict:
-    t = float(rec.t[rec.n - 1]) if rec is not None and rec.n else 0.0
+def _stop_controller(controller, log, frames) -> dict:
+    """Stop the controller process and log its exit at the time of the newest logged message."""
+    frames.flush()
+    t = frames.t
     if controller.proc is None:
         return {}
     alive = controller.proc.poll() is None

@@ -45,6 +45,18 @@ def test_pack_and_unpack_equal_cantools_bit_for_bit(name: str) -> None:
         assert layout.unpack(data) == message.decode(data, decode_choices=False)
 
 
+@pytest.mark.parametrize(("signal", "value"), [("UyfBearing1", 1.0), ("UyfBearing2", -0.0014),
+                                               ("SampleIndex", 1 << 32), ("ShaftSpeed", -1.0)])
+def test_values_that_do_not_fit_their_bits_raise_like_cantools(signal: str, value: float) -> None:
+    """Oracle: cantools encode(strict=False) raises for a raw value outside the signal's bits."""
+    message = CONTRACT.frames["PlantMeasurement"].message
+    values = {s.name: 0 for s in message.signals} | {signal: value}
+    with pytest.raises(Exception):  # noqa: B017, PT011 - cantools' own exception type varies by signal kind
+        message.encode(values, strict=False)
+    with pytest.raises(OverflowError, match=signal):
+        FrameLayout(message).pack(values)
+
+
 def test_refuses_layouts_it_does_not_cover() -> None:
     """A big-endian signal is not packed silently wrong: the layout refuses it with a reason."""
     import cantools

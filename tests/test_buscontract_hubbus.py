@@ -315,9 +315,10 @@ def test_busy_poll_delivers_like_sleeping_and_respects_timeouts(bus_dir: Path) -
             a.send(m)
         got = [b.recv(2.0) for _ in sent]
         assert [key(m) for m in got] == [key(m) for m in sent]
-        t0 = time.monotonic()
-        assert b.recv(0.02) is None  # the spin is bounded by the timeout, not by busy_poll_us
-        assert time.monotonic() - t0 < 0.09
+        for timeout in (0.02, 0.05):  # the spin counts against the timeout, it does not add to it
+            t0 = time.monotonic()
+            assert b.recv(timeout) is None
+            assert timeout <= time.monotonic() - t0 < 1.5 * timeout
         assert b.recv(0.0) is None
 
 

@@ -195,3 +195,15 @@ def test_busy_poll_applies_to_lockstep_on_the_embedded_bus_only(monkeypatch):
     assert _busy_poll(RunConfig(bus_interface="rotorbus")) == ({}, None)
     with pytest.raises(ValueError, match=r"busy_poll_us = -5.0 is outside its allowed range \[0, 100000\] us"):
         RunConfig(busy_poll_us=-5.0).validate()
+
+
+def test_log_time_never_decreases_in_file_order(base, tmp_path):
+    """Oracle: the MCAP ordering contract (replay reads in file order); a whole run, stop included."""
+    from mcap.reader import make_reader
+
+    r = run_cosim(SUPER, replace(base, duration_s=0.2, log_path=tmp_path / "order.mcap"))
+    with open(r["log_path"], "rb") as fh:
+        stamps = [(ch.topic, m.log_time) for _, ch, m in make_reader(fh).iter_messages(log_time_order=False)]
+    bad = [(a, b) for a, b in zip(stamps, stamps[1:], strict=False) if b[1] < a[1]]
+    assert not bad, bad[:3]
+    assert stamps[-1][0] in ("/can", "/events") and {"/plant", "/can", "/events"} <= {t for t, _ in stamps}

@@ -396,21 +396,24 @@ def test_reset_gives_a_fresh_instance(fmu, omega_w):
     np.testing.assert_array_equal(first, again)
 
 
-def test_fmu_state_rollback_reproduces_the_trajectory_bit_for_bit(fmu, omega_w):
+@pytest.mark.parametrize("warmup", [100, 102])
+def test_fmu_state_rollback_reproduces_the_trajectory_bit_for_bit(fmu, omega_w, warmup):
     """Oracle: the trajectory recorded before the rollback (also through serialization).
 
     The segment includes force pulses that make the integrator halve its steps, a basis switch
     and a gamma change, so the step-size level, the basis and the parameters are part of the state.
+    After 102 steps the snapshot falls inside a tangent_reuse window: the kept tangent's point
+    is part of the state too.
     """
     _, _, vr = fmu
     s = slave(fmu)
     initialize(s, vr, omega=omega_w, mode=1, amp=0.15)
-    run(s, 100)
+    run(s, warmup)
 
     def segment():
         rows = []
         for k in range(300):
-            t = (100 + k) * H
+            t = (warmup + k) * H
             if k == 150:
                 s.setReal([vr["Omega"], vr["gamma"]], [1.2 * omega_w, -2e13])
             s.setReal(list(V.VR_FC), [3000.0 if 20 <= k < 23 else 0.0, 0.0])

@@ -72,8 +72,8 @@ int main(int argc, char **argv)
     double in[2] = {0.01, -0.01}, out[22], t = 0.0, per[REPEATS];
     if (SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0) > fmi2Warning) return 3;
     if (EnterInitializationMode(c) > fmi2Warning) return 3;
-    SetReal(c, vr_par, 3, par);
-    SetInteger(c, &vr_mode, 1, &init_mode);
+    if (SetReal(c, vr_par, 3, par) > fmi2Warning) return 3;
+    if (SetInteger(c, &vr_mode, 1, &init_mode) > fmi2Warning) return 3;
     if (argc == 9) {
         const fmi2Integer reuse = atoi(argv[8]);
         if (SetInteger(c, &vr_reuse, 1, &reuse) > fmi2Warning) return 3;

@@ -105,7 +105,7 @@ typedef struct {
     double time, t_start, omega, fc[2];
     double gamma, amp, phase, max_step, tol, climit;
     int init_mode, adaptive, k, level, contact, substeps, phase_state, initialized, init_dirty;
-    int reuse, jage;  /* tangent_reuse; base steps since the bearing tangent was taken at yj */
+    int reuse, jage;  /* tangent_reuse; step attempts since the bearing tangent was taken at yj */
     double yj[NY];    /* the bearing coordinates at which the tangent in W was taken */
     double *z, *x0, *v0;
 } State;

@@ -20,8 +20,13 @@ from plant.model import build_model
 from plant.scenario import Scenario
 
 
-def run_inprocess(scenario: Scenario, cfg: RunConfig, *, fmu_cache: str | None = None) -> dict:
-    """One lock-step run with the controller core in this process; returns the same summary as run_cosim."""
+def run_inprocess(scenario: Scenario, cfg: RunConfig, *, fmu_cache: str | None = None,
+                  omega_w_rad_s: float | None = None) -> dict:
+    """One lock-step run with the controller core in this process; returns the same summary as run_cosim.
+
+    ``omega_w_rad_s``: the scenario's instability speed when the caller already has it (a sweep computes
+    it once per scenario); it skips the scan, which is most of a point's setup.
+    """
     from buscontract.codec import Codec
     from buscontract.messages import Measurement
     from controller.core import ControllerCore, CoreConfig, Mode
@@ -31,7 +36,7 @@ def run_inprocess(scenario: Scenario, cfg: RunConfig, *, fmu_cache: str | None =
     cfg.validate()
     t_setup = time.perf_counter()
     model = build_model(scenario)
-    omega_w = instability_speed(model).speed_rad_s
+    omega_w = instability_speed(model).speed_rad_s if omega_w_rad_s is None else float(omega_w_rad_s)
     speed = cfg.speed_rpm / RPM if cfg.speed_rpm is not None else omega_w + cfg.speed_offset_rpm / RPM
     ref = reference_cycle(model, speed, cfg.gamma, order=cfg.reference_order)
     w0, _ = _start_state(model, speed, cfg, ref)

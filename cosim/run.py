@@ -128,8 +128,11 @@ def _busy_poll(cfg: RunConfig) -> tuple[dict, dict[str, str] | None]:
     return {"busy_poll_us": cfg.busy_poll_us}, env
 
 
-def run_cosim(scenario: Scenario, cfg: RunConfig) -> dict:
-    """Run one co-simulation and return its summary (also written beside the log as JSON)."""
+def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None = None) -> dict:
+    """Run one co-simulation and return its summary (also written beside the log as JSON).
+
+    ``omega_w_rad_s``: the scenario's instability speed when the caller already has it (skips the scan).
+    """
     from buscontract.busconfig import open_bus
     from buscontract.endpoint import PlantLink
     from buscontract.wiretime import BusLoadWarning, BusTiming, check_contract
@@ -139,7 +142,7 @@ def run_cosim(scenario: Scenario, cfg: RunConfig) -> dict:
     cfg.validate()
     t_setup = time.perf_counter()
     model = build_model(scenario)
-    omega_w = instability_speed(model).speed_rad_s
+    omega_w = instability_speed(model).speed_rad_s if omega_w_rad_s is None else float(omega_w_rad_s)
     speed = cfg.speed_rpm / RPM if cfg.speed_rpm is not None else omega_w + cfg.speed_offset_rpm / RPM
     warnings: list[str] = []
     try:
@@ -352,5 +355,6 @@ def rehearsal(scenario: Scenario, base: RunConfig) -> list[dict]:
     w0, _ = start_state(model, speed, "cycle", ref.cycle.amplitude_rms(0), gamma=base.gamma, order=base.reference_order)
     runs = []
     for name, gamma in (("uncontrolled", 0.0), ("controlled", base.gamma)):
-        runs.append(run_cosim(scenario, replace(base, name=name, gamma=gamma, start_state=tuple(w0))))
+        runs.append(run_cosim(scenario, replace(base, name=name, gamma=gamma, start_state=tuple(w0)),
+                              omega_w_rad_s=omega_w))
     return runs

@@ -134,15 +134,22 @@ def point_key(spec: SweepSpec, point: dict) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 
-def run_point(spec: SweepSpec, point: dict, out_dir: str) -> dict:
-    """One sweep point (runs in a worker): a lock-step co-simulation plus the CMR prediction."""
+def _scenario_overrides(spec: SweepSpec, point: dict) -> tuple[str, ...]:
+    """The scenario overrides of a point: the sweep's own, then the point's scenario axes."""
+    return tuple(list(spec.overrides) + [f"{k}={v!r}" for k, v in point.items() if k not in RUN_AXES])
+
+
+def run_point(spec: SweepSpec, point: dict, out_dir: str, omega_w_rad_s: float | None = None) -> dict:
+    """One sweep point (runs in a worker): a lock-step co-simulation plus the CMR prediction.
+
+    ``omega_w_rad_s``: the point's instability speed, computed once per scenario by the parent.
+    """
     from dataclasses import replace
 
     from cosim.run import RunConfig, run_cosim
     from plant.scenario import resolve_scenario
 
-    sc_overrides = list(spec.overrides) + [f"{k}={v!r}" for k, v in point.items() if k not in RUN_AXES]
-    scenario = resolve_scenario(spec.scenario, sc_overrides)
+    scenario = resolve_scenario(spec.scenario, list(_scenario_overrides(spec, point)))
     kw = {RUN_AXES[k]: v for k, v in point.items() if k in RUN_AXES}
     cfg = RunConfig(name="sweep", duration_s=spec.duration_s, plots=False, log_dir=Path(out_dir) / "logs",
                     force_limit_n=kw.pop("force_limit_n", 1.0), gamma=kw.pop("gamma", -8e13))
@@ -152,9 +159,10 @@ def run_point(spec: SweepSpec, point: dict, out_dir: str) -> dict:
         if spec.controller == "inprocess":
             from cosim.inprocess import run_inprocess
 
-            s, _ = run_inprocess(scenario, cfg, fmu_cache=str(Path(out_dir) / ".fmu-cache"))
+            s, _ = run_inprocess(scenario, cfg, fmu_cache=str(Path(out_dir) / ".fmu-cache"),
+                                 omega_w_rad_s=omega_w_rad_s)
         else:
-            s = run_cosim(scenario, replace(cfg, log_dir=Path(out_dir) / "logs"))
+            s = run_cosim(scenario, replace(cfg, log_dir=Path(out_dir) / "logs"), omega_w_rad_s=omega_w_rad_s)
     except Exception as exc:  # noqa: BLE001 - a failed point is a row with its reason, not a dead sweep
         return {**row, "outcome": "error", "error": f"{type(exc).__name__}: {exc}"}
     row.update(
@@ -203,8 +211,8 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, workers: int | None = Non
     cached = len(rows_by_key)
     report = progress or _Progress(len(points), cached)
     if todo:
-        _prebuild_fmus(spec, [p for _, p in todo], out)
-        for k, row in _execute(spec, todo, str(out), workers, scheduler):
+        omega_w = _prebuild_fmus(spec, [p for _, p in todo], out)
+        for k, row in _execute(spec, todo, str(out), workers, scheduler, omega_w):
             (cache / f"{k}.json").write_text(json.dumps(row, default=float))
             rows_by_key[k] = row
             report.advance()
@@ -220,32 +228,39 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, workers: int | None = Non
     return res
 
 
-def _prebuild_fmus(spec: SweepSpec, points: list[dict], out: Path) -> None:
-    """Build each distinct FMU once, before the workers start (they would race to build it)."""
+def _prebuild_fmus(spec: SweepSpec, points: list[dict], out: Path) -> dict[tuple[str, ...], float]:
+    """Build each distinct FMU once, before the workers start (they would race to build it).
+
+    Returns the instability speed of each distinct scenario (keyed by its overrides), for the points.
+    """
     from cosim.run import RPM, fmu_for
     from plant.linear import instability_speed
     from plant.model import build_model
     from plant.scenario import resolve_scenario
 
     seen = set()
+    omega_w: dict[tuple[str, ...], float] = {}
     for p in points:
-        sc_over = tuple(list(spec.overrides) + [f"{k}={v!r}" for k, v in p.items() if k not in RUN_AXES])
+        sc_over = _scenario_overrides(spec, p)
         off = p.get("speed_offset_rpm", 5.0)
         if (sc_over, off) in seen:
             continue
         seen.add((sc_over, off))
         sc = resolve_scenario(spec.scenario, list(sc_over))
-        w = instability_speed(build_model(sc)).speed_rad_s + off / RPM
-        fmu_for(sc, w, out / ".fmu-cache")
+        if sc_over not in omega_w:
+            omega_w[sc_over] = instability_speed(build_model(sc)).speed_rad_s
+        fmu_for(sc, omega_w[sc_over] + off / RPM, out / ".fmu-cache")
+    return omega_w
 
 
-def _execute(spec, todo, out, workers, scheduler):
+def _execute(spec, todo, out, workers, scheduler, omega_w):
     if scheduler:
         from distributed import Client, as_completed
 
         client = Client(scheduler)
         try:
-            futures = {client.submit(run_point, spec, p, out, pure=False): k for k, p in todo}
+            futures = {client.submit(run_point, spec, p, out, omega_w[_scenario_overrides(spec, p)], pure=False): k
+                       for k, p in todo}
             for fut in as_completed(futures):
                 yield futures[fut], fut.result()
         finally:
@@ -256,11 +271,11 @@ def _execute(spec, todo, out, workers, scheduler):
     n = workers or max(1, (os.cpu_count() or 2))
     if n == 1:
         for k, p in todo:
-            yield k, run_point(spec, p, out)
+            yield k, run_point(spec, p, out, omega_w[_scenario_overrides(spec, p)])
         return
     # max_tasks_per_child recycles workers: FMPy leaks after ~1000 instances in one process (FMPy #110)
     with ProcessPoolExecutor(max_workers=n, max_tasks_per_child=25) as pool:
-        futs = {pool.submit(run_point, spec, p, out): k for k, p in todo}
+        futs = {pool.submit(run_point, spec, p, out, omega_w[_scenario_overrides(spec, p)]): k for k, p in todo}
         for f in as_completed(futs):
             yield futs[f], f.result()
 

@@ -112,3 +112,19 @@ def test_replace_keeps_config_valid():
     """Oracle: the RunConfig validation contract for sweep-generated configs."""
     with pytest.raises(ValueError, match="delay_samples"):
         replace(RunConfig(), delay_samples=100).validate()
+
+
+def test_a_known_instability_speed_gives_the_same_run(tmp_path):
+    """Oracle: the run that computes omega_w itself. A sweep passes the scan's result to each point."""
+    from plant.linear import instability_speed
+    from plant.model import build_model
+
+    sc = apply_overrides(load_scenario(), ["bearing.length=0.0175"])
+    cfg = RunConfig(name="w", speed_offset_rpm=2.0, duration_s=0.2, gamma=-8e13, sample_rate_hz=2000.0,
+                    log_dir=tmp_path, plots=False)
+    omega_w = instability_speed(build_model(sc)).speed_rad_s
+    a, rec_a = run_inprocess(sc, cfg)
+    b, rec_b = run_inprocess(sc, cfg, omega_w_rad_s=omega_w)
+    np.testing.assert_array_equal(rec_a.relative1, rec_b.relative1)
+    assert a["speed_rad_s"] == b["speed_rad_s"] and a["speed_offset_rpm"] == b["speed_offset_rpm"]
+    assert b["timing"]["setup_s"] < a["timing"]["setup_s"]  # the scan is most of the setup

@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _timing import median_time  # benchmarks/_timing.py, beside this script
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 from scipy.integrate import solve_ivp
@@ -32,7 +33,7 @@ from scipy.integrate import solve_ivp
 from fmu_export import variables as V
 from fmu_export.build import build_fmu, default_basis_speeds
 from fmu_export.modal import output_dofs
-from fmu_export.stepper import PlantStepper
+from fmu_export.stepper import PlantStepper, initialize
 from plant.equilibrium import solve_equilibrium
 from plant.linear import instability_speed
 from plant.model import BearingContact, build_model
@@ -77,22 +78,10 @@ class Plant:
     def start(self, speed: float, state: np.ndarray | None = None, **params) -> FMU2Slave:
         s = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir, modelIdentifier="rotor", instanceName="bench")
         s.instantiate()
-        s.setupExperiment(startTime=0.0)
-        s.enterInitializationMode()
-        s.setReal([V.VR_OMEGA, V.VR_GAMMA], [speed, GAMMA])
-        for k, v in params.items():
-            if k == "tangent_reuse":
-                s.setInteger([V.VRI_TANGENT_REUSE], [int(v)])
-            else:
-                s.setReal([self.vr[k]], [v])
-        if state is None:
-            s.setInteger([V.VRI_INIT_MODE], [1])
-            s.setReal([V.VR_INIT_AMPLITUDE], [0.06])
-        else:
-            n = len(state) // 2
-            s.setInteger([V.VRI_INIT_MODE], [2])
-            s.setReal([V.VR_X0 + i for i in range(n)] + [V.VR_V0 + i for i in range(n)], list(state))
-        s.exitInitializationMode()
+        reuse = params.pop("tangent_reuse", None)
+        initialize(s, speed, GAMMA, state=state, amplitude=None if state is not None else 0.06,
+                   reals={self.vr[k]: v for k, v in params.items()},
+                   integers={} if reuse is None else {V.VRI_TANGENT_REUSE: reuse})
         return s
 
     def settled_state(self, speed: float, n_dof: int) -> np.ndarray:
@@ -101,15 +90,6 @@ class Plant:
         w = np.array(s.getReal([V.VR_X + i for i in range(n_dof)] + [V.VR_V + i for i in range(n_dof)]))
         s.freeInstance()
         return w
-
-
-def median_time(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 C_MASTER = Path(__file__).resolve().parent / "c" / "fmi_master.c"

@@ -8,24 +8,15 @@ from __future__ import annotations
 
 import argparse
 import platform
-import statistics
 import time
 
 import numpy as np
+from _timing import median_time  # benchmarks/_timing.py, beside this script
 
 from plant.linear import instability_speed
 from plant.model import build_model
 from plant.rotor_cmr import reduce_rotor
 from plant.scenario import apply_overrides, load_scenario
-
-
-def median_time(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def main() -> None:

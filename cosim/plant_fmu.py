@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from fmu_export import variables as V
-from fmu_export.stepper import FMUStepError, PlantStepper
+from fmu_export.stepper import FMUStepError, PlantStepper, initialize
 
 # every real output, in one getReal call: 16 motions, 2 eccentricities, 4 bearing forces, 2 control forces
 OUT_VRS = (*V.VR_OUTPUTS, *V.VR_EPS, *V.VR_FB, *V.VR_FCTL)
@@ -110,17 +110,9 @@ class PlantFMU:
     def initialize(self, speed_rad_s: float, x0: np.ndarray | None = None, v0: np.ndarray | None = None,
                    gamma: float = 0.0) -> PlantSample:
         """Set speed, the plant's own gamma (0: the actuator is outside) and a full initial state."""
-        f = self.fmu
+        state = None if x0 is None else np.concatenate([x0, v0 if v0 is not None else np.zeros(len(x0))])
         try:
-            f.setupExperiment(startTime=0.0)
-            f.setReal([V.VR_OMEGA, V.VR_GAMMA], [float(speed_rad_s), float(gamma)])
-            if x0 is not None:
-                n = len(x0)
-                f.setInteger([V.VRI_INIT_MODE], [2])
-                f.setReal([V.VR_X0 + i for i in range(n)], [float(v) for v in x0])
-                f.setReal([V.VR_V0 + i for i in range(n)], [float(v) for v in (v0 if v0 is not None else np.zeros(n))])
-            f.enterInitializationMode()
-            f.exitInitializationMode()
+            initialize(self.fmu, speed_rad_s, gamma, state=state)
         except Exception as exc:  # fmpy raises FMICallException on fmi2Error
             raise PlantError(self._why(exc)) from None
         return self.read()

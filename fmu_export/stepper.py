@@ -14,7 +14,18 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from fmu_export.variables import VR_EPS, VR_FB, VR_FC, VR_OUTPUTS
+from fmu_export.variables import (
+    VR_EPS,
+    VR_FB,
+    VR_FC,
+    VR_GAMMA,
+    VR_INIT_AMPLITUDE,
+    VR_OMEGA,
+    VR_OUTPUTS,
+    VR_V0,
+    VR_X0,
+    VRI_INIT_MODE,
+)
 
 DEFAULT_OUTPUTS = (*VR_OUTPUTS, *VR_EPS, *VR_FB)
 
@@ -25,6 +36,32 @@ class FMUStepError(RuntimeError):
     def __init__(self, function: str, status: int, time: float):
         super().__init__(f"{function} returned status {status} at t = {time:.9g} s (see the FMU log)")
         self.function, self.status, self.time = function, status, time
+
+
+def initialize(slave, speed_rad_s: float, gamma: float, *, state: Sequence[float] | None = None,
+               amplitude: float | None = None, reals: dict[int, float] | None = None,
+               integers: dict[int, int] | None = None) -> None:
+    """Set up and initialize an instantiated ``FMU2Slave`` of the plant FMU.
+
+    The start is the full state ``state = (x, v)`` (init_mode 2), else the equilibrium plus
+    ``amplitude`` along the critical mode (init_mode 1), else the static equilibrium (init_mode 0).
+    ``reals`` / ``integers`` set further parameters by value reference (max_step, tangent_reuse, ...).
+    """
+    slave.setupExperiment(startTime=0.0)
+    slave.enterInitializationMode()
+    slave.setReal([VR_OMEGA, VR_GAMMA], [float(speed_rad_s), float(gamma)])
+    for vr, value in (reals or {}).items():
+        slave.setReal([vr], [float(value)])
+    for vr, value in (integers or {}).items():
+        slave.setInteger([vr], [int(value)])
+    if state is not None:
+        n = len(state) // 2
+        slave.setInteger([VRI_INIT_MODE], [2])
+        slave.setReal([VR_X0 + i for i in range(n)] + [VR_V0 + i for i in range(n)], [float(v) for v in state])
+    elif amplitude is not None:
+        slave.setInteger([VRI_INIT_MODE], [1])
+        slave.setReal([VR_INIT_AMPLITUDE], [float(amplitude)])
+    slave.exitInitializationMode()
 
 
 class PlantStepper:

@@ -15,7 +15,7 @@ from scipy.integrate import solve_ivp
 from fmu_export import variables as V
 from fmu_export.build import build_fmu, default_basis_speeds
 from fmu_export.modal import output_dofs
-from fmu_export.stepper import PlantStepper
+from fmu_export.stepper import PlantStepper, initialize
 from plant.equilibrium import solve_equilibrium
 from plant.linear import instability_speed
 from plant.model import BearingContact, build_model
@@ -47,17 +47,7 @@ def fmu_path(tmp_path_factory, model, speed):
 def start(unzipdir, md, speed, state=None):
     s = FMU2Slave(guid=md.guid, unzipDirectory=str(unzipdir), modelIdentifier="rotor", instanceName="acc")
     s.instantiate()
-    s.setupExperiment(startTime=0.0)
-    s.enterInitializationMode()
-    s.setReal([V.VR_OMEGA, V.VR_GAMMA], [speed, GAMMA])
-    if state is None:
-        s.setInteger([V.VRI_INIT_MODE], [1])
-        s.setReal([V.VR_INIT_AMPLITUDE], [0.06])
-    else:
-        n = len(state) // 2
-        s.setInteger([V.VRI_INIT_MODE], [2])
-        s.setReal([V.VR_X0 + i for i in range(n)] + [V.VR_V0 + i for i in range(n)], list(state))
-    s.exitInitializationMode()
+    initialize(s, speed, GAMMA, state=state, amplitude=None if state is not None else 0.06)
     return s
 
 

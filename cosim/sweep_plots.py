@@ -9,6 +9,16 @@ import numpy as np
 from plant.plots import _pyplot
 
 
+def _save(fig, path: Path) -> str:
+    """Write ``fig`` as a PNG and close it; returns the path."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return str(path)
+
+
 def plot_sweep(rows: list[dict], target: float, out: Path) -> list[str]:
     plt = _pyplot()
     ok = [r for r in rows if r.get("outcome") != "error" and r.get("amplitude_rms_bearing1") is not None]
@@ -28,11 +38,7 @@ def plot_sweep(rows: list[dict], target: float, out: Path) -> list[str]:
     ax.set_xlabel("-gamma (N/m^3)")
     ax.set_ylabel("measured RMS / c_r (bearing 1)")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    p = out / "amplitude_vs_gamma.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    paths.append(str(p))
+    paths.append(_save(fig, out / "amplitude_vs_gamma.png"))
 
     good = [r for r in ok if r["outcome"] in ("whirl", "decay")]
     if good:
@@ -44,11 +50,7 @@ def plot_sweep(rows: list[dict], target: float, out: Path) -> list[str]:
         ax.plot(targets, need, "-")
         ax.set_xlabel("target RMS / c_r")
         ax.set_ylabel("smallest peak actuator force (N)")
-        fig.tight_layout()
-        p = out / "force_vs_target.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        paths.append(str(p))
+        paths.append(_save(fig, out / "force_vs_target.png"))
 
     delays = sorted({r.get("delay_samples", 0) for r in ok})
     if len(delays) > 1:
@@ -61,9 +63,5 @@ def plot_sweep(rows: list[dict], target: float, out: Path) -> list[str]:
         ax.set_xlabel("sampling delay (samples)")
         ax.set_ylabel("measured growth rate (1/s); > 0 = margin lost")
         ax.legend(fontsize=7)
-        fig.tight_layout()
-        p = out / "margin_vs_delay.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        paths.append(str(p))
+        paths.append(_save(fig, out / "margin_vs_delay.png"))
     return paths

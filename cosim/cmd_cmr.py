@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     except CMRError as exc:
         raise UserError(str(exc)) from None
     if args.plot:
-        from plant.cmr_plots import plot_branch, plot_orbits
+        from reports.cmr_plots import plot_branch, plot_orbits
 
         out = Path(args.plot)
         out.mkdir(parents=True, exist_ok=True)

@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
                 for h in eqc["hopf_points"]]
         d["special_points"] = hopf + [sp for sp in d["special_points"] if sp["type"] != "hopf"]
     if args.plot:
-        from plant.validation_plots import plot_continuation
+        from reports.continuation_plots import plot_continuation
 
         out = Path(args.plot)
         out.mkdir(parents=True, exist_ok=True)

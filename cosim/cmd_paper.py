@@ -16,7 +16,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from plant.paper import regenerate
+    from reports.paper import regenerate
 
     if not 1 <= args.max_cycles <= 2000:
         raise UserError(f"--max-cycles {args.max_cycles} must be in [1, 2000]")

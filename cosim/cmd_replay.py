@@ -36,7 +36,9 @@ def run(args: argparse.Namespace) -> int:
             d = replay.log_info(log)
             text = format_info(d)
         elif args.plot:
-            d = {"plots": replay.plot_log(log, args.plot)}
+            from reports.replay_plots import plot_log
+
+            d = {"plots": plot_log(log, args.plot)}
             text = "\n".join(f"wrote {p}" for p in d["plots"])
         elif args.controller:
             d = replay.replay_controller(log)

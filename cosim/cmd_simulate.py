@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     tr = simulate_transient(model, speed, w0, args.duration, gamma=gamma, rtol=args.rtol)
     d = summarize(model, tr, eq, speed, omega_w, gamma, args)
     if args.plot:
-        from plant.transient_plots import plot_transient
+        from reports.transient_plots import plot_transient
 
         out = Path(args.plot)
         out.mkdir(parents=True, exist_ok=True)

@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
     report = analyze_stability(scenario)
     d = report.to_dict()
     if args.plot:
-        from plant.plots import plot_campbell, plot_stability_map
+        from reports.stability_plots import plot_campbell, plot_stability_map
 
         out = Path(args.plot)
         out.mkdir(parents=True, exist_ok=True)

@@ -219,7 +219,7 @@ def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None
     summary["bus_load_percent"] = load.load * 100
     summary["warnings"] = warnings
     if cfg.plots:
-        from cosim.run_plots import plot_run
+        from reports.run_plots import plot_run
 
         summary["plots"] = plot_run(rec.trimmed(), ref, model.bearing.clearance, log_path.with_suffix(""))
     log_path.with_suffix(".json").write_text(json.dumps(summary, indent=2, default=float))

@@ -222,7 +222,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, workers: int | None = Non
     res = SweepResult(rows, csv_path, pq_path, cached=cached)
     res.recommendation = recommend(rows, spec.target_amplitude)
     (out / "recommendation.json").write_text(json.dumps(res.recommendation, indent=2, default=float))
-    from cosim.sweep_plots import plot_sweep
+    from reports.sweep_plots import plot_sweep
 
     res.plots = plot_sweep(rows, spec.target_amplitude, out)
     return res

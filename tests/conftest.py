@@ -1,6 +1,14 @@
-"""Shared fixtures: the default scenario and model are built once per session."""
+"""Shared fixtures: the default scenario and model are built once per session.
+
+The whole session gets private rotorbus and FMU-cache directories, so a test run never meets a user's
+runs or another test run on the same machine.
+"""
 
 from __future__ import annotations
+
+import os
+import shutil
+import tempfile
 
 import pytest
 
@@ -29,3 +37,16 @@ def model_for():
         return cache[overrides]
 
     return make
+
+
+def pytest_configure(config):
+    """Isolate the session: its own rotorbus socket directory, removed at the end."""
+    d = tempfile.mkdtemp(prefix="rotorbus-test-")  # mode 0700
+    os.environ["ROTORBUS_DIR"] = d
+    config._rotorbus_dir = d
+
+
+def pytest_unconfigure(config):
+    d = getattr(config, "_rotorbus_dir", None)
+    if d:
+        shutil.rmtree(d, ignore_errors=True)

@@ -65,7 +65,9 @@ def test_controller_replay_is_bit_identical_and_detects_a_change(logs, tmp_path,
 def test_plot_writes_pngs(logs, tmp_path):
     """Oracle: the files the command reports exist and are PNGs."""
     a, _, _ = logs
-    files = replay.plot_log(a["log_path"], tmp_path)
+    from reports.replay_plots import plot_log
+
+    files = plot_log(a["log_path"], tmp_path)
     assert len(files) == 5
     for f in files:
         assert Path(f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -1,4 +1,4 @@
-"""PNG plots of the linear analysis: Campbell diagram and stability map (issue 2)."""
+"""PNG plots of the linear analysis: Campbell diagram and stability map ."""
 
 from __future__ import annotations
 
@@ -7,15 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from plant.stability import RPM_PER_RAD_S, CampbellData
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+from reports._pyplot import pyplot as _pyplot
 
 
 def plot_campbell(data: CampbellData, instability_speed_rad_s: float, path: Path) -> Path:

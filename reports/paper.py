@@ -11,11 +11,11 @@ import numpy as np
 from plant.bearing import film_force
 from plant.linear import instability_speed
 from plant.model import build_model
-from plant.plots import _pyplot
 from plant.rotor_cmr import RPM, reduce_rotor
 from plant.rotor_continuation import continue_rotor_cycles
 from plant.scenario import Scenario, apply_overrides
 from plant.transient import measure_cycle, simulate_transient, start_state
+from reports._pyplot import pyplot as _pyplot
 
 LENGTHS_MM = (17.5, 18.75, 20.0)
 

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from plant.plots import _pyplot
 from plant.rotor_cmr import RPM, reduce_rotor
+from reports._pyplot import pyplot as _pyplot
 
 
 def cmr_curve(model, omega_w, offsets, *, gamma=None, order=11):

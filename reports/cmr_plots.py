@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from plant.plots import _pyplot
 from plant.rotor_cmr import CMRStudy
+from reports._pyplot import pyplot as _pyplot
 
 
 def plot_branch(study: CMRStudy, path: Path, ax=None, label: str | None = None) -> Path:

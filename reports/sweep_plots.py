@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from plant.plots import _pyplot
+from reports._pyplot import pyplot as _pyplot
 
 
 def _save(fig, path: Path) -> str:

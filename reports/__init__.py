@@ -1,0 +1,1 @@
+"""Figures and written reports, above plant/ (numerics) and cosim/ (runs): the only package that writes them."""

@@ -56,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
 
         out = Path(args.plot)
         out.mkdir(parents=True, exist_ok=True)
-        d["plots"] = [str(plot_transient(model, tr, eq, out / "transient.png"))]
+        d["plots"] = [str(plot_transient(model, tr, eq, out / "transient.png", gamma=gamma, omega_w_rad_s=omega_w))]
     if args.json:
         emit_json(d)
     else:

@@ -1,4 +1,4 @@
-"""Stability analysis of a scenario: equilibrium, instability speed, Campbell data (issue 2)."""
+"""Stability analysis of a scenario: equilibrium, instability speed, Campbell data with tracked modes."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from plant.equilibrium import Equilibrium, solve_equilibrium
-from plant.linear import InstabilityResult, eigenvalues, instability_speed
+from plant.linear import InstabilityResult, instability_speed
 from plant.model import RotorModel, build_model
 from plant.scenario import Scenario
 
@@ -63,9 +63,19 @@ def analyze_stability(scenario: Scenario) -> StabilityReport:
 
 @dataclass(frozen=True)
 class CampbellData:
+    """Tracked modes over a speed grid: column k is one physical mode at every speed."""
+
     speeds_rad_s: np.ndarray  # (n_speeds,)
-    eigenvalues: np.ndarray  # (n_speeds, n_modes) complex, sorted by frequency per speed
+    eigenvalues: np.ndarray  # (n_speeds, n_modes) complex; column k follows one mode (eigenvector continuity)
     forward: np.ndarray  # (n_speeds, n_modes) bool: forward whirl at bearing 1
+    continuity: np.ndarray  # (n_speeds, n_modes) MAC of each mode with its match at the previous speed (1 at the first)
+    bearing_length_m: float = float("nan")
+    gamma: float = 0.0
+
+    def critical_mode(self, omega_w_rad_s: float) -> int:
+        """Column of the mode that loses stability at omega_w: the largest real part just above it on the grid."""
+        i = min(int(np.searchsorted(self.speeds_rad_s, omega_w_rad_s)), len(self.speeds_rad_s) - 1)
+        return int(np.nanargmax(self.eigenvalues[i].real))
 
 
 def whirl_direction(model: RotorModel, vec: np.ndarray) -> bool:
@@ -75,26 +85,76 @@ def whirl_direction(model: RotorModel, vec: np.ndarray) -> bool:
     return bool(np.imag(np.conj(y) * z) < 0)
 
 
-def campbell(model: RotorModel, speeds_rad_s: np.ndarray, n_modes: int = 12) -> CampbellData:
-    """Eigenvalues (and whirl direction) of the n_modes lowest oscillatory modes over a speed grid."""
+def modal_assurance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """MAC matrix |a_i^H b_j|^2 / (|a_i|^2 |b_j|^2) between the columns of two complex mode-shape sets."""
+    num = np.abs(a.conj().T @ b) ** 2
+    den = np.outer(np.sum(np.abs(a) ** 2, axis=0), np.sum(np.abs(b) ** 2, axis=0))
+    return num / den
+
+
+def track_modes(vals: list[np.ndarray], shapes: list[np.ndarray], n_modes: int) -> tuple[np.ndarray, np.ndarray]:
+    """Follow the ``n_modes`` lowest-frequency modes of the first step through the later steps.
+
+    ``vals[i]`` (m_i,) and ``shapes[i]`` (n, m_i) are the candidate eigenvalues and mode shapes at step i. Each
+    step's modes are matched one-to-one to the previous step's by maximum total MAC (Hungarian assignment), so a
+    mode keeps its column where two frequency curves cross, which sorting by frequency would swap. Returns the
+    tracked eigenvalues (n_steps, n_modes) and the indices into each step's candidates (n_steps, n_modes); a mode
+    with no candidate left is NaN / -1.
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    n_steps = len(vals)
+    out = np.full((n_steps, n_modes), np.nan + 0j)
+    idx = np.full((n_steps, n_modes), -1)
+    first = np.argsort(vals[0].imag)[:n_modes]
+    idx[0, : len(first)] = first
+    out[0, : len(first)] = vals[0][first]
+    for i in range(1, n_steps):
+        live = np.flatnonzero(idx[i - 1] >= 0)
+        mac = modal_assurance(shapes[i - 1][:, idx[i - 1, live]], shapes[i])
+        rows, cols = linear_sum_assignment(-mac)
+        idx[i, live[rows]] = cols
+        out[i, live[rows]] = vals[i][cols]
+    return out, idx
+
+
+def _oscillatory_modes(model: RotorModel, eq: Equilibrium, n_modes: int) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues with positive imaginary part and their displacement mode shapes (n_dof, m)."""
     import scipy.linalg as la
+    import scipy.sparse.linalg as spla
 
-    from plant.linear import DENSE_EIG_LIMIT, state_matrix
+    from plant.linear import DENSE_EIG_LIMIT, first_order_pencil, state_matrix
 
-    out = np.full((len(speeds_rad_s), n_modes), np.nan + 0j)
-    fwd = np.zeros((len(speeds_rad_s), n_modes), dtype=bool)
-    x_prev = None
-    for i, s in enumerate(speeds_rad_s):
+    if model.n_state <= DENSE_EIG_LIMIT:
+        vals, vecs = la.eig(state_matrix(model, eq))
+    else:
+        A, B = first_order_pencil(model, eq)
+        k = min(4 * n_modes + 8, model.n_state - 2)  # margin: modes may leave the lowest n_modes as speed grows
+        vals, vecs = spla.eigs(A, k=k, M=B, sigma=0.0, which="LM")
+    keep = np.flatnonzero(vals.imag > 1e-6)
+    return vals[keep], vecs[: model.n_dof, keep]
+
+
+def campbell(model: RotorModel, speeds_rad_s: np.ndarray, n_modes: int = 12) -> CampbellData:
+    """Eigenvalues and whirl direction of the ``n_modes`` lowest oscillatory modes, tracked over a speed grid.
+
+    Modes are followed by eigenvector continuity (MAC of the displacement shapes, see ``track_modes``), so each
+    column of the result is one physical mode; the grid should be fine enough that shapes change little per step.
+    """
+    vals, shapes, x_prev = [], [], None
+    for s in speeds_rad_s:
         eq = solve_equilibrium(model, float(s), x_prev)
         x_prev = eq.x
-        if model.n_state <= DENSE_EIG_LIMIT:
-            vals, vecs = la.eig(state_matrix(model, eq))
-        else:
-            vals = eigenvalues(model, eq, k=2 * n_modes + 4)
-            vecs = None
-        keep = np.flatnonzero(vals.imag > 1e-6)
-        keep = keep[np.argsort(vals[keep].imag)][:n_modes]
-        out[i, : len(keep)] = vals[keep]
-        if vecs is not None:
-            fwd[i, : len(keep)] = [whirl_direction(model, vecs[:, k]) for k in keep]
-    return CampbellData(np.asarray(speeds_rad_s), out, fwd)
+        v, phi = _oscillatory_modes(model, eq, n_modes)
+        vals.append(v)
+        shapes.append(phi)
+    lam, idx = track_modes(vals, shapes, n_modes)
+    fwd = np.zeros(lam.shape, dtype=bool)
+    cont = np.ones(lam.shape)
+    for i in range(len(vals)):
+        for k in np.flatnonzero(idx[i] >= 0):
+            phi = shapes[i][:, idx[i, k]]
+            fwd[i, k] = whirl_direction(model, phi)
+            if i and idx[i - 1, k] >= 0:
+                cont[i, k] = modal_assurance(shapes[i - 1][:, [idx[i - 1, k]]], phi[:, None])[0, 0]
+    return CampbellData(np.asarray(speeds_rad_s), lam, fwd, cont, model.bearing.length, model.gamma)

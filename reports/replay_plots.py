@@ -2,87 +2,127 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
 
-from cosim.replay import plant_and_timing, reference_orbit
+from cosim.replay import measured_summary, plant_and_timing, reference_orbit
 from cosim.runlog import read_metadata
+from reports._pyplot import pyplot, save_png
+from reports.case import case_label, titled
+from reports.envelope import fill_envelope
+from reports.orbit import MEASURED_COLOUR, REFERENCE_COLOUR, orbit_figure
+
+PSD_DECADES = 7  # the spectrum shows this many decades below its peak
 
 
-def plot_log(path: str | Path, out_dir: str | Path) -> list[str]:
+def _float(d: dict, key: str) -> float | None:
+    try:
+        return float(d[key])
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+def log_case(meta: dict) -> str:
+    """The case line of a log's figures, from its run and scenario metadata."""
+    run, sc = meta.get("run", {}), meta.get("scenario", {})
+    return case_label(bearing_length_m=_float(sc, "bearing.length"), speed_rad_s=_float(run, "speed_rad_s"),
+                      omega_w_rad_s=_float(run, "instability_speed_rad_s"), gamma=_float(run, "gamma"))
+
+
+def whirl_frequency(path: Path) -> tuple[float | None, str]:
+    """The run summary's whirl frequency (the .json beside the log), else the one measured from the log itself."""
+    side = path.with_suffix(".json")
+    if side.exists():
+        f = json.loads(side.read_text()).get("frequency_hz")
+        if f is not None:
+            return float(f), "run summary"
+    return measured_summary(path).get("frequency_hz"), "measured from the log"
+
+
+def plot_log(path: str | Path, out_dir: str | Path, *, keep: list | None = None) -> list[str]:
     """Time history, orbit over the reference orbit, spectrum (whirl frequency), control force, timing histogram."""
     from scipy.signal import welch
 
-    from reports._pyplot import pyplot as _pyplot
-
-    plt = _pyplot()
+    plt = pyplot()
+    path = Path(path)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    stem = Path(path).stem
+    stem = path.stem
     cols, cyc = plant_and_timing(path)
     meta = read_metadata(path)
     c = float(meta.get("scenario", {}).get("bearing.radial_clearance", "9e-05"))
     ref = reference_orbit(path)
+    has_ref = ref is not None and len(ref["orbit_y"]) > 0
+    f_whirl, f_source = whirl_frequency(path)
+    period = 1.0 / f_whirl if f_whirl else None
+    case = log_case(meta)
     out = []
 
     def save(fig, name):
-        p = out_dir / f"{stem}-{name}.png"
-        fig.tight_layout()
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        out.append(str(p))
+        out.append(save_png(fig, out_dir / f"{stem}-{name}.png", keep=keep))
 
     n = len(cols.t)
-    bins = max(1, n // 2000)  # min/max envelope keeps the plot honest at any length
-    m = (n // bins) * bins
-    eps = np.hypot(*cols.relative1[:, :m]) / c
-    tb = cols.t[:m].reshape(-1, bins)[:, 0]
-    fig, ax = plt.subplots(figsize=(8, 3.6))
-    ax.fill_between(tb, eps.reshape(-1, bins).min(1), eps.reshape(-1, bins).max(1), lw=0, alpha=0.6)
+    fig, ax = plt.subplots(figsize=(8, 3.8), layout="constrained")
+    fill_envelope(ax, cols.t, np.hypot(*cols.relative1) / c, period_s=period, color=MEASURED_COLOUR,
+                  label="measured (log /plant)")
+    if has_ref:
+        e_ref = float(ref["eccentricity_max_bearing1"])
+        ax.axhline(e_ref, color=REFERENCE_COLOUR, lw=1, ls="--", label=f"CMR reference ε_max = {e_ref:.3f}")
     ax.set_xlabel("simulated time (s)")
-    ax.set_ylabel("eccentricity ratio, bearing 1")
+    ax.set_ylabel("eccentricity ratio ε, bearing 1 (-)")
+    ax.set_xlim(cols.t[0], cols.t[-1])
+    fig.legend(loc="outside lower center", ncols=2, fontsize=8, frameon=False)
+    ax.set_title(titled(f"Bearing 1 eccentricity: {path.name}", case), fontsize=10)
     save(fig, "time")
 
-    fig, ax = plt.subplots(figsize=(5, 5))
-    th = np.linspace(0, 2 * np.pi, 200)
-    ax.plot(np.cos(th), np.sin(th), "k-", lw=0.8)
     k0 = max(0, n - n // 5)
-    ax.plot(cols.relative1[0, k0:] / c, cols.relative1[1, k0:] / c, lw=0.5, label="measured, last 20 %")
-    if ref is not None and len(ref["orbit_y"]):
-        ax.plot(np.append(ref["orbit_y"], ref["orbit_y"][0]) / c, np.append(ref["orbit_z"], ref["orbit_z"][0]) / c,
-                "r--", label="CMR reference")
-    ax.set_aspect("equal")
-    ax.legend(fontsize=7)
-    save(fig, "orbit")
+    ref_orbit = np.array([ref["orbit_y"], ref["orbit_z"]]) if has_ref else None
+    save(orbit_figure(cols.relative1[:, k0:], ref_orbit, c, titled(f"Bearing 1 orbit: {path.name}", case)), "orbit")
 
     fs = 1.0 / (cols.t[1] - cols.t[0])
-    f, p = welch(cols.relative1[0] - cols.relative1[0].mean(), fs=fs, nperseg=min(n, 1 << 16))
-    fig, ax = plt.subplots(figsize=(7, 3.6))
-    ax.semilogy(f, p)
-    ax.set_xlim(0, min(fs / 2, 4 * cols.speed_rad_s / (2 * np.pi)))
-    peak = f[1:][np.argmax(p[1:])]
-    ax.axvline(peak, color="r", lw=0.8, label=f"whirl {peak:.2f} Hz")
-    ax.axvline(cols.speed_rad_s / (2 * np.pi), color="k", ls=":", lw=0.8, label="1x")
+    f, p = welch((cols.relative1[0] - cols.relative1[0].mean()) * 1e6, fs=fs, nperseg=min(n, 1 << 14))
+    spin_hz = cols.speed_rad_s / (2 * np.pi)
+    fig, ax = plt.subplots(figsize=(8, 3.8), layout="constrained")
+    ax.semilogy(f, p, color=MEASURED_COLOUR, lw=0.9, label="measured r_y (Welch)")
+    ax.set_xlim(0, min(fs / 2, 2.5 * spin_hz))
+    shown = p[f <= ax.get_xlim()[1]]
+    top = float(shown.max()) if shown.size else 1.0
+    ax.set_ylim(top * 10.0 ** -PSD_DECADES, top * 3)
+    if f_whirl:
+        ax.axvline(f_whirl, color=REFERENCE_COLOUR, lw=0.9, label=f"whirl {f_whirl:.3f} Hz ({f_source})")
+    ax.axvline(spin_hz, color="k", ls=":", lw=0.9, label=f"1x = {spin_hz:.2f} Hz")
+    ax.axvline(0.5 * spin_hz, color="0.4", ls="--", lw=0.8, label=f"0.5x = {0.5 * spin_hz:.2f} Hz")
     ax.set_xlabel("frequency (Hz)")
-    ax.set_ylabel("PSD of r_y")
-    ax.legend(fontsize=8)
+    ax.set_ylabel("PSD of r_y (µm²/Hz)")
+    fig.legend(loc="outside right upper", fontsize=8, frameon=False)
+    ax.set_title(titled("Spectrum of bearing 1's horizontal motion", case), fontsize=10)
     save(fig, "spectrum")
 
-    fig, ax = plt.subplots(figsize=(8, 3.2))
-    fb = cols.force[:, :m].reshape(2, -1, bins)
-    for i in range(2):
-        ax.fill_between(tb, fb[i].min(1), fb[i].max(1), lw=0, alpha=0.5, label=f"actuator {i + 1}")
+    fig, ax = plt.subplots(figsize=(8, 3.4), layout="constrained")
+    fill_envelope(ax, cols.t, cols.force[0], period_s=period, color="tab:blue", alpha=0.6, label="actuator 1")
+    fill_envelope(ax, cols.t, cols.force[1], period_s=period, fill=False, color="tab:orange", label="actuator 2")
+    if not np.any(cols.force):
+        ax.text(0.5, 0.62, "no control force in this run (γ = 0 or the actuator off)", transform=ax.transAxes,
+                ha="center", va="bottom", fontsize=9)
     ax.set_xlabel("simulated time (s)")
-    ax.set_ylabel("control force (N)")
-    ax.legend(fontsize=8)
+    ax.set_ylabel("commanded control force (N)")
+    ax.set_xlim(cols.t[0], cols.t[-1])
+    fig.legend(loc="outside lower center", ncols=2, fontsize=8, frameon=False)
+    ax.set_title(titled("Actuator force", case), fontsize=10)
     save(fig, "force")
 
     if len(cyc):
-        fig, ax = plt.subplots(figsize=(6, 3.4))
-        ax.hist(cyc * 1e6, bins=np.logspace(np.log10(max(cyc.min() * 1e6, 1)), np.log10(cyc.max() * 1e6 + 1), 80))
+        us = cyc * 1e6
+        fig, ax = plt.subplots(figsize=(7, 3.6), layout="constrained")
+        ax.hist(us, bins=np.logspace(np.log10(max(us.min(), 1)), np.log10(us.max() + 1), 80), color="tab:blue")
+        ax.axvline(np.median(us), color="k", lw=0.9, label=f"median {np.median(us):.0f} µs")
+        ax.axvline(1e6 / fs, color="tab:red", ls="--", lw=0.9, label=f"real-time budget {1e6 / fs:.0f} µs")
         ax.set_xscale("log")
-        ax.set_xlabel("controller cycle wall time (us)")
+        ax.set_xlabel("controller cycle wall time (µs)")
         ax.set_ylabel("cycles")
+        fig.legend(loc="outside right upper", fontsize=8, frameon=False)
+        ax.set_title(titled("Co-simulation cycle time", case), fontsize=10)
         save(fig, "timing")
     return out

@@ -6,50 +6,53 @@ from pathlib import Path
 
 import numpy as np
 
-from reports._pyplot import pyplot as _pyplot
+from reports._pyplot import pyplot, save_png
+from reports.case import titled
+from reports.envelope import fill_envelope
+from reports.orbit import MEASURED_COLOUR, REFERENCE_COLOUR, orbit_figure
 
 
-def plot_run(rec, ref, clearance: float, stem: Path) -> list[str]:
-    plt = _pyplot()
+def plot_run(rec, ref, clearance: float, stem: Path, *, case: str = "", keep: list | None = None) -> list[str]:
+    """``<stem>-time.png``, ``<stem>-orbit.png``, ``<stem>-force.png``; ``case`` (see reports.case) goes in titles."""
+    plt = pyplot()
     c = clearance
+    cycle = ref.cycle if ref is not None else None
     out = []
 
     def save(fig, suffix: str) -> None:
-        p = Path(f"{stem}-{suffix}.png")
-        fig.tight_layout()
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        out.append(str(p))
+        out.append(save_png(fig, Path(f"{stem}-{suffix}.png"), keep=keep))
 
-    fig, ax = plt.subplots(figsize=(8, 3.8))
-    ax.plot(rec.t, np.hypot(*rec.relative1) / c, lw=0.5, label="measured (FMU)")
-    if ref.cycle is not None:
-        ax.axhline(ref.cycle.eccentricity_max(0), color="r", lw=0.8, ls="--", label="CMR reference eps_max")
+    period = 1.0 / cycle.frequency_hz if cycle is not None else None
+    fig, ax = plt.subplots(figsize=(8, 3.8), layout="constrained")
+    eps = np.hypot(*rec.relative1) / c
+    fill_envelope(ax, rec.t, eps, period_s=period, color=MEASURED_COLOUR, label="measured (FMU)")
+    if cycle is not None:
+        ax.axhline(cycle.eccentricity_max(0), color=REFERENCE_COLOUR, lw=1, ls="--",
+                   label=f"CMR reference ε_max = {cycle.eccentricity_max(0):.3f}")
     ax.set_xlabel("simulated time (s)")
-    ax.set_ylabel("eccentricity ratio, bearing 1")
-    ax.legend(fontsize=8)
+    ax.set_ylabel("eccentricity ratio ε, bearing 1 (-)")
+    ax.set_xlim(rec.t[0], rec.t[-1])
+    fig.legend(loc="outside lower center", ncols=2, fontsize=8, frameon=False)
+    ax.set_title(titled("Bearing 1 eccentricity", case), fontsize=10)
     save(fig, "time")
 
-    fig, ax = plt.subplots(figsize=(5, 5))
-    th = np.linspace(0, 2 * np.pi, 200)
-    ax.plot(np.cos(th), np.sin(th), "k-", lw=0.8, label="clearance")
     k0 = max(0, rec.n - int(0.2 * rec.n))
-    ax.plot(rec.relative1[0, k0:] / c, rec.relative1[1, k0:] / c, lw=0.6, label="measured, last 20 %")
-    if ref.cycle is not None:
-        rel = ref.cycle.relative[0] / c
-        ax.plot(np.append(rel[0], rel[0, 0]), np.append(rel[1], rel[1, 0]), "r--", lw=1.2,
-                label=f"CMR reference ({'stable' if ref.cycle.stable else 'unstable'})")
-    ax.set_aspect("equal")
-    ax.set_xlabel("y / c_r")
-    ax.set_ylabel("z / c_r")
-    ax.legend(fontsize=7)
+    kind = "" if cycle is None else (" (stable)" if cycle.stable else " (unstable)")
+    fig = orbit_figure(rec.relative1[:, k0:], None if cycle is None else cycle.relative[0], c,
+                       titled("Bearing 1 orbit (journal minus foundation)", case),
+                       reference_label="CMR reference" + kind)
     save(fig, "orbit")
 
-    fig, ax = plt.subplots(figsize=(8, 3.2))
-    ax.plot(rec.t, rec.force[0], lw=0.5, label="actuator 1")
-    ax.plot(rec.t, rec.force[1], lw=0.5, label="actuator 2")
+    fig, ax = plt.subplots(figsize=(8, 3.4), layout="constrained")
+    fill_envelope(ax, rec.t, rec.force[0], period_s=period, color="tab:blue", alpha=0.6, label="actuator 1")
+    fill_envelope(ax, rec.t, rec.force[1], period_s=period, fill=False, color="tab:orange", label="actuator 2")
+    if not np.any(rec.force):
+        ax.text(0.5, 0.62, "no control force in this run (γ = 0 or the actuator off)", transform=ax.transAxes,
+                ha="center", va="bottom", fontsize=9)
     ax.set_xlabel("simulated time (s)")
     ax.set_ylabel("control force (N)")
-    ax.legend(fontsize=8)
+    ax.set_xlim(rec.t[0], rec.t[-1])
+    fig.legend(loc="outside lower center", ncols=2, fontsize=8, frameon=False)
+    ax.set_title(titled("Actuator force", case), fontsize=10)
     save(fig, "force")
     return out

@@ -1,0 +1,49 @@
+"""Min/max envelopes: a dense oscillating trace drawn as the band it fills, honest at any length."""
+
+from __future__ import annotations
+
+import numpy as np
+
+MAX_PERIODS_AS_LINE = 60  # fewer periods than this on the axis: draw the trace itself
+
+
+def envelope(t: np.ndarray, y: np.ndarray, per: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(window mid-time, min, max) of y over consecutive windows of ``per`` samples (the last may be shorter).
+
+    Every sample lies inside the band of its window, so no peak is lost, unlike decimation.
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    per = max(1, int(per))
+    starts = np.arange(0, len(t), per)
+    lo = np.minimum.reduceat(y, starts)
+    hi = np.maximum.reduceat(y, starts)
+    ends = np.minimum(starts + per, len(t)) - 1
+    return 0.5 * (t[starts] + t[ends]), lo, hi
+
+
+def fill_envelope(ax, t, y, *, period_s: float | None = None, max_windows: int = 1500, fill: bool = True, **kw):
+    """Draw y(t) on ``ax``: the trace itself when it is short, else its min/max band.
+
+    With ``period_s`` (the oscillation's period) and more than ``MAX_PERIODS_AS_LINE`` periods, each window is
+    one period, so the band's edges are the oscillation's envelope; otherwise windows are sized to give at most
+    ``max_windows``. ``fill=False`` draws only the band's two edges (to show one band over another). ``kw`` go to
+    matplotlib (``color``, ``label``, ``alpha``...). Returns the artist carrying the label.
+    """
+    t = np.asarray(t, dtype=float)
+    span = float(t[-1] - t[0]) if len(t) > 1 else 0.0
+    dt = span / (len(t) - 1) if len(t) > 1 else 1.0
+    many_periods = period_s is not None and period_s > 0 and span / period_s > MAX_PERIODS_AS_LINE
+    if not many_periods and len(t) <= 2 * max_windows:
+        kw.pop("alpha", None)
+        return ax.plot(t, y, lw=0.7, ls="-" if fill else "--", **kw)[0]
+    per = round(period_s / dt) if many_periods else -(-len(t) // max_windows)
+    tm, lo, hi = envelope(t, y, per)
+    if fill:
+        kw.setdefault("lw", 0.4)
+        return ax.fill_between(tm, lo, hi, **kw)
+    label = kw.pop("label", None)
+    kw.pop("alpha", None)
+    (line,) = ax.plot(tm, hi, lw=0.8, ls="--", label=label, **kw)
+    ax.plot(tm, lo, lw=0.8, ls="--", **kw)
+    return line

@@ -219,9 +219,12 @@ def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None
     summary["bus_load_percent"] = load.load * 100
     summary["warnings"] = warnings
     if cfg.plots:
+        from reports.case import case_label
         from reports.run_plots import plot_run
 
-        summary["plots"] = plot_run(rec.trimmed(), ref, model.bearing.clearance, log_path.with_suffix(""))
+        case = case_label(bearing_length_m=model.bearing.length, speed_rad_s=speed, omega_w_rad_s=omega_w,
+                          gamma=cfg.gamma)
+        summary["plots"] = plot_run(rec.trimmed(), ref, model.bearing.clearance, log_path.with_suffix(""), case=case)
     log_path.with_suffix(".json").write_text(json.dumps(summary, indent=2, default=float))
     return summary
 

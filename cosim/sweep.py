@@ -222,9 +222,10 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, workers: int | None = Non
     res = SweepResult(rows, csv_path, pq_path, cached=cached)
     res.recommendation = recommend(rows, spec.target_amplitude)
     (out / "recommendation.json").write_text(json.dumps(res.recommendation, indent=2, default=float))
+    from plant.scenario import resolve_scenario
     from reports.sweep_plots import plot_sweep
 
-    res.plots = plot_sweep(rows, spec.target_amplitude, out)
+    res.plots = plot_sweep(rows, spec.target_amplitude, out, scenario=resolve_scenario(spec.scenario, spec.overrides))
     return res
 
 

@@ -7,18 +7,20 @@ import numpy as np
 MAX_PERIODS_AS_LINE = 60  # fewer periods than this on the axis: draw the trace itself
 
 
-def envelope(t: np.ndarray, y: np.ndarray, per: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(window mid-time, min, max) of y over consecutive windows of ``per`` samples (the last may be shorter).
+def envelope(t: np.ndarray, y: np.ndarray, window_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(window mid-time, min, max) of y over consecutive time windows of ``window_s`` (empty ones skipped).
 
-    Every sample lies inside the band of its window, so no peak is lost, unlike decimation.
+    Every sample lies inside the band of its window, so no peak is lost, unlike decimation; windows are in time,
+    so variable-step output (an implicit integrator's) is fine.
     """
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
-    per = max(1, int(per))
-    starts = np.arange(0, len(t), per)
+    edges = t[0] + window_s * np.arange(int(np.floor((t[-1] - t[0]) / window_s)) + 1)
+    starts = np.unique(np.searchsorted(t, edges, side="left"))
+    starts = starts[starts < len(t)]
     lo = np.minimum.reduceat(y, starts)
     hi = np.maximum.reduceat(y, starts)
-    ends = np.minimum(starts + per, len(t)) - 1
+    ends = np.append(starts[1:], len(t)) - 1
     return 0.5 * (t[starts] + t[ends]), lo, hi
 
 
@@ -32,18 +34,16 @@ def fill_envelope(ax, t, y, *, period_s: float | None = None, max_windows: int =
     """
     t = np.asarray(t, dtype=float)
     span = float(t[-1] - t[0]) if len(t) > 1 else 0.0
-    dt = span / (len(t) - 1) if len(t) > 1 else 1.0
     many_periods = period_s is not None and period_s > 0 and span / period_s > MAX_PERIODS_AS_LINE
     if not many_periods and len(t) <= 2 * max_windows:
         kw.pop("alpha", None)
         return ax.plot(t, y, lw=0.7, ls="-" if fill else "--", **kw)[0]
-    per = round(period_s / dt) if many_periods else -(-len(t) // max_windows)
-    tm, lo, hi = envelope(t, y, per)
+    tm, lo, hi = envelope(t, y, period_s if many_periods else span / max_windows)
     if fill:
         kw.setdefault("lw", 0.4)
         return ax.fill_between(tm, lo, hi, **kw)
     label = kw.pop("label", None)
     kw.pop("alpha", None)
-    (line,) = ax.plot(tm, hi, lw=0.8, ls="--", label=label, **kw)
-    ax.plot(tm, lo, lw=0.8, ls="--", **kw)
+    (line,) = ax.plot(tm, hi, lw=0.9, ls="--", label=label, **kw)
+    ax.plot(tm, lo, lw=0.9, ls="--", **kw)
     return line

@@ -16,6 +16,8 @@ from plant.rotor_continuation import continue_rotor_cycles
 from plant.scenario import Scenario, apply_overrides
 from plant.transient import measure_cycle, simulate_transient, start_state
 from reports._pyplot import pyplot as _pyplot
+from reports._pyplot import save_png
+from reports.envelope import fill_envelope
 
 LENGTHS_MM = (17.5, 18.75, 20.0)
 
@@ -27,10 +29,10 @@ def _write_csv(path: Path, header: list[str], rows) -> None:
         w.writerows(rows)
 
 
-def fig3(base: Scenario, out: Path, report: dict, max_cycles: int) -> None:
+def fig3(base: Scenario, out: Path, report: dict, max_cycles: int, *, keep: list | None = None) -> None:
     """CMR vs continuation for three bearing lengths."""
     plt = _pyplot()
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8), layout="constrained")
     rows = []
     report["fig3"] = {}
     for ax, mm in zip(axes, LENGTHS_MM, strict=True):
@@ -64,10 +66,9 @@ def fig3(base: Scenario, out: Path, report: dict, max_cycles: int) -> None:
         folds = [s for s in br.special_points if s["type"] == "fold"]
         for s in folds:
             ax.axvline(s["speed_offset_rpm"], color="k", lw=0.6, ls=":")
-        ax.set_title(f"L_b = {mm} mm")
-        ax.set_xlabel("dOmega (rpm)")
-        ax.set_ylabel("max eccentricity, bearing 1")
-        ax.legend(fontsize=7)
+        ax.set_title(f"L_b = {mm:g} mm", fontsize=9)
+        ax.set_xlabel("dΩ = Ω - ω_w (rpm)")
+        ax.set_ylabel("max eccentricity ε_max, bearing 1 (-)")
         onset = reduce_rotor(m, w, order=11)
         near = [a for a in agree if a[0] <= 2.0 and a[3]]
         inside = [a for a in agree if a[3]]
@@ -86,56 +87,88 @@ def fig3(base: Scenario, out: Path, report: dict, max_cycles: int) -> None:
 
         f = locate_fold(m, w, reduce_rotor(m, w, order=11), order=11, gamma=0.0)
         report["fig3"][f"{mm}"]["cmr_fold"] = None if f is None else f["speed_offset_rpm"]
-    fig.tight_layout()
-    fig.savefig(out / "fig3_cmr_vs_continuation.png", dpi=110)
-    plt.close(fig)
+    axes[0].plot([], [], "k:", lw=0.6, label="fold (continuation)")
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncols=5, fontsize=8, frameon=False)
+    fig.suptitle("Fig. 3: limit cycles near ω_w, CMR (P = 11) against numerical continuation, γ = 0", fontsize=10)
+    save_png(fig, out / "fig3_cmr_vs_continuation.png", dpi=110, keep=keep)
     _write_csv(out / "fig3.csv", ["bearing_length_mm", "method", "speed_offset_rpm", "amplitude_rms_bearing1",
                                   "eccentricity_max_bearing1", "stable"], rows)
 
 
-def figs45(base: Scenario, out: Path, report: dict, duration: float) -> None:
+TRANSIENT_FIGURES = {4: 20.0, 5: 17.5}  # figure number: bearing length (mm)
+
+
+def figs45(base: Scenario, out: Path, report: dict, duration: float, *, keep: list | None = None) -> None:
     """Transients near the cycles at dOmega = -5 and +5 rpm, for 20 mm (Fig. 4) and 17.5 mm (Fig. 5)."""
-    plt = _pyplot()
     report["figs45"] = []
-    for fig_no, mm in ((4, 20.0), (5, 17.5)):
-        m = build_model(apply_overrides(base, [f"bearing.length={mm / 1000}"]))
-        w = instability_speed(m).speed_rad_s
-        c = m.bearing.clearance
-        fig, axes = plt.subplots(1, 2, figsize=(12, 4))
-        rows = []
-        for ax, off in zip(axes, (-5.0, 5.0), strict=True):
-            speed = w + off / RPM
-            red = reduce_rotor(m, speed, order=11)
-            cycles = red.cycles()
-            ref = min(cycles, key=lambda q: q.a).amplitude_rms(0) if cycles else 0.06
-            for factor in (0.7, 1.3):
-                amp = factor * ref
-                w0, eq = start_state(m, speed, "cycle" if cycles else "perturbed", amp)
-                tr = simulate_transient(m, speed, w0, duration)
-                r = tr.relative_bearing(m, 0)
-                eps = np.hypot(*r) / c
-                meas = measure_cycle(tr.t, r, np.array(eq.bearings[0].journal_displacement_m), c)
-                ax.plot(tr.t, eps, lw=0.5, label=f"start RMS {amp:.3f}")
-                rows += [[off, amp, t, e] for t, e in zip(tr.t[::10], eps[::10], strict=False)]
-                report["figs45"].append({"figure": fig_no, "bearing_length_mm": mm, "speed_offset_rpm": off,
-                                         "cmr_cycles": [round(q.amplitude_rms(0), 5) for q in cycles],
-                                         "start_rms": amp, "final_rms": meas.amplitude_rms_bearing1,
-                                         "growth_rate_per_s": meas.growth_rate_per_s,
-                                         "contact": tr.contact is not None})
-            ax.set_title(f"Fig. {fig_no}: L_b = {mm} mm, dOmega = {off:+g} rpm")
-            ax.set_xlabel("time (s)")
-            ax.set_ylabel("eccentricity ratio, bearing 1")
-            ax.legend(fontsize=7)
-        fig.tight_layout()
-        fig.savefig(out / f"fig{fig_no}_transients.png", dpi=110)
-        plt.close(fig)
-        _write_csv(out / f"fig{fig_no}.csv", ["speed_offset_rpm", "start_rms", "t", "eccentricity"], rows)
+    for fig_no in TRANSIENT_FIGURES:
+        transient_figure(base, fig_no, out, report, duration, keep=keep)
 
 
-def fig6(base: Scenario, out: Path, report: dict) -> None:
+def transient_figure(base: Scenario, fig_no: int, out: Path, report: dict, duration: float, *,
+                     keep: list | None = None) -> str:
+    """One of Figs. 4-5: two starts (0.7x and 1.3x the CMR cycle's RMS) on each side of omega_w."""
+    mm = TRANSIENT_FIGURES[fig_no]
+    m = build_model(apply_overrides(base, [f"bearing.length={mm / 1000}"]))
+    w = instability_speed(m).speed_rad_s
+    c = m.bearing.clearance
+    rows, panels = [], []
+    for off in (-5.0, 5.0):
+        speed = w + off / RPM
+        red = reduce_rotor(m, speed, order=11)
+        cycles = red.cycles()
+        ref = min(cycles, key=lambda q: q.a) if cycles else None
+        traces = []
+        for factor in (0.7, 1.3):
+            amp = factor * (ref.amplitude_rms(0) if ref else 0.06)
+            w0, eq = start_state(m, speed, "cycle" if cycles else "perturbed", amp)
+            tr = simulate_transient(m, speed, w0, duration)
+            r = tr.relative_bearing(m, 0)
+            eps = np.hypot(*r) / c
+            meas = measure_cycle(tr.t, r, np.array(eq.bearings[0].journal_displacement_m), c)
+            traces.append((amp, tr.t, eps))
+            rows += [[off, amp, t, e] for t, e in zip(tr.t[::10], eps[::10], strict=False)]
+            report.setdefault("figs45", []).append({
+                "figure": fig_no, "bearing_length_mm": mm, "speed_offset_rpm": off,
+                "cmr_cycles": [round(q.amplitude_rms(0), 5) for q in cycles], "start_rms": amp,
+                "final_rms": meas.amplitude_rms_bearing1, "growth_rate_per_s": meas.growth_rate_per_s,
+                "contact": tr.contact is not None})
+        panels.append((off, ref, traces, 1.0 / (ref.frequency_hz if ref else 0.5 * speed / (2 * np.pi))))
+    path = draw_transient_figure(fig_no, mm, panels, out / f"fig{fig_no}_transients.png", keep=keep)
+    _write_csv(out / f"fig{fig_no}.csv", ["speed_offset_rpm", "start_rms", "t", "eccentricity"], rows)
+    return path
+
+
+def draw_transient_figure(fig_no: int, mm: float, panels: list, path: Path, *, keep: list | None = None) -> str:
+    """Draw Fig. 4 or 5. ``panels``: (dOmega rpm, CMR cycle or None, [(start RMS, t, eps)], period s) per side.
+
+    Each transient is drawn as its per-period min/max band (the oscillation's envelope), so the two starts stay
+    apart where they differ and visibly merge where they converge to the same cycle.
+    """
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.4), layout="constrained", sharey=True)
+    colours = ("tab:blue", "tab:orange")
+    for ax, (off, ref, traces, period) in zip(axes, panels, strict=True):
+        for i, (amp, t, eps) in enumerate(traces):
+            fill_envelope(ax, t, eps, period_s=period, fill=i == 0, color=colours[i], alpha=0.45,
+                          label=f"start RMS {amp:.3f} c_r ({'0.7' if i == 0 else '1.3'}x the CMR cycle)")
+        if ref is not None:
+            kind = "stable" if ref.stable else "unstable"
+            ax.axhline(ref.eccentricity_max(0), color="k", lw=0.8, ls=":",
+                       label=f"CMR cycle ε_max = {ref.eccentricity_max(0):.3f} ({kind})")
+        ax.set_title(f"dΩ = {off:+g} rpm from ω_w", fontsize=9)
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel("eccentricity ratio ε, bearing 1 (-)")
+        ax.set_xlim(0, max(t[-1] for _, t, _ in traces))
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncols=1, fontsize=7, frameon=False)
+    fig.suptitle(f"Fig. {fig_no}: transients, L_b = {mm:g} mm, γ = 0 (per-period min/max of ε)", fontsize=10)
+    return save_png(fig, path, dpi=110, keep=keep)
+
+
+def fig6(base: Scenario, out: Path, report: dict, *, keep: list | None = None) -> None:
     """Control: the stable 17.5 mm cycles shrink; the 20 mm whip turns into whirl (CMR branches)."""
     plt = _pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5), layout="constrained")
     rows = []
     report["fig6"] = {}
     cases = ((axes[0], 17.5, (0.0, -8e12, -8e13), np.arange(0.5, 8.01, 0.5)),
@@ -160,24 +193,24 @@ def fig6(base: Scenario, out: Path, report: dict) -> None:
             onset = reduce_rotor(m, w, order=11, gamma=g)
             report["fig6"][f"{mm}"][f"{g:g}"] = {"classification": onset.classification(),
                                                  "c1": onset.normal_form()["c1"]}
-        ax.set_title(f"L_b = {mm} mm")
-        ax.set_xlabel("dOmega (rpm)")
-        ax.set_ylabel("max eccentricity, bearing 1")
-        ax.legend(fontsize=6)
-    fig.tight_layout()
-    fig.savefig(out / "fig6_control.png", dpi=110)
-    plt.close(fig)
+        ax.set_title(f"L_b = {mm:g} mm", fontsize=9)
+        ax.set_xlabel("dΩ = Ω - ω_w (rpm)")
+        ax.set_ylabel("max eccentricity ε_max, bearing 1 (-)")
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncols=3, fontsize=7, frameon=False)
+    fig.suptitle("Fig. 6: CMR limit cycles with the cubic actuator f_c = γ u_yf³ (γ in N/m³; inside the series "
+                 "radius)", fontsize=10)
+    save_png(fig, out / "fig6_control.png", dpi=110, keep=keep)
     _write_csv(out / "fig6.csv", ["bearing_length_mm", "gamma", "speed_offset_rpm", "eccentricity_max_bearing1",
                                   "amplitude_rms_bearing1", "stable"], rows)
 
 
-def figs78(base: Scenario, out: Path, report: dict) -> None:
+def figs78(base: Scenario, out: Path, report: dict, *, keep: list | None = None) -> None:
     """One cycle at 17.5 mm, +5 rpm, gamma = -8e12 vs -8e13: control force, vertical bearing force, displacements."""
     plt = _pyplot()
     m = build_model(apply_overrides(base, ["bearing.length=0.0175"]))
     w = instability_speed(m).speed_rad_s + 5 / RPM
-    fig7, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4))
-    fig8, (b1, b2) = plt.subplots(1, 2, figsize=(12, 4))
+    fig7, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.2), layout="constrained")
+    fig8, (b1, b2) = plt.subplots(1, 2, figsize=(12, 4.2), layout="constrained")
     rows = []
     report["figs78"] = {}
     for g in (-8e12, -8e13):
@@ -203,27 +236,33 @@ def figs78(base: Scenario, out: Path, report: dict) -> None:
                                       "peak_force_fraction_of_rotor_weight": float(np.max(np.abs(fc)) / (
                                           m.masses.rotor_kg * 9.81))}
     labels = ((a1, "control force (N)"), (a2, "vertical bearing force (N)"),
-              (b1, "foundation horizontal displacement (um)"), (b2, "rotor vertical displacement at bearing (um)"))
+              (b1, "foundation horizontal displacement (µm)"), (b2, "rotor vertical displacement at bearing (µm)"))
     for ax, yl in labels:
         ax.set_xlabel("time over one cycle (s)")
         ax.set_ylabel(yl)
-        ax.legend(fontsize=8)
-    for f, name in ((fig7, "fig7_forces.png"), (fig8, "fig8_displacements.png")):
-        f.tight_layout()
-        f.savefig(out / name, dpi=110)
-        plt.close(f)
+    case = "one stable CMR cycle, L_b = 17.5 mm, ω_w +5 rpm, γ in N/m³"
+    fig7.suptitle(f"Fig. 7: control force and vertical bearing force over {case}", fontsize=10)
+    fig8.suptitle(f"Fig. 8: foundation and rotor displacements over {case}", fontsize=10)
+    for f, ax, name in ((fig7, a1, "fig7_forces.png"), (fig8, b1, "fig8_displacements.png")):
+        f.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncols=2, fontsize=8, frameon=False)
+        save_png(f, out / name, dpi=110, keep=keep)
     _write_csv(out / "figs78.csv", ["gamma", "t", "control_force_n", "vertical_bearing_force_n",
                                     "foundation_y1_m", "journal_z1_m"], rows)
 
 
-def regenerate(base: Scenario, out_dir: str | Path, *, max_cycles: int = 60, transient_s: float = 6.0) -> dict:
+def regenerate(base: Scenario, out_dir: str | Path, *, max_cycles: int = 60, transient_s: float = 6.0,
+               keep: list | None = None) -> dict:
+    """Figs. 3-8 with their CSV data, paper_results.json and REPORT.md in ``out_dir``.
+
+    ``keep``, when given, receives the written Figures (for tests).
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     report: dict = {}
-    fig3(base, out, report, max_cycles)
-    figs45(base, out, report, transient_s)
-    fig6(base, out, report)
-    figs78(base, out, report)
+    fig3(base, out, report, max_cycles, keep=keep)
+    figs45(base, out, report, transient_s, keep=keep)
+    fig6(base, out, report, keep=keep)
+    figs78(base, out, report, keep=keep)
     (out / "paper_results.json").write_text(json.dumps(report, indent=2, default=float))
     (out / "REPORT.md").write_text(markdown_report(report))
     return report

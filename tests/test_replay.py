@@ -63,14 +63,21 @@ def test_controller_replay_is_bit_identical_and_detects_a_change(logs, tmp_path,
 
 
 def test_plot_writes_pngs(logs, tmp_path):
-    """Oracle: the files the command reports exist and are PNGs."""
+    """Oracle: the run's own summary. The files are PNGs whose titles name the case (L_b, offset, gamma) with
+    labelled axes, and the spectrum's whirl line carries the summary's frequency."""
     a, _, _ = logs
+    from _figure_checks import assert_figure
+
     from reports.replay_plots import plot_log
 
-    files = plot_log(a["log_path"], tmp_path)
-    assert len(files) == 5
-    for f in files:
-        assert Path(f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    keep: list = []
+    files = plot_log(a["log_path"], tmp_path, keep=keep)
+    assert [Path(f).stem.rsplit("-", 1)[1] for f in files] == ["time", "orbit", "spectrum", "force", "timing"]
+    for fig, f in zip(keep, files, strict=True):
+        assert_figure(fig, f, "L_b = 17.5 mm", "ω_w +2.0 rpm", "γ = -8e+13 N/m³")
+    spectrum = [t.get_text() for leg in keep[2].legends for t in leg.get_texts()]
+    assert f"whirl {a['frequency_hz']:.3f} Hz (run summary)" in spectrum
+    assert keep[2].axes[0].get_ylim()[0] > 1e-8 * keep[2].axes[0].get_ylim()[1]
 
 
 def test_compare_two_runs(logs):

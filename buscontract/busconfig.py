@@ -76,3 +76,19 @@ def open_bus(
         raise BusUnavailableError(f"cannot open CAN bus {name}: {exc}{hint}") from exc
     except can.CanInitializationError as exc:
         raise BusUnavailableError(f"cannot open CAN bus {name}: {exc}") from exc
+
+
+def parse_bus_spec(spec: str | None) -> tuple[str | None, str | None]:
+    """``INTERFACE[:CHANNEL]`` as typed on the command line -> (interface, channel); None/"" -> (None, None).
+
+    >>> parse_bus_spec("socketcan:vcan0")
+    ('socketcan', 'vcan0')
+    >>> parse_bus_spec("rotorbus")
+    ('rotorbus', None)
+    """
+    if not spec:
+        return None, None
+    interface, _, channel = spec.partition(":")
+    if not interface:
+        raise ValueError(f"bus {spec!r}: give INTERFACE[:CHANNEL], e.g. socketcan:vcan0 or rotorbus")
+    return interface, channel or None

@@ -42,6 +42,31 @@ class MessageType:
             offset += pad + size * count
         object.__setattr__(self, "_fixed", struct.Struct(fmt))
 
+    def numpy_dtype(self) -> np.dtype:
+        """Structured dtype of a fixed-layout payload after its 4-byte header: fields by name, CDR offsets."""
+        if self._fixed is None:
+            raise ValueError(f"{self.name}: no fixed layout (it has a string or a sequence)")
+        names, formats, offsets, offset = [], [], [], 0
+        kinds = {"float64": "<f8", "uint32": "<u4", "uint8": "u1", "bool": "?"}
+        for (_typ, fname), (base, count) in zip(self.fields, self._layout, strict=True):
+            size = _SCALARS[base][1]
+            offset += (-offset) % size
+            names.append(fname)
+            formats.append((kinds[base], (count,)) if count > 1 or "[" in _typ else kinds[base])
+            offsets.append(offset)
+            offset += size * count
+        return np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": self._fixed.size})
+
+    def float_slices(self) -> dict[str, slice]:
+        """Where each field sits in the float64 block of an all-float64 type (for filling rows by name)."""
+        out, pos = {}, 0
+        for (_typ, fname), (base, count) in zip(self.fields, self._layout, strict=True):
+            if base != "float64":
+                raise ValueError(f"{self.name}.{fname} is {base}, not float64")
+            out[fname] = slice(pos, pos + count)
+            pos += count
+        return out
+
     @property
     def schema_text(self) -> str:
         return "\n".join(f"{t} {n}" for t, n in self.fields) + "\n"

@@ -5,15 +5,16 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import os
 import re
 import sys
 from collections.abc import Callable
+from pathlib import Path
 
-from plant.scenario import ScenarioError
+from cosim.errors import CliError, RunFailed, UserError
 
-
-class UserError(Exception):
-    """A user's mistake: reported as one clear line, exit code 2, no traceback."""
+__all__ = ["CliError", "RunFailed", "UserError", "add_scenario_arguments", "emit_json", "main", "output_dir",
+           "progress_wanted", "scenario_from_args"]
 
 
 # subcommand name -> (module, help); each module has add_arguments(parser) (or build_parser(parser))
@@ -44,9 +45,27 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def scenario_from_args(args: argparse.Namespace):
-    from plant.scenario import resolve_scenario
+    from plant.scenario import ScenarioError, resolve_scenario
 
-    return resolve_scenario(args.scenario, args.overrides)
+    try:
+        return resolve_scenario(args.scenario, args.overrides)
+    except ScenarioError as exc:
+        raise UserError(str(exc)) from None
+
+
+def output_dir(path: str | Path, option: str = "--plot") -> Path:
+    """A folder to write into, created if missing; refused (before any work) if it is a file."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise UserError(f"{option} {str(p)!r} is a file, not a folder")
+    if not p.parent.is_dir():
+        raise UserError(f"{option} {str(p)!r}: folder {str(p.parent)!r} does not exist")
+    return p
+
+
+def progress_wanted(args: argparse.Namespace) -> bool:
+    """Progress on stderr only for a person watching: stderr a terminal, no --json, not in CI."""
+    return sys.stderr.isatty() and not getattr(args, "json", False) and not os.environ.get("CI")
 
 
 def emit_json(obj) -> None:
@@ -72,6 +91,7 @@ def build_parser(extra: dict[str, tuple[str, str]] | None = None) -> argparse.Ar
         description="Predict and control oil whirl / oil whip in rotors on fluid-film bearings, "
         "and rehearse the actuator in a CAN co-simulation.",
     )
+    parser.add_argument("--version", action="version", version=f"rotor-cosim {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module, help_text) in {**SUBCOMMANDS, **(extra or {})}.items():
         try:
@@ -87,6 +107,15 @@ def build_parser(extra: dict[str, tuple[str, str]] | None = None) -> argparse.Ar
     return parser
 
 
+def _version() -> str:
+    import importlib.metadata as md
+
+    try:
+        return md.version("rotor-cosim")
+    except md.PackageNotFoundError:
+        return "unknown (not installed)"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -96,17 +125,17 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return int(run(args) or 0)
-    except (ScenarioError, UserError) as exc:
-        print(f"rotor-cosim {args.command}: error: {exc}", file=sys.stderr)
-        return 2
     except BrokenPipeError:  # e.g. `rotor-cosim cmr | head`: the reader went away
-        import os
-
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     except KeyboardInterrupt:
         print(f"rotor-cosim {args.command}: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:
+        if not isinstance(exc, CliError):  # isinstance honours the registered ScenarioError
+            raise
+        print(f"rotor-cosim {args.command}: error: {exc}", file=sys.stderr)
+        return getattr(exc, "exit_code", CliError.exit_code)
 
 
 if __name__ == "__main__":

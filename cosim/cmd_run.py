@@ -1,68 +1,113 @@
-"""Co-simulation run: FMU plant (fmpy) + controller process over CAN, logged to MCAP, against the CMR reference.
+"""Co-simulation run: FMU plant + controller over CAN, MCAP log, CMR reference.
 
-With no options, it rehearses the default job: the L_b = 20 mm rotor 5 rpm past omega_w, first
-uncontrolled (whip), then with gamma = -8e13 N/m^3 (whirl), both started on the predicted cycle.
+``--rehearsal`` (and ``run`` with no option that shapes the run) rehearses the default job: the
+L_b = 20 mm rotor 5 rpm past omega_w, first uncontrolled (whip), then with gamma = -8e13 N/m^3
+(whirl), both started on the predicted cycle. gamma: see :mod:`cosim.config`.
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
+from dataclasses import fields, replace
 from pathlib import Path
 
-from cosim.cli import UserError, add_scenario_arguments, emit_json, scenario_from_args
+from cosim.cli import add_scenario_arguments, emit_json, progress_wanted, scenario_from_args
+from cosim.config import RunConfig
+from cosim.errors import UserError
+
+D = {f.name: f.default for f in fields(RunConfig)}
+
+# options that shape the run (a run with none of them is the rehearsal); output options are not among them
+SHAPING = ("speed_offset_rpm", "speed_rpm", "duration", "gamma", "force_limit", "sample_rate", "delay_samples",
+           "mode", "bus", "busy_poll_us", "log", "start_amplitude", "on_controller_failure", "fault_drop",
+           "fault_duplicate", "fault_corrupt", "fault_delay", "fault_delay_s", "fault_seed",
+           "controller_start_timeout", "scenario")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_scenario_arguments(p)
+    p.add_argument("--rehearsal", action="store_true",
+                   help="the default job: uncontrolled then controlled (also what `run` alone does)")
     sp = p.add_mutually_exclusive_group()
-    sp.add_argument("--speed-offset-rpm", type=float, help="speed relative to omega_w, rpm (default 5)")
+    sp.add_argument("--speed-offset-rpm", type=float, help=f"speed relative to omega_w, rpm (default "
+                    f"{D['speed_offset_rpm']:g})")
     sp.add_argument("--speed-rpm", type=float, help="absolute speed, rpm")
-    p.add_argument("--duration", type=float, default=10.0, help="simulated time per run, s (default 10)")
-    p.add_argument("--gamma", type=float, help="control coefficient, N/m^3 (default -8e13; 0 = uncontrolled)")
-    p.add_argument("--force-limit", type=float, default=1.0, help="actuator saturation, N (default 1)")
-    p.add_argument("--sample-rate", type=float, default=5000.0, help="controller sample rate, Hz (default 5000)")
-    p.add_argument("--delay-samples", type=int, default=0, help="controller sampling delay, samples (default 0)")
-    p.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep")
+    p.add_argument("--duration", type=float, help=f"simulated time per run, s (default {D['duration_s']:g})")
+    p.add_argument("--gamma", type=float, help="controller's cubic coefficient, N/m^3, <= 0 (0 = uncontrolled); "
+                   f"same as --set control.gamma=...; default {D['gamma']:g}")
+    p.add_argument("--force-limit", type=float, help=f"actuator saturation, N (default {D['force_limit_n']:g})")
+    p.add_argument("--sample-rate", type=float, help=f"controller sample rate, Hz (default {D['sample_rate_hz']:g})")
+    p.add_argument("--delay-samples", type=int, help=f"controller sampling delay, samples (default "
+                   f"{D['delay_samples']})")
+    p.add_argument("--mode", choices=["lockstep", "realtime"], help=f"default {D['mode']}")
     p.add_argument("--bus", metavar="INTERFACE[:CHANNEL]",
                    help="python-can bus, e.g. socketcan:vcan0 (default: python-can config, else rotorbus)")
-    p.add_argument("--busy-poll-us", type=float, default=200.0,
+    p.add_argument("--busy-poll-us", type=float,
                    help="lock-step on the embedded bus: spin this long before sleeping in a receive, us "
-                        "(default 200; 0 = always sleep)")
-    p.add_argument("--log", metavar="PATH", help="MCAP log path (default logs/<timestamp>-<name>.mcap)")
+                        f"(default {D['busy_poll_us']:g}; 0 = always sleep)")
+    p.add_argument("--controller-start-timeout", type=float, metavar="S",
+                   help=f"wait this long for the controller's first status frame, s (default "
+                        f"{D['controller_start_timeout_s']:g})")
+    p.add_argument("--log", metavar="PATH", help="MCAP log path in an existing folder "
+                   "(default logs/<timestamp>-<name>.mcap)")
     p.add_argument("--start-amplitude", type=float, help="start on the CMR cycle at this RMS/c_r")
-    p.add_argument("--on-controller-failure", choices=["stop", "open-loop"], default="stop")
-    p.add_argument("--fault-drop", type=float, default=0.0, help="probability a frame is dropped")
-    p.add_argument("--fault-duplicate", type=float, default=0.0, help="probability a frame is sent twice")
-    p.add_argument("--fault-corrupt", type=float, default=0.0, help="probability a frame gets a flipped bit")
-    p.add_argument("--fault-delay", type=float, default=0.0, help="probability a frame is delayed")
-    p.add_argument("--fault-delay-s", type=float, default=0.002, help="delay of a delayed frame, s")
-    p.add_argument("--fault-seed", type=int, default=0, help="seed of the fault generator")
+    p.add_argument("--on-controller-failure", choices=["stop", "open-loop"], help="default stop")
+    p.add_argument("--fault-drop", type=float, help="probability a frame is dropped")
+    p.add_argument("--fault-duplicate", type=float, help="probability a frame is sent twice")
+    p.add_argument("--fault-corrupt", type=float, help="probability a frame gets a flipped bit")
+    p.add_argument("--fault-delay", type=float, help="probability a frame is delayed")
+    p.add_argument("--fault-delay-s", type=float, help="delay of a delayed frame, s (default 0.002)")
+    p.add_argument("--fault-seed", type=int, help="seed of the fault generator (default 0)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--json", action="store_true",
                    help="print the summary (a list for the default rehearsal) as JSON")
 
 
-def config_from_args(args: argparse.Namespace):
-    from cosim.run import RunConfig
+def wants_rehearsal(args: argparse.Namespace) -> bool:
+    """--rehearsal, or none of the run-shaping options and no scenario change."""
+    if args.rehearsal:
+        return True
+    return not args.overrides and all(getattr(args, name) is None for name in SHAPING)
+
+
+def run_gamma(args: argparse.Namespace, scenario) -> float:
+    """--gamma, else the scenario's control.gamma when the scenario or --set gives one, else the default."""
+    if args.gamma is not None:
+        if any(o.split("=", 1)[0].strip() == "control.gamma" for o in args.overrides) \
+                and scenario.control.gamma != args.gamma:
+            raise UserError(f"--gamma {args.gamma:g} and --set control.gamma={scenario.control.gamma:g} disagree: "
+                            "give one (they mean the same)")
+        return args.gamma
+    if any(o.split("=", 1)[0].strip() == "control.gamma" for o in args.overrides) or \
+            (args.scenario and scenario.control.gamma != 0.0):
+        return scenario.control.gamma
+    return D["gamma"]
+
+
+def config_from_args(args: argparse.Namespace, scenario) -> RunConfig:
+    from buscontract.busconfig import parse_bus_spec
     from cosim.tapbus import FaultPlan
 
-    iface = chan = None
-    if args.bus:
-        iface, _, chan = args.bus.partition(":")
-        chan = chan or None
+    def given(name, default):
+        v = getattr(args, name)
+        return default if v is None else v
+
     try:
-        faults = FaultPlan(args.fault_drop, args.fault_duplicate, args.fault_corrupt, args.fault_delay,
-                           args.fault_delay_s, args.fault_seed)
+        iface, chan = parse_bus_spec(args.bus)
+        faults = FaultPlan(given("fault_drop", 0.0), given("fault_duplicate", 0.0), given("fault_corrupt", 0.0),
+                           given("fault_delay", 0.0), given("fault_delay_s", 0.002), given("fault_seed", 0))
         cfg = RunConfig(
-            speed_offset_rpm=5.0 if args.speed_offset_rpm is None else args.speed_offset_rpm,
-            speed_rpm=args.speed_rpm, duration_s=args.duration,
-            gamma=-8e13 if args.gamma is None else args.gamma, force_limit_n=args.force_limit,
-            sample_rate_hz=args.sample_rate, delay_samples=args.delay_samples, mode=args.mode,
-            start_amplitude=args.start_amplitude, bus_interface=iface or None, bus_channel=chan,
-            busy_poll_us=args.busy_poll_us,
+            speed_offset_rpm=given("speed_offset_rpm", D["speed_offset_rpm"]), speed_rpm=args.speed_rpm,
+            duration_s=given("duration", D["duration_s"]), gamma=run_gamma(args, scenario),
+            force_limit_n=given("force_limit", D["force_limit_n"]),
+            sample_rate_hz=given("sample_rate", D["sample_rate_hz"]),
+            delay_samples=given("delay_samples", D["delay_samples"]), mode=given("mode", D["mode"]),
+            start_amplitude=args.start_amplitude, bus_interface=iface, bus_channel=chan,
+            busy_poll_us=given("busy_poll_us", D["busy_poll_us"]),
+            controller_start_timeout_s=given("controller_start_timeout", D["controller_start_timeout_s"]),
             log_path=Path(args.log) if args.log else None, faults=faults,
-            on_controller_failure=args.on_controller_failure, plots=not args.no_plots,
+            on_controller_failure=given("on_controller_failure", D["on_controller_failure"]),
+            plots=not args.no_plots, progress=progress_wanted(args),
         )
         cfg.validate()
     except ValueError as exc:
@@ -70,27 +115,15 @@ def config_from_args(args: argparse.Namespace):
     return cfg
 
 
-def is_default_job(args: argparse.Namespace) -> bool:
-    explicit = [a for a in sys.argv[2:] if a.startswith("--") and a not in ("--json", "--no-plots")]
-    return not explicit and args.gamma is None
-
-
 def run(args: argparse.Namespace) -> int:
-    from cosim.master import RunError
+    scenario = scenario_from_args(args)
+    cfg = config_from_args(args, scenario)  # every check before the heavy imports and any computation
     from cosim.run import rehearsal, run_cosim
 
-    scenario = scenario_from_args(args)
-    cfg = config_from_args(args)
-    try:
-        if is_default_job(args) and not args.overrides and not args.scenario:
-            results = rehearsal(scenario, cfg)
-        else:
-            from dataclasses import replace
-
-            name = "uncontrolled" if cfg.gamma == 0 else "controlled"
-            results = [run_cosim(scenario, replace(cfg, name=name))]
-    except RunError as exc:
-        raise UserError(str(exc)) from None
+    if wants_rehearsal(args):
+        results = rehearsal(scenario, cfg)
+    else:
+        results = [run_cosim(scenario, replace(cfg, name="uncontrolled" if cfg.gamma == 0 else "controlled"))]
     if args.json:
         emit_json(results if len(results) > 1 else results[0])
     else:
@@ -100,22 +133,32 @@ def run(args: argparse.Namespace) -> int:
         if len(results) == 2:
             a, b = results
             print(f"=> uncontrolled: {a['outcome']}; controlled (gamma = {b['gamma']:g} N/m^3): {b['outcome']}")
-    return 0 if all(r["end_reason"] in ("completed", "contact") for r in results) else 1
+        print("files written:")
+        for r in results:
+            for f in r["files"]:
+                print(f"  {f}")
+    return 0 if all(r["end_reason"] in ("completed", "contact", "sensor_out_of_range") for r in results) else 1
 
 
 def format_summary(r: dict) -> str:
+    from plant.operating_point import rad_s_to_rpm
+
     def f(v, fmt):
         return "n/a" if v is None else format(v, fmt)
 
     t = r["timing"]
+    ci = r.get("growth_rate_ci95_per_s")
     lines = [
-        f"== {r['name']}: {r['speed_rad_s'] * 30 / 3.141592653589793:.2f} rpm ({r['speed_offset_rpm']:+.2f} rpm from "
+        f"== {r['name']}: {rad_s_to_rpm(r['speed_rad_s']):.2f} rpm ({r['speed_offset_rpm']:+.2f} rpm from "
         f"omega_w), gamma = {r['gamma']:g} N/m^3, {r['mode']} at {r['sample_rate_hz']:g} Hz, "
         f"delay {r['delay_samples']} samples",
         f"outcome            {r['outcome']}  (run {r['end_reason']}"
         f"{': ' + r['end_detail'] if r['end_detail'] else ''})",
+        f"  because          {r.get('outcome_reason', '')}",
         f"measured           RMS {f(r['amplitude_rms_bearing1'], '.5f')} c_r, f = {f(r['frequency_hz'], '.4f')} Hz, "
-        f"growth {f(r['growth_rate_per_s'], '+.4f')} 1/s, eps_max {f(r['eccentricity_max_bearing1'], '.4f')}",
+        f"growth {f(r['growth_rate_per_s'], '+.4f')}"
+        f"{'' if ci is None or ci == float('inf') else f' +- {ci:.4f}'} 1/s, "
+        f"eps_max {f(r['eccentricity_max_bearing1'], '.4f')}",
         f"CMR reference      RMS {f(r['reference_amplitude_rms_bearing1'], '.5f')} c_r, "
         f"f = {f(r['reference_frequency_hz'], '.4f')} Hz"
         + ("" if r["reference_stable"] is None else f" ({'stable' if r['reference_stable'] else 'unstable'})"),
@@ -132,6 +175,6 @@ def format_summary(r: dict) -> str:
         f"real-time factor {t['realtime_factor']:.2f}, cycle median {t['cycle_median_us']:.0f} us "
         f"(FMU {t['fmu_median_us']:.0f}, bus {t['bus_median_us']:.0f}), p99 {t['cycle_p99_us']:.0f} us, "
         f"{'deadline misses' if r['mode'] == 'realtime' else 'cycles slower than real time'} {t['deadline_misses']}",
-        f"log                {r['log_path']}",
     ]
+    lines += [f"warning            {w}" for w in r.get("warnings", []) if "above 70 %" not in w]
     return "\n".join(lines)

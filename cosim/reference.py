@@ -6,8 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from plant.model import RotorModel
-from plant.rotor_cmr import PredictedCycle, reduce_rotor
+from plant.operating_point import OperatingPoint
+from plant.rotor_cmr import PredictedCycle
 
 
 @dataclass(frozen=True)
@@ -23,11 +23,17 @@ class Reference:
             "cycles": [c.to_dict() for c in self.all_cycles],
         }
 
+    def summary_dict(self) -> dict | None:
+        """What the outcome test needs of the reference: amplitude, frequency, stability (None: no cycle)."""
+        c = self.cycle
+        if c is None:
+            return None
+        return {"amplitude_rms_bearing1": c.amplitude_rms(0), "frequency_hz": c.frequency_hz, "stable": c.stable}
 
-def reference_cycle(model: RotorModel, speed_rad_s: float, gamma: float, *, order: int = 11) -> Reference:
+
+def reference_cycle(op: OperatingPoint, gamma: float, *, order: int = 11) -> Reference:
     """The stable predicted cycle if there is one (what a run should settle on), else the unstable one."""
-    red = reduce_rotor(model, speed_rad_s, order=order, gamma=gamma)
-    cycles = red.cycles()
+    cycles = op.reduction(gamma, order).cycles()
     stable = [c for c in cycles if c.stable]
     chosen = min(stable, key=lambda c: c.a) if stable else (min(cycles, key=lambda c: c.a) if cycles else None)
     return Reference(chosen, cycles, order)

@@ -1,120 +1,48 @@
 """Replay of MCAP run logs: info, plots, controller regression, frames back onto a bus, compare, export.
 
-Everything streams: messages are read in file order (log_time never decreases in write order) and
-only the columns a mode needs are kept. Logs cut short (no footer) are read up to their last chunk.
+Everything streams through :mod:`cosim.runlog` (the one MCAP reader): messages in file order,
+fields by name through each channel's schema. Logs cut short (no footer) are read up to their
+last chunk. The summary figures are :func:`cosim.summary.motion_summary`'s, as in the run itself.
 """
 
 from __future__ import annotations
 
 import csv
-import struct
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from mcap.reader import NonSeekingReader, make_reader
 
-from cosim.messages import PLANT_BLOCK
-from cosim.runlog import is_complete, read_messages, read_metadata
+from cosim.errors import UserError
+from cosim.messages import PLANT, TIMING
+from cosim.runlog import (
+    LogFormatError,
+    check_log,
+    log_statistics,
+    read_messages,
+    read_metadata,
+    read_tables,
+)
 
-MEASUREMENT_ID, COMMAND_ID = 0x100, 0x110
 
-
-class ReplayError(RuntimeError):
+class ReplayError(UserError, RuntimeError):
     """The log cannot serve this replay mode (missing channel, unreadable file)."""
 
 
-def _raw_messages(path: Path, topics: set[str] | None = None):
-    """(topic, log_time_ns, payload) in file order, without decoding; salvages truncated files."""
-    with open(path, "rb") as fh:
-        complete = is_complete(fh)
-        if complete:
-            yield from _chunk_messages(fh, topics)
-            return
-    with open(path, "rb") as fh:
-        try:
-            for _s, ch, m in NonSeekingReader(fh).iter_messages(log_time_order=False):
-                if topics is None or ch.topic in topics:
-                    yield ch.topic, m.log_time, m.data
-        except Exception:  # noqa: BLE001 - a truncated tail ends the log
-            return
-
-
-_MSG = struct.Struct("<HIQQ")  # Message record: channel_id, sequence, log_time, publish_time
-
-
-def _chunk_messages(fh, topics: set[str] | None):
-    """Messages of a complete file, chunk by chunk through its index: zstd + struct, no per-message objects.
-
-    Chunks whose index shows none of the wanted channels are skipped without decompressing them.
-    """
-    import zstandard
-
-    summary = make_reader(fh).get_summary()
-    if summary is None or not summary.chunk_indexes:
-        fh.seek(0)
-        for _s, ch, m in make_reader(fh).iter_messages(topics=sorted(topics) if topics else None,
-                                                       log_time_order=False):
-            yield ch.topic, m.log_time, m.data
-        return
-    names = {cid: ch.topic for cid, ch in summary.channels.items()}
-    wanted = {cid for cid, t in names.items() if topics is None or t in topics}
-    dctx = zstandard.ZstdDecompressor()
-    for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
-        if ci.message_index_offsets and not (set(ci.message_index_offsets) & wanted):
-            continue
-        fh.seek(ci.chunk_start_offset)
-        rec = fh.read(ci.chunk_length)
-        body = memoryview(rec)[9:]  # opcode (1) + record length (8)
-        uncompressed_size = struct.unpack_from("<Q", body, 16)[0]
-        (clen,) = struct.unpack_from("<I", body, 28)
-        compression = bytes(body[32 : 32 + clen]).decode()
-        pos = 32 + clen
-        (rlen,) = struct.unpack_from("<Q", body, pos)
-        data = bytes(body[pos + 8 : pos + 8 + rlen])
-        if compression == "zstd":
-            data = dctx.decompress(data, max_output_size=uncompressed_size)
-        elif compression == "lz4":
-            import lz4.frame
-
-            data = lz4.frame.decompress(data)
-        elif compression:
-            raise ReplayError(f"chunk compression {compression!r} is not supported")
-        mv = memoryview(data)
-        i, end = 0, len(data)
-        unpack_len = struct.Struct("<Q").unpack_from
-        while i < end:
-            op = data[i]
-            (length,) = unpack_len(data, i + 1)
-            if op == 0x05:
-                cid, _seq, log_time, _pub = _MSG.unpack_from(data, i + 9)
-                if cid in wanted:
-                    yield names[cid], log_time, mv[i + 9 + 22 : i + 9 + length]
-            i += 9 + length
+def open_log_checked(path: str | Path) -> Path:
+    """The path, once it is known to be a non-empty MCAP file (ReplayError otherwise)."""
+    try:
+        check_log(path)
+    except LogFormatError as exc:
+        raise ReplayError(str(exc)) from None
+    return Path(path)
 
 
 def log_info(path: str | Path) -> dict:
     """Channels, message counts, simulated duration, run parameters and the stored summary."""
-    path = Path(path)
-    if not path.exists():
-        raise ReplayError(f"log {str(path)!r} does not exist")
-    with open(path, "rb") as fh:
-        complete = is_complete(fh)
-        counts: dict[str, int] = {}
-        t0 = t1 = None
-        if complete:
-            summary = make_reader(fh).get_summary()
-            if summary is not None and summary.statistics is not None:
-                st = summary.statistics
-                for cid, n in st.channel_message_counts.items():
-                    counts[summary.channels[cid].topic] = n
-                t0, t1 = st.message_start_time, st.message_end_time
-    if not counts:  # truncated: count by streaming
-        for topic, t, _ in _raw_messages(path):
-            counts[topic] = counts.get(topic, 0) + 1
-            t0 = t if t0 is None else min(t0, t)
-            t1 = t if t1 is None else max(t1, t)
+    path = open_log_checked(path)
+    complete, counts, t0, t1 = log_statistics(path)
     meta = read_metadata(path)
     side = path.with_suffix(".json")
     import json
@@ -144,37 +72,20 @@ class PlantColumns:
 
 
 def plant_columns(path: str | Path) -> PlantColumns:
-    """The /plant columns needed for summaries and plots, decoded straight from the float64 block."""
+    """The /plant columns needed for summaries and plots."""
     return plant_and_timing(path)[0]
 
 
 def plant_and_timing(path: str | Path) -> tuple[PlantColumns, np.ndarray]:
-    """One pass over the file: the /plant columns and the /timing cycle wall times."""
-    blocks: list[np.ndarray] = []
-    buf: list[bytes] = []
-    cycle: list[bytes] = []
-    for topic, _t, data in _raw_messages(Path(path), {"/plant", "/timing"}):
-        if topic == "/plant":
-            buf.append(data[4:])
-            if len(buf) == 8192:
-                blocks.append(_columns(buf))
-                buf = []
-        else:
-            cycle.append(data[28:36])  # Timing.cycle_wall_s: the fourth float64 after the 4-byte header
-    if buf:
-        blocks.append(_columns(buf))
-    if not blocks:
+    """One pass over the file: the /plant columns (by field name) and the /timing cycle wall times."""
+    tables = read_tables(open_log_checked(path), {"/plant": PLANT, "/timing": TIMING})
+    p = tables["/plant"]
+    if not len(p):
         raise ReplayError(f"{path}: no /plant messages")
-    a = np.concatenate(blocks, axis=0)
-    cols = PlantColumns(a[:, 0], (a[:, 1:3] - a[:, 3:5]).T, a[:, 5], a[:, 6:8].T, float(a[0, 8]))
-    return cols, np.frombuffer(b"".join(cycle), dtype="<f8")
-
-
-def _columns(buf: list[bytes]) -> np.ndarray:
-    """Keep t, journal1 y/z, foundation1 y/z, eps1, command forces, speed (a few of the 28 floats)."""
-    arr = np.frombuffer(b"".join(buf), dtype="<f8").reshape(len(buf), PLANT_BLOCK)
-    return np.column_stack([arr[:, 0], arr[:, 2], arr[:, 3], arr[:, 6], arr[:, 7], arr[:, 18], arr[:, 26],
-                            arr[:, 27], arr[:, 1]])
+    journal, foundation = p["journal_displacement"], p["foundation_displacement"]
+    cols = PlantColumns(p["t"], (journal[:, 0:2] - foundation[:, 0:2]).T, p["eccentricity_ratio"][:, 0],
+                        p["command_force"].T, float(p["speed_rad_s"][0]))
+    return cols, np.ascontiguousarray(tables["/timing"]["cycle_wall_s"])
 
 
 def timing_column(path: str | Path) -> np.ndarray:
@@ -188,29 +99,37 @@ def reference_orbit(path: str | Path) -> dict | None:
     return None
 
 
+def equilibrium_offset(path: str | Path, meta: dict, cols: PlantColumns, ref: dict | None) -> tuple[np.ndarray, str]:
+    """Bearing 1's equilibrium relative displacement as the run recorded it (older logs: an estimate)."""
+    run = meta.get("run", {})
+    if "equilibrium_relative_y_m" in run:
+        return np.array([float(run["equilibrium_relative_y_m"]), float(run["equilibrium_relative_z_m"])]), "recorded"
+    if ref is not None and len(ref["orbit_y"]):
+        return np.array([np.mean(ref["orbit_y"]), np.mean(ref["orbit_z"])]), "reference orbit mean (older log)"
+    return cols.relative1[:, -len(cols.t) // 5 :].mean(axis=1), "mean of the last fifth (older log)"
+
+
+def _ended_in_contact(path: str | Path) -> bool:
+    return any(m.data["kind"] == "contact" for m in read_messages(path, ["/events"]))
+
+
 def measured_summary(path: str | Path) -> dict:
-    """Steady amplitude, frequency and force statistics recomputed from the log itself."""
-    from plant.transient import measure_cycle
+    """Amplitude, frequency, growth, outcome and force recomputed from the log by the run's own definitions."""
+    from cosim.summary import motion_summary
 
     cols, cyc = plant_and_timing(path)
     meta = read_metadata(path)
     c = float(meta.get("scenario", {}).get("bearing.radial_clearance", "9e-05"))
     ref = reference_orbit(path)
-    # equilibrium offset: the mean of the last periods is a good estimate on a cycle; use the reference if any
-    if ref is not None and len(ref["orbit_y"]):
-        r_e = np.array([np.mean(ref["orbit_y"]), np.mean(ref["orbit_z"])])
-    else:
-        r_e = cols.relative1[:, -len(cols.t) // 5 :].mean(axis=1)
-    out = {"samples": int(len(cols.t)), "simulated_s": float(cols.t[-1] - cols.t[0] + (cols.t[1] - cols.t[0]))}
-    try:
-        m = measure_cycle(cols.t, cols.relative1, r_e, c)
-        out.update(amplitude_rms_bearing1=m.amplitude_rms_bearing1, frequency_hz=m.frequency_hz,
-                   growth_rate_per_s=m.growth_rate_per_s)
-    except ValueError:
-        out.update(amplitude_rms_bearing1=None, frequency_hz=None, growth_rate_per_s=None)
-    f = cols.force
-    out["control_force_peak_n"] = float(np.max(np.abs(f)))
-    out["control_force_rms_n"] = float(np.sqrt(np.mean(f * f)))
+    r_e, source = equilibrium_offset(path, meta, cols, ref)
+    reference = None
+    if ref is not None and ref["amplitude_rms_bearing1"] > 0:
+        reference = {k: ref[k] for k in ("amplitude_rms_bearing1", "frequency_hz", "stable")}
+    out = {"samples": int(len(cols.t)),
+           "simulated_s": float(cols.t[-1] - cols.t[0] + (cols.t[1] - cols.t[0])) if len(cols.t) > 1 else 0.0,
+           "equilibrium_offset": source}
+    out.update(motion_summary(cols.t, cols.relative1, r_e, c, force=cols.force, contact=_ended_in_contact(path),
+                              reference=reference))
     if len(cyc):
         out["cycle_median_us"] = float(np.median(cyc) * 1e6)
         out["cycle_p99_us"] = float(np.percentile(cyc, 99) * 1e6)
@@ -219,7 +138,7 @@ def measured_summary(path: str | Path) -> dict:
 
 def compare_logs(a: str | Path, b: str | Path) -> dict:
     """Differences between two runs: amplitude, frequency, force and timing (b minus a)."""
-    sa, sb = measured_summary(a), measured_summary(b)
+    sa, sb = measured_summary(a), measured_summary(open_log_checked(b))
     diff = {}
     for k in ("amplitude_rms_bearing1", "frequency_hz", "growth_rate_per_s", "control_force_peak_n",
               "control_force_rms_n", "cycle_median_us", "cycle_p99_us"):
@@ -231,14 +150,15 @@ def compare_logs(a: str | Path, b: str | Path) -> dict:
 def replay_controller(path: str | Path) -> dict:
     """Re-drive today's controller code with the recorded measurements; compare its commands bit for bit.
 
-    The law parameters come from the log's metadata. Each replayed command is encoded with the E2E
+    The law parameters come from the log's metadata; the measurements go through the same in-process
+    exchange as a sweep's (codec + controller core). Each replayed command is encoded with the E2E
     counter of the recorded frame it answers, so the comparison covers the law, the delay line, the
     saturation flags and the encoding. Reports the first divergence.
     """
-    from buscontract.codec import Codec
-    from controller.core import ControllerCore, CoreConfig, Mode
     from controller.law import LawParams
+    from cosim.loop import InProcessExchange
 
+    path = open_log_checked(path)
     meta = read_metadata(path).get("run", {})
     try:
         law = LawParams(float(meta["gamma"]), float(meta["force_limit_n"]), int(meta["delay_samples"]))
@@ -247,24 +167,23 @@ def replay_controller(path: str | Path) -> dict:
         raise ReplayError(f"{path}: metadata lacks {exc} (not a rotor-cosim run log?)") from None
     if meta.get("mode", "lockstep") != "lockstep":
         raise ReplayError(f"{path}: only lock-step runs replay deterministically (this one is {meta.get('mode')})")
-    codec = Codec()
-    core = ControllerCore(CoreConfig(law, Mode.LOCKSTEP, rate))
-    meas_spec, cmd_spec = codec.spec_for_id(MEASUREMENT_ID), codec.spec_for_id(COMMAND_ID)
-    pending: list[tuple[int, bytes]] = []  # replayed commands awaiting their recorded twin
+    exchange = InProcessExchange(law, rate)
+    codec = exchange.codec
+    meas_spec, cmd_spec = codec.measurement, codec.command
+    pending: list = []  # replayed commands awaiting their recorded twin
     compared = matched = 0
     first = None
     for m in read_messages(path, ["/can"]):
         d = m.data
-        if not d["is_rx"] and d["id"] == MEASUREMENT_ID:
-            meas = codec.decode(meas_spec, d["data"])
-            cmd = core.on_measurement(meas, m.log_time_s)
+        if not d["is_rx"] and d["id"] == meas_spec.frame_id:
+            cmd = exchange.command_for(codec.decode(meas_spec, d["data"]), m.log_time_s)
             if cmd is not None:
-                pending.append((cmd.sample_index, cmd))
-        elif d["is_rx"] and d["id"] == COMMAND_ID and pending:
+                pending.append(cmd)
+        elif d["is_rx"] and d["id"] == cmd_spec.frame_id and pending:
             recorded = bytes(d["data"])
-            _, cmd = pending.pop(0)
-            counter = recorded[2]
-            replayed = bytes(codec.encode_command(cmd, counter))
+            cmd = pending.pop(0)
+            counter = cmd_spec.message.decode(recorded, decode_choices=False)[cmd_spec.counter_signal]
+            replayed = exchange.frame_of(cmd, int(counter))
             compared += 1
             if replayed == recorded:
                 matched += 1
@@ -319,11 +238,12 @@ def export_log(path: str | Path, fmt: str, out_dir: str | Path) -> list[str]:
             import pyarrow  # noqa: F401
         except ImportError:
             raise ReplayError("--export parquet needs pyarrow (pip install pyarrow); csv works without it") from None
-    plant_names = ["t", "speed_rad_s"] + [f"{g}{i}" for g, n in (
-        ("journal_displacement_", 4), ("foundation_displacement_", 4), ("journal_velocity_", 4),
-        ("foundation_velocity_", 4), ("eccentricity_ratio_", 2), ("bearing_force_", 4), ("fmu_control_force_", 2),
-        ("command_force_", 2)) for i in range(n)]
-    rows = (np.frombuffer(d[4:], "<f8") for _tp, _t, d in _raw_messages(Path(path), {"/plant"}))
+    plant_names = []
+    for typ, name in PLANT.fields:  # one column per scalar, arrays as name0, name1, ...
+        n = int(typ.split("[")[1][:-1]) if "[" in typ else 0
+        plant_names += [f"{name}{i}" for i in range(n)] if n else [name]
+    table = read_tables(open_log_checked(path), {"/plant": PLANT})["/plant"]
+    rows = (np.concatenate([np.atleast_1d(r[name]).astype(float) for name in table.dtype.names]) for r in table)
     target = out_dir / f"{stem}-plant.{fmt}"
     if fmt == "csv":
         with open(target, "w", newline="") as fh:

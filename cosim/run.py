@@ -1,109 +1,104 @@
-"""One co-simulation run end to end, and the default rehearsal (whip uncontrolled, whirl controlled)."""
+"""One co-simulation run end to end, and the default rehearsal (whip uncontrolled, whirl controlled).
+
+:func:`prepare_run` does everything before the loop once (model, operating point, reference,
+start state, FMU), so :func:`run_cosim` (controller process over the bus) and
+:func:`cosim.inprocess.run_inprocess` (controller core in this process) share it, and
+:func:`summarize` is the summary of both.
+"""
 
 from __future__ import annotations
 
 import hashlib
 import json
 import os
+import sys
+import tempfile
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, replace
 from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
 
-from cosim.master import (
-    LoopOptions,
-    RunError,
-    RunRecord,
-    attach_log,
-    drain,
-    git_revision,
-    open_log,
-    run_loop,
-    versions,
-)
+from cosim.config import RunConfig
+from cosim.loop import LoopOptions, RunRecord
+from cosim.master import RunError, attach_log, drain, git_revision, open_log, run_loop, versions
 from cosim.reference import Reference, reference_cycle
-from cosim.tapbus import FaultPlan, TapBus
-from plant.linear import instability_speed
-from plant.model import build_model
+from cosim.summary import motion_summary
+from cosim.tapbus import TapBus
+from plant.model import RotorModel, build_model
+from plant.operating_point import OperatingPoint, rad_s_to_rpm
 from plant.scenario import Scenario
 
-RPM = 30.0 / np.pi
+__all__ = ["RunConfig", "RunPlan", "fmu_for", "prepare_run", "rehearsal", "run_cosim", "summarize"]
 
 
-@dataclass(frozen=True)
-class RunConfig:
-    """Everything a run needs besides the scenario (SI units; rpm only in the speed offset)."""
+def fmu_for(scenario: Scenario, op: OperatingPoint, cache_dir: Path) -> Path:
+    """The plant FMU for this scenario at the operating point's speed, rebuilt only when missing or stale.
 
-    name: str = "run"
-    speed_offset_rpm: float = 5.0
-    speed_rpm: float | None = None  # absolute speed, overrides the offset
-    duration_s: float = 20.0
-    gamma: float = -8e13  # N/m^3, applied by the controller process
-    force_limit_n: float = 1.0
-    sample_rate_hz: float = 1000.0
-    delay_samples: int = 0
-    mode: str = "lockstep"
-    start_amplitude: float | None = None  # RMS/c_r on the reference cycle; None: the reference's own
-    start_state: tuple[float, ...] | None = None  # a full (x, v) state; overrides start_amplitude
-    bus_interface: str | None = None  # None: python-can config, else the embedded rotorbus
-    bus_channel: str | None = None
-    busy_poll_us: float = 200.0  # lock-step on the embedded bus: spin this long before sleeping in recv
-    log_dir: Path = Path("logs")
-    log_path: Path | None = None
-    faults: FaultPlan = field(default_factory=FaultPlan)
-    on_controller_failure: str = "stop"
-    watchdog_timeout_s: float | None = None
-    command_timeout_s: float = 0.25
-    reference_order: int = 11
-    plots: bool = True
-
-    def validate(self) -> None:
-        checks = [
-            ("duration_s", 0 < self.duration_s <= 3600, "(0, 3600] s"),
-            ("sample_rate_hz", 10 <= self.sample_rate_hz <= 20000, "[10, 20000] Hz"),
-            ("delay_samples", 0 <= self.delay_samples <= 64, "[0, 64]"),
-            ("force_limit_n", 0 < self.force_limit_n <= 134.0, "(0, 134] N (the DBC's command range)"),
-            ("mode", self.mode in ("lockstep", "realtime"), "lockstep or realtime"),
-            ("on_controller_failure", self.on_controller_failure in ("stop", "open-loop"), "stop or open-loop"),
-            ("command_timeout_s", 0 < self.command_timeout_s <= 10, "(0, 10] s"),
-            ("busy_poll_us", 0 <= self.busy_poll_us <= 100_000, "[0, 100000] us"),
-        ]
-        for name, ok, allowed in checks:
-            if not ok:
-                raise ValueError(f"{name} = {getattr(self, name)!r} is outside its allowed range {allowed}")
-        if self.start_amplitude is not None and not 0 <= self.start_amplitude < 0.9:
-            raise ValueError(f"start_amplitude = {self.start_amplitude!r} must be in [0, 0.9) of c_r")
-
-
-def fmu_for(scenario: Scenario, speed_rad_s: float, cache_dir: Path) -> Path:
-    """The plant FMU for this scenario and speed, rebuilt only when missing or stale."""
+    Safe with any number of processes building the same FMU: each builds under a unique temporary
+    name and renames it into place atomically (the last rename wins; all are identical).
+    """
     from fmu_export.build import GENERATOR, build_fmu, shell_source
 
-    key = hashlib.sha256(json.dumps({"scenario": scenario.to_dict(), "speed": round(speed_rad_s, 9),
+    speed = op.speed_rad_s
+    key = hashlib.sha256(json.dumps({"scenario": scenario.to_dict(), "speed": round(speed, 9),
                                      "generator": GENERATOR}, sort_keys=True).encode()
                          + shell_source().read_bytes()).hexdigest()[:16]
     path = cache_dir / f"rotor-{key}.fmu"
     if not path.exists():
         cache_dir.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp.fmu")
-        build_fmu(scenario, tmp, speed_rad_s=speed_rad_s)
-        tmp.replace(path)
+        fd, tmp_name = tempfile.mkstemp(prefix=f"rotor-{key}.", suffix=".fmu", dir=cache_dir)
+        os.close(fd)
+        tmp = Path(tmp_name)
+        try:
+            build_fmu(scenario, tmp, speed_rad_s=speed)
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
     return path
 
 
-def _start_state(model, speed: float, cfg: RunConfig, ref: Reference) -> tuple[np.ndarray, str]:
-    from plant.transient import start_state
+@dataclass(frozen=True)
+class RunPlan:
+    """Everything a run needs before its loop, computed once."""
 
+    scenario: Scenario
+    model: RotorModel
+    op: OperatingPoint
+    reference: Reference
+    start_state: np.ndarray
+    start_description: str
+    fmu_path: Path
+
+    @property
+    def r_e(self) -> np.ndarray:
+        """Bearing 1's equilibrium relative displacement (y, z), m: the summary's amplitude centre."""
+        return self.op.relative_offset_m[0]
+
+
+def prepare_run(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None = None,
+                op: OperatingPoint | None = None, fmu_cache: Path | None = None) -> RunPlan:
+    """Model, operating point, reference cycle, start state and FMU of a run (cfg validated first)."""
+    from plant.transient import start_state_at
+
+    cfg.validate()
+    if op is None:
+        model = build_model(scenario)
+        op = cfg.operating_point(model, omega_w_rad_s)
+    model = op.model
+    ref = reference_cycle(op, cfg.gamma, order=cfg.reference_order)
     if cfg.start_state is not None:
-        return np.asarray(cfg.start_state, dtype=float), "given state"
-    amp = cfg.start_amplitude
-    if amp is None:
-        amp = ref.cycle.amplitude_rms(0) if ref.cycle is not None else 0.03
-    kind = "cycle" if ref.cycle is not None else "perturbed"
-    w0, _ = start_state(model, speed, kind, amp, gamma=cfg.gamma, order=cfg.reference_order)
-    return w0, f"{kind} at RMS {amp:.4g} c_r"
+        w0, desc = np.asarray(cfg.start_state, dtype=float), "given state"
+    else:
+        amp = cfg.start_amplitude
+        if amp is None:
+            amp = ref.cycle.amplitude_rms(0) if ref.cycle is not None else 0.03
+        kind = "cycle" if ref.cycle is not None else "perturbed"
+        w0, _ = start_state_at(op, kind, amp, gamma=cfg.gamma, order=cfg.reference_order)
+        desc = f"{kind} at RMS {amp:.4g} c_r"
+    fmu_path = fmu_for(scenario, op, fmu_cache or cfg.log_dir / ".fmu-cache")
+    return RunPlan(scenario, model, op, ref, w0, desc, fmu_path)
 
 
 def _busy_poll(cfg: RunConfig) -> tuple[dict, dict[str, str] | None]:
@@ -128,50 +123,44 @@ def _busy_poll(cfg: RunConfig) -> tuple[dict, dict[str, str] | None]:
     return {"busy_poll_us": cfg.busy_poll_us}, env
 
 
-def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None = None) -> dict:
+def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None = None,
+              plan: RunPlan | None = None) -> dict:
     """Run one co-simulation and return its summary (also written beside the log as JSON).
 
-    ``omega_w_rad_s``: the scenario's instability speed when the caller already has it (skips the scan).
+    ``omega_w_rad_s``: the scenario's instability speed when the caller already has it (skips the scan);
+    ``plan``: a prepared run (e.g. the rehearsal's, shared by its two runs).
     """
     from buscontract.busconfig import open_bus
     from buscontract.endpoint import PlantLink
-    from buscontract.wiretime import BusLoadWarning, BusTiming, check_contract
     from controller.launch import ControllerOptions, ControllerProcess
     from cosim.plant_fmu import PlantFMU
 
     cfg.validate()
     t_setup = time.perf_counter()
-    model = build_model(scenario)
-    omega_w = instability_speed(model).speed_rad_s if omega_w_rad_s is None else float(omega_w_rad_s)
-    speed = cfg.speed_rpm / RPM if cfg.speed_rpm is not None else omega_w + cfg.speed_offset_rpm / RPM
-    warnings: list[str] = []
-    try:
-        import warnings as _w
-
-        with _w.catch_warnings(record=True) as caught:
-            _w.simplefilter("always", BusLoadWarning)
-            load = check_contract(cfg.sample_rate_hz, BusTiming(1e6, 8e6))
-        warnings += [str(c.message) for c in caught]
-    except Exception as exc:  # BusOverloadError: the plan cannot run on the wire
-        raise RunError(str(exc)) from None
-    ref = reference_cycle(model, speed, cfg.gamma, order=cfg.reference_order)
-    w0, start_desc = _start_state(model, speed, cfg, ref)
-    fmu_path = fmu_for(scenario, speed, cfg.log_dir / ".fmu-cache")
+    plan = plan or prepare_run(scenario, cfg, omega_w_rad_s=omega_w_rad_s)
+    op, ref, model = plan.op, plan.reference, plan.model
+    speed = op.speed_rad_s
+    load = cfg.bus_load()
+    warnings = cfg.bus_load_warnings()
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
+    if cfg.log_path is None:
+        cfg.log_dir.mkdir(parents=True, exist_ok=True)
     log_path = cfg.log_path or cfg.log_dir / f"{stamp}-{cfg.name}.mcap"
     n = model.n_dof
-    plant = PlantFMU(fmu_path)
+    plant = PlantFMU(plan.fmu_path)
     try:
-        plant.initialize(speed, w0[:n], w0[n:], gamma=0.0)
+        plant.initialize(speed, plan.start_state[:n], plan.start_state[n:], gamma=0.0)
     except Exception:
         plant.close()
         raise
+    r_e = plan.r_e
     metadata = {
         "run": {**{k: str(v) for k, v in asdict(cfg).items() if k not in ("faults", "start_state", "speed_rpm")},
                 **{f"fault_{k}": str(v) for k, v in asdict(cfg.faults).items()},
-                "name": cfg.name, "speed_rad_s": repr(speed), "speed_rpm": repr(speed * RPM),
-                "instability_speed_rad_s": repr(omega_w), "start": start_desc, "git_revision": git_revision(),
-                "fmu_guid": plant.guid, "fmu_path": str(fmu_path)},
+                "name": cfg.name, "speed_rad_s": repr(speed), "speed_rpm": repr(rad_s_to_rpm(speed)),
+                "instability_speed_rad_s": repr(op.omega_w_rad_s), "start": plan.start_description,
+                "equilibrium_relative_y_m": repr(float(r_e[0])), "equilibrium_relative_z_m": repr(float(r_e[1])),
+                "git_revision": git_revision(), "fmu_guid": plant.guid, "fmu_path": str(plan.fmu_path)},
         "scenario": _flatten(scenario.to_dict()),
         "versions": versions(),
         "reference": {k: str(v) for k, v in (ref.cycle.to_dict() if ref.cycle else {"cycle": "none"}).items()},
@@ -199,31 +188,71 @@ def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None
     rec: RunRecord | None = None
     try:
         with open_log(log_path, metadata=metadata, attachments=attachments) as log:
-            frames = attach_log(log, tap, ref, f"speed_rad_s={speed!r} mode={cfg.mode} start={start_desc}")
+            frames = attach_log(log, tap, ref, f"speed_rad_s={speed!r} mode={cfg.mode} start={plan.start_description}")
             controller.start()
             try:
-                link.wait_for_controller(15.0)
+                wait_for_controller(link, controller, cfg.controller_start_timeout_s)
                 opts = LoopOptions(sample_rate_hz=cfg.sample_rate_hz, mode=cfg.mode,
                                    command_timeout_s=cfg.command_timeout_s,
                                    on_controller_failure=cfg.on_controller_failure, faults=cfg.faults)
                 rec = run_loop(plant, link, tap, lambda: controller.proc.poll() is None, log, speed_rad_s=speed,
-                               duration_s=cfg.duration_s, opts=opts, frames=frames)
+                               duration_s=cfg.duration_s, opts=opts, frames=frames,
+                               progress=_progress_line(cfg) if cfg.progress else None)
             finally:
+                if cfg.progress:
+                    sys.stderr.write("\r\033[K")
                 stats = _stop_controller(controller, log, frames)
                 drain(tap, frames)  # the controller's last status frame is logged too
     finally:
         plant.close()
         tap.shutdown()
-    summary = summarize(model, rec.trimmed(), ref, speed, omega_w, cfg, stats, tap, log_path, setup_s)
-    summary["fmu"] = {"path": str(fmu_path), "guid": metadata["run"]["fmu_guid"]}
+    summary = summarize(plan, rec.trimmed(), cfg, stats, tap, log_path, setup_s)
+    summary["fmu"] = {"path": str(plan.fmu_path), "guid": metadata["run"]["fmu_guid"]}
     summary["bus_load_percent"] = load.load * 100
-    summary["warnings"] = warnings
+    summary["warnings"] = warnings + summary.get("warnings", [])
+    files = [str(log_path)]
     if cfg.plots:
         from reports.run_plots import plot_run
 
         summary["plots"] = plot_run(rec.trimmed(), ref, model.bearing.clearance, log_path.with_suffix(""))
-    log_path.with_suffix(".json").write_text(json.dumps(summary, indent=2, default=float))
+        files += summary["plots"]
+    json_path = log_path.with_suffix(".json")
+    summary["files"] = [*files, str(json_path)]
+    json_path.write_text(json.dumps(summary, indent=2, default=float))
     return summary
+
+
+def wait_for_controller(link, controller, timeout_s: float) -> None:
+    """Wait for the controller's first status frame, following the child: if it exits, say why at once."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        proc = controller.proc
+        if proc is not None and proc.poll() is not None:
+            try:
+                _out, err = proc.communicate(timeout=2.0)
+            except Exception:  # noqa: BLE001 - the reason is best effort; the exit code is certain
+                err = b""
+            lines = [ln.strip() for ln in (err or b"").decode(errors="replace").splitlines() if ln.strip()]
+            why = lines[-1] if lines else "no message"
+            raise RunError(f"the controller exited with code {proc.returncode} before it was ready: {why}")
+        left = deadline - time.monotonic()
+        if left <= 0:
+            raise RunError(f"no ControllerStatus frame within {timeout_s:g} s although the controller process "
+                           "runs (a slow target? raise --controller-start-timeout)")
+        try:
+            link.wait_for_controller(min(0.25, left))
+            return
+        except TimeoutError:
+            continue
+
+
+def _progress_line(cfg: RunConfig):
+    def show(k: int, n: int) -> None:
+        sys.stderr.write(f"\r{cfg.name}: {100 * k / max(n, 1):3.0f} % ({k / cfg.sample_rate_hz:.1f} of "
+                         f"{cfg.duration_s:g} s simulated)")
+        sys.stderr.flush()
+
+    return show
 
 
 def _stop_controller(controller, log, frames) -> dict:
@@ -255,19 +284,30 @@ def _flatten(d: dict, prefix: str = "") -> dict[str, str]:
     return out
 
 
-def summarize(model, rec: RunRecord, ref: Reference, speed: float, omega_w: float, cfg: RunConfig, stats: dict,
-              tap: TapBus | None, log_path: Path | None, setup_s: float) -> dict:
-    from plant.equilibrium import solve_equilibrium
-    from plant.transient import measure_cycle
+def _flatten(d: dict, prefix: str = "") -> dict[str, str]:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = repr(v)
+    return out
 
-    c = model.bearing.clearance
-    eq = solve_equilibrium(model, speed)
-    r_e = np.array(eq.bearings[0].journal_displacement_m)
+
+#: in real time, more deadline misses than this fraction of cycles make the result meaningless
+REALTIME_MISS_LIMIT = 0.1
+
+
+def summarize(plan: RunPlan, rec: RunRecord, cfg: RunConfig, stats: dict, tap: TapBus | None,
+              log_path: Path | None, setup_s: float) -> dict:
+    """The run summary (figures from :func:`cosim.summary.motion_summary`, as replay computes them)."""
+    op, ref = plan.op, plan.reference
+    c = plan.model.bearing.clearance
     out: dict = {
         "name": cfg.name,
         "log_path": None if log_path is None else str(log_path),
-        "speed_rad_s": speed,
-        "speed_offset_rpm": (speed - omega_w) * RPM,
+        "speed_rad_s": op.speed_rad_s,
+        "speed_offset_rpm": rad_s_to_rpm(op.speed_offset_rad_s),
         "gamma": cfg.gamma,
         "mode": cfg.mode,
         "sample_rate_hz": cfg.sample_rate_hz,
@@ -277,27 +317,20 @@ def summarize(model, rec: RunRecord, ref: Reference, speed: float, omega_w: floa
         "end_reason": rec.end_reason,
         "end_detail": rec.end_detail,
     }
-    steady = None
-    if rec.n > 10:
-        try:
-            steady = measure_cycle(rec.t, rec.relative1, r_e, c)
-        except ValueError:
-            steady = None
-    out["amplitude_rms_bearing1"] = steady.amplitude_rms_bearing1 if steady else None
-    out["frequency_hz"] = steady.frequency_hz if steady else None
-    out["growth_rate_per_s"] = steady.growth_rate_per_s if steady else None
-    out["eccentricity_max_bearing1"] = float(np.max(np.hypot(*rec.relative1)) / c) if rec.n else None
+    m = motion_summary(rec.t, rec.relative1, plan.r_e, c, force=rec.force, contact=rec.end_reason == "contact",
+                       reference=ref.summary_dict())
+    out.update(m)
     rc = ref.cycle
     out["reference_amplitude_rms_bearing1"] = rc.amplitude_rms(0) if rc else None
     out["reference_frequency_hz"] = rc.frequency_hz if rc else None
     out["reference_stable"] = rc.stable if rc else None
-    if steady and rc:
-        out["amplitude_difference_relative"] = steady.amplitude_rms_bearing1 / rc.amplitude_rms(0) - 1
-        out["frequency_difference_hz"] = steady.frequency_hz - rc.frequency_hz
-    out["outcome"] = _outcome(rec, steady)
-    f = rec.force
-    out["control_force_peak_n"] = float(np.max(np.abs(f))) if rec.n else 0.0
-    out["control_force_rms_n"] = float(np.sqrt(np.mean(f * f))) if rec.n else 0.0
+    if m["amplitude_rms_bearing1"] is not None and rc:
+        out["amplitude_difference_relative"] = m["amplitude_rms_bearing1"] / rc.amplitude_rms(0) - 1
+        out["frequency_difference_hz"] = m["frequency_hz"] - rc.frequency_hz
+    if rec.end_reason not in ("completed", "contact"):
+        out["outcome"] = f"{rec.end_reason}: {m['outcome']}" if rec.end_reason == "sensor_out_of_range" \
+            else rec.end_reason
+        out["outcome_kind"] = "undetermined" if rec.end_reason != "sensor_out_of_range" else m["outcome_kind"]
     out["saturation_duty"] = float(np.mean(rec.saturated)) if rec.n else 0.0
     out["failsafe_samples"] = int(np.sum(rec.failsafe))
     cyc = rec.cycle_wall_s
@@ -314,6 +347,14 @@ def summarize(model, rec: RunRecord, ref: Reference, speed: float, omega_w: floa
         "log_median_us": float(np.median(rec.log_wall_s) * 1e6) if rec.n else 0.0,
         "deadline_misses": rec.deadline_misses,
     }
+    out["result_meaningful"] = True
+    out["warnings"] = []
+    if cfg.mode == "realtime" and rec.n and rec.deadline_misses > REALTIME_MISS_LIMIT * rec.n:
+        out["result_meaningful"] = False
+        out["warnings"].append(
+            f"{rec.deadline_misses} of {rec.n} real-time deadlines missed: the controller did not run at "
+            f"{cfg.sample_rate_hz:g} Hz, so this result is not meaningful (use --mode lockstep, or a lower rate)")
+        out["outcome"] = f"not meaningful ({out['outcome']})"
     if tap is not None:
         out["bus"] = {"frames_tx": tap.frames_tx, "frames_rx": tap.frames_rx,
                       "missed_commands": rec.missed_commands, "injected": tap.counts.to_dict()}
@@ -321,40 +362,23 @@ def summarize(model, rec: RunRecord, ref: Reference, speed: float, omega_w: floa
     return out
 
 
-def _outcome(rec: RunRecord, steady) -> str:
-    if rec.end_reason == "contact":
-        return "contact (whip)"
-    if rec.end_reason != "completed":
-        return rec.end_reason
-    if steady is None:
-        return "undetermined"
-    g = steady.growth_rate_per_s
-    if steady.amplitude_rms_bearing1 < 1e-4 or g < -2e-3:
-        return "decay"
-    if g > 2e-3:
-        return "growing (whip)"
-    return "limit cycle (whirl)"
-
-
 def rehearsal(scenario: Scenario, base: RunConfig) -> list[dict]:
     """The default job: the same start, first uncontrolled (gamma = 0), then controlled (base.gamma).
 
     Both start on the CMR-predicted stable cycle of the controlled machine, so a newcomer sees at once
     that without the actuator the orbit grows (whip) and with it the orbit stays on its reference (whirl).
+    One operating point serves both runs (one omega_w, one equilibrium, one reduction per gamma).
     """
-    from dataclasses import replace
+    from plant.transient import start_state_at
 
-    from plant.transient import start_state
-
-    model = build_model(scenario)
-    omega_w = instability_speed(model).speed_rad_s
-    speed = base.speed_rpm / RPM if base.speed_rpm is not None else omega_w + base.speed_offset_rpm / RPM
-    ref = reference_cycle(model, speed, base.gamma, order=base.reference_order)
+    base.validate()
+    op = base.operating_point(build_model(scenario))
+    ref = reference_cycle(op, base.gamma, order=base.reference_order)
     if ref.cycle is None:
         raise RunError(f"no predicted cycle for gamma = {base.gamma:g} at this speed: choose another gamma or speed")
-    w0, _ = start_state(model, speed, "cycle", ref.cycle.amplitude_rms(0), gamma=base.gamma, order=base.reference_order)
+    w0, _ = start_state_at(op, "cycle", ref.cycle.amplitude_rms(0), gamma=base.gamma, order=base.reference_order)
     runs = []
     for name, gamma in (("uncontrolled", 0.0), ("controlled", base.gamma)):
-        runs.append(run_cosim(scenario, replace(base, name=name, gamma=gamma, start_state=tuple(w0)),
-                              omega_w_rad_s=omega_w))
+        cfg = replace(base, name=name, gamma=gamma, start_state=tuple(w0))
+        runs.append(run_cosim(scenario, cfg, plan=prepare_run(scenario, cfg, op=op)))
     return runs

@@ -1,4 +1,4 @@
-"""Actuator sizing studies: grids or Latin hypercubes of lock-step co-simulations (issue 9).
+"""Actuator sizing studies: grids or Latin hypercubes of lock-step co-simulations.
 
 A sweep file (TOML) names the axes and how to sample them:
 
@@ -12,7 +12,7 @@ A sweep file (TOML) names the axes and how to sample them:
     [axes]
     gamma = [-8e12, -3e13, -8e13]
     force_limit = [0.02, 1.0]
-    sample_rate = [5000]
+    sample_rate = [5000]       # Hz; without this axis, the run default (5000)
     delay_samples = [0, 4]
     speed_offset_rpm = [2.0, 5.0]
     "bearing.length" = [0.02]  # any scenario parameter, SI units
@@ -33,13 +33,19 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from cosim.errors import UserError
+
 RUN_AXES = {"gamma": "gamma", "force_limit": "force_limit_n", "sample_rate": "sample_rate_hz",
             "delay_samples": "delay_samples", "speed_offset_rpm": "speed_offset_rpm"}
 INT_AXES = {"delay_samples"}
 
 
-class SweepError(ValueError):
-    """A sweep file is malformed or names an unknown axis."""
+SWEEP_KEYS = ("method", "samples", "seed", "duration", "controller", "target_amplitude", "scenario", "set")
+TABLES = ("sweep", "axes")
+
+
+class SweepError(UserError, ValueError):
+    """A sweep file is malformed or names an unknown key or axis."""
 
 
 @dataclass(frozen=True)
@@ -83,7 +89,13 @@ def load_sweep(path: str | Path) -> SweepSpec:
         raise SweepError(f"sweep file {str(path)!r} does not exist") from None
     except tomllib.TOMLDecodeError as exc:
         raise SweepError(f"sweep file {str(path)!r} is not valid TOML: {exc}") from None
+    unknown = sorted(set(data) - set(TABLES))
+    if unknown:
+        raise SweepError(f"sweep file: unknown table(s) {', '.join(unknown)}; the tables are [sweep] and [axes]")
     sw = data.get("sweep", {})
+    unknown = sorted(set(sw) - set(SWEEP_KEYS))
+    if unknown:
+        raise SweepError(f"[sweep]: unknown key(s) {', '.join(unknown)}; valid keys: {', '.join(SWEEP_KEYS)}")
     axes = data.get("axes")
     if not isinstance(axes, dict) or not axes:
         raise SweepError("the sweep file needs an [axes] table with at least one axis")
@@ -130,7 +142,7 @@ def _flatten_axes(axes: dict, prefix: str = "") -> dict:
 
 def point_key(spec: SweepSpec, point: dict) -> str:
     blob = json.dumps({"point": point, "duration": spec.duration_s, "controller": spec.controller,
-                       "scenario": spec.scenario, "set": spec.overrides, "version": 1}, sort_keys=True)
+                       "scenario": spec.scenario, "set": spec.overrides, "version": 2}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 
@@ -144,43 +156,32 @@ def run_point(spec: SweepSpec, point: dict, out_dir: str, omega_w_rad_s: float |
 
     ``omega_w_rad_s``: the point's instability speed, computed once per scenario by the parent.
     """
-    from dataclasses import replace
-
     from cosim.run import RunConfig, run_cosim
     from plant.scenario import resolve_scenario
 
-    scenario = resolve_scenario(spec.scenario, list(_scenario_overrides(spec, point)))
-    kw = {RUN_AXES[k]: v for k, v in point.items() if k in RUN_AXES}
-    cfg = RunConfig(name="sweep", duration_s=spec.duration_s, plots=False, log_dir=Path(out_dir) / "logs",
-                    force_limit_n=kw.pop("force_limit_n", 1.0), gamma=kw.pop("gamma", -8e13))
-    cfg = replace(cfg, **kw)
     row: dict = {**point}
     try:
+        scenario = resolve_scenario(spec.scenario, list(_scenario_overrides(spec, point)))
+        kw = {RUN_AXES[k]: v for k, v in point.items() if k in RUN_AXES}
+        cfg = RunConfig(name="sweep", duration_s=spec.duration_s, plots=False, log_dir=Path(out_dir) / "logs", **kw)
         if spec.controller == "inprocess":
             from cosim.inprocess import run_inprocess
 
             s, _ = run_inprocess(scenario, cfg, fmu_cache=str(Path(out_dir) / ".fmu-cache"),
                                  omega_w_rad_s=omega_w_rad_s)
         else:
-            s = run_cosim(scenario, replace(cfg, log_dir=Path(out_dir) / "logs"), omega_w_rad_s=omega_w_rad_s)
+            s = run_cosim(scenario, cfg, omega_w_rad_s=omega_w_rad_s)
     except Exception as exc:  # noqa: BLE001 - a failed point is a row with its reason, not a dead sweep
         return {**row, "outcome": "error", "error": f"{type(exc).__name__}: {exc}"}
     row.update(
         amplitude_rms_bearing1=s["amplitude_rms_bearing1"], frequency_hz=s["frequency_hz"],
         growth_rate_per_s=s["growth_rate_per_s"], eccentricity_max_bearing1=s["eccentricity_max_bearing1"],
-        outcome=_short_outcome(s["outcome"]), control_force_peak_n=s["control_force_peak_n"],
+        outcome=s["outcome_kind"], outcome_detail=s["outcome"], control_force_peak_n=s["control_force_peak_n"],
         control_force_rms_n=s["control_force_rms_n"], saturation_duty=s["saturation_duty"],
         deadline_misses=s["timing"]["deadline_misses"], cmr_stable=s["reference_stable"],
         cmr_amplitude_rms_bearing1=s["reference_amplitude_rms_bearing1"], wall_s=s["timing"]["wall_s"],
     )
     return row
-
-
-def _short_outcome(text: str) -> str:
-    for key in ("whirl", "whip", "contact", "decay"):
-        if key in text:
-            return "contact" if key == "contact" else key
-    return text
 
 
 @dataclass
@@ -233,9 +234,10 @@ def _prebuild_fmus(spec: SweepSpec, points: list[dict], out: Path) -> dict[tuple
 
     Returns the instability speed of each distinct scenario (keyed by its overrides), for the points.
     """
-    from cosim.run import RPM, fmu_for
+    from cosim.run import fmu_for
     from plant.linear import instability_speed
     from plant.model import build_model
+    from plant.operating_point import OperatingPoint, rpm_to_rad_s
     from plant.scenario import resolve_scenario
 
     seen = set()
@@ -247,9 +249,11 @@ def _prebuild_fmus(spec: SweepSpec, points: list[dict], out: Path) -> dict[tuple
             continue
         seen.add((sc_over, off))
         sc = resolve_scenario(spec.scenario, list(sc_over))
+        model = build_model(sc)
         if sc_over not in omega_w:
-            omega_w[sc_over] = instability_speed(build_model(sc)).speed_rad_s
-        fmu_for(sc, omega_w[sc_over] + off / RPM, out / ".fmu-cache")
+            omega_w[sc_over] = instability_speed(model).speed_rad_s
+        op = OperatingPoint.at(model, speed_offset_rad_s=rpm_to_rad_s(off), omega_w_rad_s=omega_w[sc_over])
+        fmu_for(sc, op, out / ".fmu-cache")
     return omega_w
 
 
@@ -300,7 +304,8 @@ class _Progress:
 
 
 COLUMNS = ["gamma", "force_limit", "sample_rate", "delay_samples", "speed_offset_rpm", "amplitude_rms_bearing1",
-           "frequency_hz", "growth_rate_per_s", "eccentricity_max_bearing1", "outcome", "control_force_peak_n",
+           "frequency_hz", "growth_rate_per_s", "eccentricity_max_bearing1", "outcome", "outcome_detail",
+           "control_force_peak_n",
            "control_force_rms_n", "saturation_duty", "deadline_misses", "cmr_amplitude_rms_bearing1", "cmr_stable",
            "wall_s", "error"]
 

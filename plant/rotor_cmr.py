@@ -194,10 +194,11 @@ def _sigma_guess(model: RotorModel, eq: Equilibrium, gamma: float) -> complex:
 
 
 def reduce_rotor(model: RotorModel, speed_rad_s: float, *, order: int = 5, gamma: float | None = None,
-                 x0: np.ndarray | None = None, sigma: complex | None = None) -> RotorReduction:
-    """The CMR of the rotor at ``speed_rad_s`` (Eqs. 11-24)."""
+                 x0: np.ndarray | None = None, sigma: complex | None = None,
+                 equilibrium: Equilibrium | None = None) -> RotorReduction:
+    """The CMR of the rotor at ``speed_rad_s`` (Eqs. 11-24); ``equilibrium``: the one there, if known."""
     gamma = model.gamma if gamma is None else float(gamma)
-    eq = solve_equilibrium(model, speed_rad_s, x0)
+    eq = solve_equilibrium(model, speed_rad_s, x0) if equilibrium is None else equilibrium
     A, B = first_order_pencil(model, eq, gamma)
     if sigma is None:
         sigma = _sigma_guess(model, eq, gamma)

@@ -79,8 +79,10 @@ class CycleMeasurement:
     amplitude_rms_bearing1: float  # sqrt(mean |r - r_e|^2) / c_r over the last whole periods
     eccentricity_max_bearing1: float
     frequency_hz: float
-    growth_rate_per_s: float  # d ln(amplitude)/dt over the analysis window (0 on a cycle)
+    growth_rate_per_s: float  # d ln(amplitude)/dt over the second half of the record (0 on a cycle)
     periods: int
+    growth_rate_ci95_per_s: float = float("inf")  # half width of the growth rate's 95 % confidence interval
+    growth_window_s: float = 0.0  # the span of whole periods the growth rate was fitted over
 
     def to_dict(self) -> dict:
         return {
@@ -88,6 +90,8 @@ class CycleMeasurement:
             "eccentricity_max_bearing1": self.eccentricity_max_bearing1,
             "frequency_hz": self.frequency_hz,
             "growth_rate_per_s": self.growth_rate_per_s,
+            "growth_rate_ci95_per_s": self.growth_rate_ci95_per_s,
+            "growth_window_s": self.growth_window_s,
             "periods": self.periods,
         }
 
@@ -98,6 +102,8 @@ def measure_cycle(t: np.ndarray, r: np.ndarray, r_e: np.ndarray, clearance: floa
 
     Periods come from upward zero crossings of r_y - r_ey (linear interpolation); the amplitude is
     the RMS of |r - r_e| over whole periods, so it is comparable with the CMR and continuation.
+    The growth rate is the least-squares slope of ln(RMS per period) over the second half of the
+    periods, with the 95 % confidence half width of that slope (Student t, residual scatter).
     """
     dy = r[0] - r_e[0]
     idx = np.flatnonzero((dy[:-1] < 0) & (dy[1:] >= 0))
@@ -113,41 +119,129 @@ def measure_cycle(t: np.ndarray, r: np.ndarray, r_e: np.ndarray, clearance: floa
     rms = float(np.sqrt(np.trapezoid(sq, ts) / (ts[-1] - ts[0])) / clearance)
     ecc = float(np.max(np.hypot(*r[:, sel])) / clearance)
     freq = float(k / (t1 - t0))
-    # growth: least-squares slope of log(RMS per period) over the second half of the record,
-    # which averages out the start-up ripple of the fast modes
-    per = []
-    for a, b in zip(tc[:-1], tc[1:], strict=True):
-        mask = (t >= a) & (t <= b)
-        dd = r[:, mask] - r_e[:, None]
-        tt = t[mask]
-        if len(tt) > 2:
-            per.append((0.5 * (a + b), np.sqrt(np.trapezoid(np.sum(dd * dd, axis=0), tt) / (tt[-1] - tt[0]))))
-    per_arr = np.array(per)
-    half = per_arr[len(per_arr) // 2 :]
-    growth = float(np.polyfit(half[:, 0], np.log(half[:, 1]), 1)[0]) if len(half) >= 3 else 0.0
-    return CycleMeasurement(rms, ecc, freq, growth, k)
+    # RMS per whole period, one pass: cumulative trapezoid of |r - r_e|^2 read at the crossings
+    dd = r - r_e[:, None]
+    q = np.sum(dd * dd, axis=0)
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (q[1:] + q[:-1]) * np.diff(t))])
+    at = np.interp(tc, t, cum)
+    mean_sq = np.diff(at) / np.diff(tc)
+    keep = mean_sq > 0
+    mid = 0.5 * (tc[:-1] + tc[1:])[keep]
+    log_a = 0.5 * np.log(mean_sq[keep])
+    half = slice(len(mid) // 2, None)
+    growth, ci = _slope_with_ci(mid[half], log_a[half])
+    span = float(mid[half][-1] - mid[half][0]) if len(mid[half]) else 0.0
+    return CycleMeasurement(rms, ecc, freq, growth, k, ci, span)
+
+
+def _slope_with_ci(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """Least-squares slope and its 95 % confidence half width (inf with fewer than 4 points)."""
+    n = len(x)
+    if n < 3:
+        return 0.0, float("inf")
+    xc = x - x.mean()
+    sxx = float(xc @ xc)
+    slope = float(xc @ (y - y.mean()) / sxx)
+    if n < 4:
+        return slope, float("inf")
+    from scipy.stats import t as student_t
+
+    resid = y - y.mean() - slope * xc
+    se = float(np.sqrt((resid @ resid) / (n - 2) / sxx))
+    return slope, float(student_t.ppf(0.975, n - 2) * se)
+
+
+#: |growth| below this (1/s) counts as a steady cycle; linear rates near omega_w are ~1e-2 1/s
+GROWTH_THRESHOLD_PER_S = 2e-3
+#: a run within this relative amplitude of a stable reference cycle sits on it
+ON_REFERENCE_TOLERANCE = 0.05
+#: smaller RMS amplitudes (of c_r) count as decayed to the equilibrium
+DECAYED_AMPLITUDE = 1e-4
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """whirl / whip / decay / contact / undetermined, with the evidence behind it."""
+
+    label: str  # e.g. "limit cycle (whirl)", "growing (whip)", "undetermined: run longer than 6 s"
+    kind: str  # whirl, whip, decay, contact, undetermined (the short form a sweep tabulates)
+    reason: str
+
+
+def label_outcome(m: CycleMeasurement | None, *, duration_s: float, contact: bool = False,
+                  reference_amplitude: float | None = None, reference_stable: bool | None = None,
+                  reference_frequency_hz: float | None = None,
+                  threshold_per_s: float = GROWTH_THRESHOLD_PER_S) -> Outcome:
+    """The one outcome test of run, simulate, sweep and replay.
+
+    Evidence, in order: contact with the wall; a decayed amplitude; a run ending within
+    ``ON_REFERENCE_TOLERANCE`` of a stable reference cycle that is not significantly growing; then
+    the growth rate's 95 % interval against +-``threshold_per_s``: wholly above is whip, wholly below
+    is decay, wholly inside is a steady cycle (whirl). An interval that straddles a threshold says
+    "undetermined" with the duration at which it would not (the half width shrinks as T^-3/2).
+    """
+    if contact:
+        return Outcome("contact (whip)", "contact", "a journal reached the bearing wall")
+    if m is None:
+        need = 2.0 * duration_s if not reference_frequency_hz else max(2.0 * duration_s, 8.0 / reference_frequency_hz)
+        return Outcome(f"undetermined: run longer than {_nice(need)} s", "undetermined",
+                       "fewer than two whole periods in the record")
+    if m.amplitude_rms_bearing1 < DECAYED_AMPLITUDE:
+        return Outcome("decay", "decay", f"RMS {m.amplitude_rms_bearing1:.2g} c_r < {DECAYED_AMPLITUDE:g} c_r")
+    g, h, G = m.growth_rate_per_s, m.growth_rate_ci95_per_s, threshold_per_s
+    interval = f"growth {g:+.2e} +- {h:.1e} 1/s (95 %)"
+    if reference_stable and reference_amplitude:
+        off = m.amplitude_rms_bearing1 / reference_amplitude - 1.0
+        if abs(off) <= ON_REFERENCE_TOLERANCE and g - h <= G:
+            return Outcome("limit cycle (whirl)", "whirl",
+                           f"{off * 100:+.2f} % from the stable reference cycle; {interval}")
+    if g - h > G:
+        return Outcome("growing (whip)", "whip", f"{interval} > {G:g}")
+    if g + h < -G:
+        return Outcome("decay", "decay", f"{interval} < {-G:g}")
+    if g - h >= -G and g + h <= G:
+        return Outcome("limit cycle (whirl)", "whirl", f"{interval} within +-{G:g}")
+    # the fit spans the second half of the record, so its window grows with the duration
+    needed = abs(abs(g) - G)
+    factor = 4.0 if needed <= 0 or not np.isfinite(h) else float(np.clip((h / needed) ** (2 / 3), 1.5, 100.0))
+    return Outcome(f"undetermined: run longer than {_nice(duration_s * factor)} s", "undetermined",
+                   f"{interval} straddles +-{G:g}")
+
+
+def _nice(seconds: float) -> str:
+    """Round a duration up to two significant digits."""
+    if seconds <= 0 or not np.isfinite(seconds):
+        return "n/a"
+    e = 10 ** (np.floor(np.log10(seconds)) - 1)
+    return f"{np.ceil(seconds / e) * e:g}"
 
 
 def start_state(model: RotorModel, speed_rad_s: float, kind: str, amplitude: float, *,
                 gamma: float | None = None, order: int = 11):
+    """Initial state at a speed (see :func:`start_state_at`); returns (w0, eq)."""
+    from plant.operating_point import OperatingPoint
+
+    return start_state_at(OperatingPoint.at_speed(model, speed_rad_s), kind, amplitude, gamma=gamma, order=order)
+
+
+def start_state_at(op, kind: str, amplitude: float, *, gamma: float | None = None, order: int = 11):
     """Initial state: equilibrium + the critical mode ("perturbed"), or a point on the CMR cycle ("cycle").
 
-    ``amplitude`` is the RMS of bearing 1's relative motion as a fraction of c_r. Returns (w0, eq).
+    ``op``: the :class:`plant.operating_point.OperatingPoint` (its equilibrium and memoized
+    reduction are used, nothing is re-solved). ``amplitude`` is the RMS of bearing 1's relative
+    motion as a fraction of c_r. Returns (w0, eq).
     """
-    from plant.equilibrium import solve_equilibrium
     from plant.linear import critical_mode
 
-    eq = solve_equilibrium(model, speed_rad_s)
+    eq = op.equilibrium
     if kind == "perturbed" or amplitude == 0.0:
-        _, phi = critical_mode(model, eq, gamma)
+        _, phi = critical_mode(op.model, eq, gamma)
         return eq.state + 2.0 * np.real(phi * amplitude), eq
     if kind != "cycle":
         raise ValueError(f"start kind {kind!r} must be 'perturbed' or 'cycle'")
     from scipy.optimize import brentq
 
-    from plant.rotor_cmr import reduce_rotor
-
-    red = reduce_rotor(model, speed_rad_s, order=order, gamma=gamma, x0=eq.x)
+    red = op.reduction(gamma, order)
     # the normal-form amplitude whose mapped cycle has the requested RMS (monotone for small a)
     a = brentq(lambda s: red.cycle(s).amplitude_rms(0) - amplitude, 1e-9, max(3 * amplitude, 1e-6), xtol=1e-12)
-    return red.equilibrium.state + red.param.evaluate(np.array([a + 0j]))[:, 0], red.equilibrium
+    return eq.state + red.param.evaluate(np.array([a + 0j]))[:, 0], eq

@@ -1,0 +1,420 @@
+"""The one lock-step loop of runs and sweeps, with the controller exchange behind a small interface.
+
+One controller sample is one communication step:
+1. The plant's horizontal foundation displacements go out as a Measurement (``Exchange.send``).
+2. The previous sample is logged while the controller computes (``SampleLog.flush``).
+3. The command comes back (``Exchange.receive``). In lock-step the master waits for exactly this
+   answer; in real-time mode it takes the latest one it has (zero-order hold).
+4. The forces go into the FMU's inputs, and the FMU advances by 1/sample_rate.
+
+Two exchanges implement it: :class:`BusExchange` (the controller process over CAN) and
+:class:`InProcessExchange` (the codec and ``controller.core`` in this process, bit for bit the
+same numbers). Faults (controller death or hang, contact, a sensor leaving its DBC range,
+Ctrl-C) end the run with an event; the caller finalizes the log.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import time
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from buscontract.messages import Command, ControllerStatus, Measurement
+from cosim.cdr import encode_f64_block
+from cosim.messages import PLANT
+from cosim.plant_fmu import PlantError, PlantSample
+from cosim.tapbus import FaultPlan
+
+
+@dataclass(frozen=True)
+class LoopOptions:
+    """How the master talks to the controller."""
+
+    sample_rate_hz: float = 5000.0
+    mode: str = "lockstep"  # or "realtime"
+    command_timeout_s: float = 0.25  # lock-step: a command later than this is a missed sample
+    max_missed: int = 20  # consecutive missed commands before the controller counts as dead or hung
+    on_controller_failure: str = "stop"  # or "open-loop": go on with zero actuator force
+    faults: FaultPlan = field(default_factory=FaultPlan)
+    handle_signals: bool = True  # Ctrl-C / SIGTERM end the loop between samples (main thread only)
+
+
+@dataclass
+class RunRecord:
+    """What the loop measured, kept in memory for the summary (the log holds the same and more)."""
+
+    t: np.ndarray
+    relative1: np.ndarray  # (2, n) bearing 1 journal-minus-foundation, m
+    u_yf: np.ndarray  # (2, n) foundation horizontal displacement, m
+    force: np.ndarray  # (2, n) applied actuator force, N
+    saturated: np.ndarray  # (2, n) bool
+    failsafe: np.ndarray  # (n,) bool
+    eccentricity: np.ndarray  # (2, n)
+    cycle_wall_s: np.ndarray
+    fmu_wall_s: np.ndarray
+    bus_wall_s: np.ndarray
+    log_wall_s: np.ndarray  # logging this sample, done while the controller computes the next one
+    n: int = 0
+    end_reason: str = "completed"
+    end_detail: str = ""
+    missed_commands: int = 0
+    deadline_misses: int = 0
+    wall_s: float = 0.0
+
+    @classmethod
+    def allocate(cls, n: int) -> RunRecord:
+        z2 = np.zeros((2, n))
+        return cls(np.zeros(n), z2.copy(), z2.copy(), z2.copy(), np.zeros((2, n), bool), np.zeros(n, bool),
+                   z2.copy(), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n))
+
+    def trimmed(self) -> RunRecord:
+        n = self.n
+        return RunRecord(self.t[:n], self.relative1[:, :n], self.u_yf[:, :n], self.force[:, :n],
+                         self.saturated[:, :n], self.failsafe[:n], self.eccentricity[:, :n], self.cycle_wall_s[:n],
+                         self.fmu_wall_s[:n], self.bus_wall_s[:n], self.log_wall_s[:n], n, self.end_reason,
+                         self.end_detail, self.missed_commands, self.deadline_misses, self.wall_s)
+
+
+class Exchange(Protocol):
+    """One controller sample: the measurement out, the command back."""
+
+    last_status: ControllerStatus | None
+
+    def send(self, meas: Measurement, t: float) -> None:
+        """Send the measurement of sample ``meas.sample_index`` taken at simulated time ``t``.
+
+        Raises ``buscontract.codec.SignalRangeError`` when a value does not fit its DBC range.
+        """
+
+    def receive(self, meas: Measurement) -> Command | None:
+        """The command answering ``meas`` (lock-step; TimeoutError when late) or the newest one (real time)."""
+
+    def alive(self) -> bool:
+        """False once the controller is known to be gone."""
+
+
+class BusExchange:
+    """The controller process over CAN, through the master's ``PlantLink``."""
+
+    def __init__(self, link, *, mode: str, command_timeout_s: float, controller_alive=None) -> None:
+        self.link = link
+        self.mode = mode
+        self.timeout = command_timeout_s
+        self._alive = controller_alive
+
+    @property
+    def last_status(self) -> ControllerStatus | None:
+        return self.link.last_status
+
+    def send(self, meas: Measurement, t: float) -> None:
+        self.link.send_measurement(meas)
+
+    def receive(self, meas: Measurement) -> Command | None:
+        if self.mode == "lockstep":
+            return self.link.wait_command(meas.sample_index, timeout=self.timeout)
+        return _latest_command(self.link)
+
+    def alive(self) -> bool:
+        return self._alive is None or bool(self._alive())
+
+
+def _latest_command(link) -> Command | None:
+    """Real-time mode: drain what has arrived and keep the newest command (None if nothing new)."""
+    latest = None
+    while True:
+        payload = link.endpoint.receive(0.0)
+        if payload is None:
+            return latest
+        if isinstance(payload, Command):
+            latest = payload
+        elif isinstance(payload, ControllerStatus):
+            link.last_status = payload
+
+
+class InProcessExchange:
+    """The controller core in this process; every value still goes through the DBC codec's encode/decode."""
+
+    last_status = None
+
+    def __init__(self, law, sample_rate_hz: float, codec=None) -> None:
+        from buscontract.codec import Codec
+        from controller.core import ControllerCore, CoreConfig, Mode
+
+        self.codec = codec or Codec()
+        self.core = ControllerCore(CoreConfig(law, Mode.LOCKSTEP, sample_rate_hz))
+        self._answer: Command | None = None
+
+    def command_for(self, meas: Measurement, t: float) -> Command | None:
+        """The core's command for a measurement as it arrives over the wire (DBC quantization, range check)."""
+        c = self.codec
+        return self.core.on_measurement(c.decode(c.measurement, c.encode_measurement(meas, 0)), t)
+
+    def frame_of(self, cmd: Command, counter: int) -> bytes:
+        """The command frame's payload with E2E ``counter``."""
+        return bytes(self.codec.encode_command(cmd, counter))
+
+    def send(self, meas: Measurement, t: float) -> None:
+        cmd = self.command_for(meas, t)
+        self._answer = None if cmd is None else self.codec.decode(self.codec.command,
+                                                                 self.frame_of(cmd, meas.sample_index & 0xFF))
+
+    def receive(self, meas: Measurement) -> Command | None:
+        return self._answer
+
+    def alive(self) -> bool:
+        return True
+
+
+class _Interrupted(Exception):
+    pass
+
+
+class _StopOnSignals:
+    """Ctrl-C and SIGTERM set a flag the loop checks between samples, so the log is finished cleanly."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+        self.signum: int | None = None
+        self._previous: dict = {}
+
+    def __enter__(self) -> _StopOnSignals:
+        if self.enabled:
+            for s in (signal.SIGINT, signal.SIGTERM):
+                with contextlib.suppress(ValueError):  # not the main thread: the caller handles signals
+                    self._previous[s] = signal.signal(s, self._handler)
+        return self
+
+    def _handler(self, signum, _frame) -> None:
+        self.signum = signum
+
+    def check(self) -> None:
+        if self.signum is not None:
+            raise _Interrupted(signal.Signals(self.signum).name)
+
+    def __exit__(self, *exc) -> None:
+        for s, h in self._previous.items():
+            signal.signal(s, h)
+
+
+@dataclass
+class _Actuation:
+    """The command in force (zero-order hold between commands)."""
+
+    force: tuple[float, float] = (0.0, 0.0)
+    saturated: tuple[bool, bool] = (False, False)
+    failsafe: bool = False
+
+    def take(self, cmd: Command) -> None:
+        self.force, self.saturated, self.failsafe = cmd.force, cmd.saturated, cmd.failsafe
+
+
+_PLANT_FIELDS = PLANT.float_slices()
+
+
+class SampleLog:
+    """One sample's rows: /plant filled by field name, /controller, /timing, and the in-memory record.
+
+    A sample is held as pending and written during the next exchange (or at the end), off the
+    critical path. ``log`` None keeps only the in-memory record (sweeps).
+    """
+
+    def __init__(self, log, frames, rec: RunRecord, speed_rad_s: float, t_start: float) -> None:
+        self.log, self.frames, self.rec = log, frames, rec
+        self.speed = speed_rad_s
+        self.t_start = t_start
+        self.row = np.zeros(PLANT_BLOCK_FLOATS)
+        self.pending: tuple | None = None
+        self.newest_event = 0.0
+
+    def hold(self, t1: float, sample: PlantSample, act: _Actuation, status, clocks: tuple, late: float,
+             misses: int) -> None:
+        self.pending = (t1, sample, act.force, act.saturated, act.failsafe, status, clocks, late, misses)
+
+    def flush(self) -> None:
+        l0 = time.perf_counter()
+        if self.frames is not None:
+            self.frames.flush()
+        if self.pending is None:
+            return
+        t1, sample, f, sat, fs, st, (c0, b0, f0, f1), late, misses = self.pending
+        self.pending = None
+        self._record(t1, sample, f, sat, fs, c0, b0, f0, f1)
+        log = self.log
+        if log is None:
+            self.rec.log_wall_s[self.rec.n - 1] = time.perf_counter() - l0
+            return
+        row, S = self.row, _PLANT_FIELDS
+        row[S["t"]] = t1
+        row[S["speed_rad_s"]] = self.speed
+        row[S["journal_displacement"]] = sample.journal
+        row[S["foundation_displacement"]] = sample.foundation
+        row[S["journal_velocity"]] = sample.journal_velocity
+        row[S["foundation_velocity"]] = sample.foundation_velocity
+        row[S["eccentricity_ratio"]] = sample.eccentricity
+        row[S["bearing_force"]] = sample.bearing_force
+        row[S["fmu_control_force"]] = sample.control_force
+        row[S["command_force"]] = f
+        log.write_raw("/plant", t1, encode_f64_block(row))
+        rejected = 0 if st is None else (st.rejected_dlc + st.rejected_id + st.rejected_crc + st.rejected_counter
+                                         + st.rejected_format)
+        log.write("/controller", t1, t1, f, bool(sat[0]), bool(sat[1]), bool(fs),
+                  rejected % (1 << 32), 0 if st is None else st.lost_frames % (1 << 32))
+        self.rec.log_wall_s[self.rec.n - 1] = time.perf_counter() - l0  # not the /timing write itself
+        wall = f1 - self.t_start
+        log.write("/timing", t1, t1, f1 - f0, f0 - b0, f1 - c0, t1 / wall if wall > 0 else 0.0, late, misses)
+
+    def _record(self, t1, sample, f, sat, fs, c0, b0, f0, f1) -> None:
+        rec = self.rec
+        i = rec.n
+        rec.t[i] = t1
+        rec.relative1[:, i] = sample.journal[0:2] - sample.foundation[0:2]
+        rec.u_yf[:, i] = sample.foundation[0], sample.foundation[2]
+        rec.force[:, i] = f
+        rec.saturated[:, i] = sat
+        rec.failsafe[i] = fs
+        rec.eccentricity[:, i] = sample.eccentricity
+        rec.fmu_wall_s[i] = f1 - f0
+        rec.bus_wall_s[i] = f0 - b0
+        rec.cycle_wall_s[i] = f1 - c0
+        rec.n += 1
+
+    def event(self, t: float, kind: str, detail: str) -> None:
+        """An /events message at ``t``, after everything queued before it (log_time never decreases)."""
+        if self.frames is not None:
+            self.frames.flush()
+        if self.log is not None:
+            self.log.write("/events", t, t, kind, detail)
+        self.newest_event = max(self.newest_event, t)
+
+    def last_time(self) -> float:
+        """The simulated time of the newest logged message (after flushing the pending sample)."""
+        self.flush()
+        rec = self.rec
+        return max(self.frames.t if self.frames is not None else 0.0,
+                   float(rec.t[rec.n - 1]) if rec.n else 0.0, self.newest_event)
+
+
+PLANT_BLOCK_FLOATS = max(s.stop for s in _PLANT_FIELDS.values())
+
+
+class _Pacer:
+    """Real-time mode: sleep to each sample's deadline, count the misses (lateness over half a sample)."""
+
+    def __init__(self, mode: str, dt: float, t_start: float) -> None:
+        self.realtime = mode == "realtime"
+        self.dt = dt
+        self.next_deadline = t_start
+        self.misses = 0
+
+    def wait(self) -> float:
+        c0 = time.perf_counter()
+        if not self.realtime:
+            return c0
+        lateness = c0 - self.next_deadline
+        if lateness > 0.5 * self.dt:
+            self.misses += 1
+        elif lateness < 0:
+            time.sleep(-lateness)
+            c0 = time.perf_counter()
+        self.next_deadline += self.dt
+        return c0
+
+    def lateness(self, c0: float) -> float:
+        return max(0.0, c0 - (self.next_deadline - self.dt)) if self.realtime else 0.0
+
+
+def run_lockstep(plant, exchange: Exchange, log, *, speed_rad_s: float, duration_s: float, opts: LoopOptions,
+                 frames=None, progress=None) -> RunRecord:
+    """Step plant and controller for ``duration_s``; returns the in-memory record, writing the log as it goes.
+
+    ``log``: a RunLog (or None: record only); ``frames``: the FrameLog that stamps CAN frames with
+    the simulated time; ``progress(k, n)``: called about twice a second of wall time.
+    """
+    from buscontract.codec import SignalRangeError
+
+    dt = 1.0 / opts.sample_rate_hz
+    n_steps = int(round(duration_s * opts.sample_rate_hz))
+    rec = RunRecord.allocate(n_steps)
+    sample = plant.read()
+    act = _Actuation()
+    consecutive_missed = 0
+    open_loop = False
+    t_start = time.perf_counter()
+    pacer = _Pacer(opts.mode, dt, t_start)
+    slog = SampleLog(log, frames, rec, speed_rad_s, t_start)
+    next_progress = t_start + 0.5
+    with _StopOnSignals(opts.handle_signals) as stop:
+        try:
+            for k in range(n_steps):
+                stop.check()
+                t = k * dt
+                if frames is not None:
+                    frames.t = t
+                c0 = pacer.wait()
+                b0 = time.perf_counter()
+                if not open_loop:
+                    meas = Measurement(k % (1 << 32), (float(sample.foundation[0]), float(sample.foundation[2])),
+                                       speed_rad_s)
+                    try:
+                        exchange.send(meas, t)
+                        slog.flush()  # log the previous sample while the controller computes this one
+                        cmd = exchange.receive(meas)
+                        if cmd is not None:
+                            act.take(cmd)
+                            consecutive_missed = 0
+                    except SignalRangeError as exc:
+                        slog.event(t, "sensor_out_of_range", str(exc))
+                        rec.end_reason, rec.end_detail = "sensor_out_of_range", str(exc)
+                        break
+                    except TimeoutError:
+                        rec.missed_commands += 1
+                        consecutive_missed += 1
+                        slog.event(t, "missed_command", f"sample {k}: no command within {opts.command_timeout_s} s; "
+                                   "holding the last force")
+                    dead = not exchange.alive()
+                    if consecutive_missed >= opts.max_missed or dead:
+                        why = ("controller process exited" if dead
+                               else f"controller silent for {consecutive_missed} samples")
+                        slog.event(t, "controller_failure", why)
+                        if opts.on_controller_failure == "open-loop":
+                            open_loop = True
+                            act = _Actuation(failsafe=True)
+                            slog.event(t, "open_loop", "continuing with zero actuator force")
+                        else:
+                            rec.end_reason, rec.end_detail = "controller_failure", why
+                            break
+                else:
+                    slog.flush()
+                f0 = time.perf_counter()
+                try:
+                    sample = plant.step(t, dt, act.force)
+                except PlantError as exc:
+                    kind = "contact" if plant.contact() or "wall" in str(exc) or "contact" in str(exc) \
+                        else "plant_error"
+                    slog.event(t + dt, kind, str(exc))
+                    rec.end_reason, rec.end_detail = kind, str(exc)
+                    break
+                f1 = time.perf_counter()
+                slog.hold(t + dt, sample, act, exchange.last_status, (c0, b0, f0, f1), pacer.lateness(c0),
+                          pacer.misses)
+                if progress is not None and (k & 255) == 0 and f1 > next_progress:
+                    progress(k, n_steps)
+                    next_progress = f1 + 0.5
+        except _Interrupted as exc:
+            rec.end_reason, rec.end_detail = "interrupted", str(exc)
+            slog.event(slog.last_time(), "interrupted", str(exc))
+        finally:
+            slog.flush()
+    rec.wall_s = time.perf_counter() - t_start
+    rec.deadline_misses = pacer.misses
+    if opts.mode == "lockstep":
+        rec.deadline_misses = int(np.sum(rec.cycle_wall_s[: rec.n] > dt))  # cycles slower than real time
+    end = slog.last_time()
+    if frames is not None:
+        frames.t = end  # frames drained after the loop carry the time of the last sample
+    slog.event(end, "run_finished", f"{rec.end_reason}: {rec.end_detail}")
+    return rec

@@ -1,0 +1,49 @@
+"""The one definition of a run's summary figures: amplitude, frequency, growth, peak force and outcome.
+
+Run, sweep, simulate and replay all call :func:`motion_summary` on the same columns (time, bearing 1's
+relative motion, the equilibrium offset, the command force), so a run's summary and ``replay
+--compare`` of its log agree to the last digit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from plant.transient import CycleMeasurement, label_outcome, measure_cycle
+
+
+def motion_summary(t: np.ndarray, relative1: np.ndarray, r_e: np.ndarray, clearance: float, *,
+                   force: np.ndarray | None = None, contact: bool = False, reference: dict | None = None) -> dict:
+    """Summary figures of one record.
+
+    ``relative1``: bearing 1 journal-minus-foundation (2, n), m; ``r_e``: its equilibrium value (2,),
+    m; ``force``: command force (2, n), N; ``reference``: the reference cycle's
+    ``amplitude_rms_bearing1``, ``frequency_hz`` and ``stable`` (None: no reference).
+    """
+    n = len(t)
+    steady: CycleMeasurement | None = None
+    if n > 10:
+        try:
+            steady = measure_cycle(t, relative1, r_e, clearance)
+        except ValueError:
+            steady = None
+    ref = reference or {}
+    duration = float(t[-1] - t[0] + (t[1] - t[0])) if n > 1 else 0.0
+    outcome = label_outcome(steady, duration_s=duration, contact=contact,
+                            reference_amplitude=ref.get("amplitude_rms_bearing1"),
+                            reference_stable=ref.get("stable"), reference_frequency_hz=ref.get("frequency_hz"))
+    out = {
+        "amplitude_rms_bearing1": steady.amplitude_rms_bearing1 if steady else None,
+        "frequency_hz": steady.frequency_hz if steady else None,
+        "growth_rate_per_s": steady.growth_rate_per_s if steady else None,
+        "growth_rate_ci95_per_s": steady.growth_rate_ci95_per_s if steady else None,
+        "eccentricity_max_bearing1": float(np.max(np.hypot(*relative1)) / clearance) if n else None,
+        "outcome": outcome.label,
+        "outcome_kind": outcome.kind,
+        "outcome_reason": outcome.reason,
+    }
+    if force is not None:
+        f = np.asarray(force)
+        out["control_force_peak_n"] = float(np.max(np.abs(f))) if n else 0.0
+        out["control_force_rms_n"] = float(np.sqrt(np.mean(f * f))) if n else 0.0
+    return out

@@ -1,0 +1,86 @@
+"""The operating point of a study or run: model, omega_w, speed and the equilibrium there, computed once.
+
+Everything downstream (the reference cycle, the start state, the summary's equilibrium offset, the
+FMU's nominal speed) takes this object instead of re-deriving omega_w or the equilibrium. The
+reductions (Eqs. 11-24) are memoized by (gamma, order), so a run's reference and start state share
+one CMR.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from plant.equilibrium import Equilibrium, solve_equilibrium
+from plant.linear import instability_speed
+from plant.model import RotorModel
+
+#: rad/s per rpm; rpm exists only at the user interface (CLI, JSON, sweep files)
+RAD_S_PER_RPM = np.pi / 30.0
+
+
+def rpm_to_rad_s(rpm: float) -> float:
+    return float(rpm) * RAD_S_PER_RPM
+
+
+def rad_s_to_rpm(rad_s: float) -> float:
+    return float(rad_s) / RAD_S_PER_RPM
+
+
+@dataclass(frozen=True, eq=False)
+class OperatingPoint:
+    """model + omega_w + speed + the static equilibrium at that speed (Eq. 2); reductions memoized."""
+
+    model: RotorModel
+    omega_w_rad_s: float | None  # the instability speed; None when the caller never needed it
+    speed_rad_s: float
+    equilibrium: Equilibrium
+    _reductions: dict = field(default_factory=dict, repr=False)
+
+    @classmethod
+    def at(cls, model: RotorModel, *, speed_rad_s: float | None = None, speed_offset_rad_s: float | None = None,
+           omega_w_rad_s: float | None = None) -> OperatingPoint:
+        """The operating point at an absolute speed, or at ``speed_offset_rad_s`` past omega_w.
+
+        omega_w is located (once) unless given; the equilibrium is solved once, warm-started from
+        the one at omega_w when that is at hand.
+        """
+        if (speed_rad_s is None) == (speed_offset_rad_s is None):
+            raise ValueError("give exactly one of speed_rad_s and speed_offset_rad_s")
+        x0 = None
+        if omega_w_rad_s is None:
+            inst = instability_speed(model)
+            omega_w_rad_s, x0 = inst.speed_rad_s, inst.equilibrium.x
+        omega_w = float(omega_w_rad_s)
+        speed = float(speed_rad_s) if speed_rad_s is not None else omega_w + float(speed_offset_rad_s)
+        if not (np.isfinite(speed) and speed > 0):
+            raise ValueError(f"speed {rad_s_to_rpm(speed):g} rpm must be positive")
+        return cls(model, omega_w, speed, solve_equilibrium(model, speed, x0))
+
+    @classmethod
+    def at_speed(cls, model: RotorModel, speed_rad_s: float) -> OperatingPoint:
+        """An operating point whose omega_w is not needed (plant-level callers: transients, tests)."""
+        return cls(model, None, float(speed_rad_s), solve_equilibrium(model, float(speed_rad_s)))
+
+    @property
+    def speed_offset_rad_s(self) -> float | None:
+        return None if self.omega_w_rad_s is None else self.speed_rad_s - self.omega_w_rad_s
+
+    @property
+    def relative_offset_m(self) -> np.ndarray:
+        """Equilibrium journal-minus-foundation displacement (y, z) of each bearing, shape (2, 2), m."""
+        m, x = self.model, self.equilibrium.x
+        return x[m.journal_dofs] - x[m.foundation_dofs]
+
+    def reduction(self, gamma: float | None = None, order: int = 11):
+        """The CMR at this speed for ``gamma`` (None: the scenario's control.gamma), memoized."""
+        from plant.rotor_cmr import reduce_rotor
+
+        g = self.model.gamma if gamma is None else float(gamma)
+        key = (g, int(order))
+        red = self._reductions.get(key)
+        if red is None:
+            red = self._reductions[key] = reduce_rotor(self.model, self.speed_rad_s, order=int(order), gamma=g,
+                                                       equilibrium=self.equilibrium)
+        return red

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from cosim.cli import UserError, add_scenario_arguments, emit_json, scenario_from_args
+from cosim.cli import UserError, add_scenario_arguments, emit_json, output_dir, progress_wanted, scenario_from_args
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -22,13 +22,14 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--max-cycles {args.max_cycles} must be in [1, 2000]")
     if not 0.1 <= args.transient_s <= 600:
         raise UserError(f"--transient-s {args.transient_s} must be in [0.1, 600]")
-    report = regenerate(scenario_from_args(args), args.out, max_cycles=args.max_cycles,
-                        transient_s=args.transient_s)
+    out = output_dir(args.out, "--out")
+    report = regenerate(scenario_from_args(args), out, max_cycles=args.max_cycles, transient_s=args.transient_s,
+                        progress=progress_wanted(args))
     if args.json:
         emit_json(report)
     else:
-        from pathlib import Path
-
-        print(Path(args.out, "REPORT.md").read_text())
-        print(f"figures, data and REPORT.md in {args.out}/")
+        print((out / "REPORT.md").read_text())
+        print("files written:")
+        for f in report["files"]:
+            print(f"  {f}")
     return 0

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cosim.cli import UserError, emit_json
+from cosim.cli import emit_json, output_dir
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -28,44 +28,48 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from cosim import replay
 
-    log = Path(args.log)
-    if not log.exists():
-        raise UserError(f"log {str(log)!r} does not exist")
-    try:
-        if args.info:
-            d = replay.log_info(log)
-            text = format_info(d)
-        elif args.plot:
-            from reports.replay_plots import plot_log
+    log = replay.open_log_checked(Path(args.log))  # every mode: a non-empty MCAP file, or one line and exit 2
+    if args.info:
+        d = replay.log_info(log)
+        text = format_info(d)
+    elif args.plot:
+        from reports.replay_plots import plot_log
 
-            d = {"plots": plot_log(log, args.plot)}
-            text = "\n".join(f"wrote {p}" for p in d["plots"])
-        elif args.controller:
-            d = replay.replay_controller(log)
-            text = format_controller(d)
-        elif args.to_bus:
-            from buscontract.busconfig import open_bus
+        out = output_dir(args.plot)
+        replay.require_channel(log, "/plant")  # before the folder is made
+        d = {"plots": plot_log(log, out)}
+        text = "files written:\n" + "\n".join(f"  {p}" for p in d["plots"])
+    elif args.controller:
+        d = replay.replay_controller(log)
+        text = format_controller(d)
+    elif args.to_bus:
+        from buscontract.busconfig import open_bus, parse_bus_spec
+        from cosim.errors import RunFailed, UserError
 
-            iface, _, chan = (args.bus or "").partition(":")
-            bus = open_bus(iface or None, chan or None)
-            try:
-                d = {"frames_sent": replay.frames_to_bus(log, bus, rate=args.rate)}
-            finally:
-                bus.shutdown()
-            text = f"sent {d['frames_sent']} frames"
-        elif args.compare:
-            d = replay.compare_logs(log, args.compare)
-            text = format_compare(d)
-        elif args.export:
-            d = {"files": replay.export_log(log, args.export, args.out)}
-            text = "\n".join(f"wrote {p}" for p in d["files"])
-        else:
-            from cosim.runlog import recover
+        try:
+            iface, chan = parse_bus_spec(args.bus)
+        except ValueError as exc:
+            raise UserError(str(exc)) from None
+        try:
+            bus = open_bus(iface, chan)
+        except Exception as exc:  # noqa: BLE001 - BusUnavailableError and python-can's own
+            raise RunFailed(str(exc)) from None
+        try:
+            d = {"frames_sent": replay.frames_to_bus(log, bus, rate=args.rate)}
+        finally:
+            bus.shutdown()
+        text = f"sent {d['frames_sent']} frames"
+    elif args.compare:
+        d = replay.compare_logs(log, args.compare)
+        text = format_compare(d)
+    elif args.export:
+        d = {"files": replay.export_log(log, args.export, output_dir(args.out, "--out"))}
+        text = "files written:\n" + "\n".join(f"  {p}" for p in d["files"])
+    else:
+        from cosim.runlog import recover
 
-            d = {"messages": recover(log, args.recover), "out": args.recover}
-            text = f"recovered {d['messages']} messages into {d['out']}"
-    except replay.ReplayError as exc:
-        raise UserError(str(exc)) from None
+        d = {"messages": recover(log, args.recover), "out": args.recover, "files": [args.recover]}
+        text = f"recovered {d['messages']} messages into {d['out']}"
     if args.json:
         emit_json(d)
     else:

@@ -3,16 +3,8 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
-import numpy as np
-
-from cosim.cli import UserError, add_scenario_arguments, emit_json, scenario_from_args
-
-RPM = 30.0 / np.pi
-# |d ln(RMS)/dt| below this counts as a cycle. Linear rates near omega_w are ~0.01 1/s, so this is a
-# heuristic label; the measured growth rate is always reported beside it.
-GROWTH_THRESHOLD = 2e-3
+from cosim.cli import UserError, add_scenario_arguments, emit_json, output_dir, scenario_from_args
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -32,9 +24,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from plant.linear import instability_speed
+    from cosim.reference import reference_cycle
     from plant.model import build_model
-    from plant.transient import simulate_transient, start_state
+    from plant.operating_point import OperatingPoint, rpm_to_rad_s
+    from plant.transient import simulate_transient, start_state_at
 
     if not 0 < args.duration <= 1e4:
         raise UserError(f"--duration {args.duration!r} must be in (0, 10000] s")
@@ -42,21 +35,27 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--amplitude {args.amplitude!r} must be in [0, 1) (fraction of c_r)")
     if not 1e-12 <= args.rtol <= 1e-2:
         raise UserError(f"--rtol {args.rtol!r} must be in [1e-12, 1e-2]")
+    if args.speed_rpm is not None and not args.speed_rpm > 0:
+        raise UserError(f"--speed-rpm {args.speed_rpm:g} must be positive")
+    plot_dir = output_dir(args.plot) if args.plot else None
     model = build_model(scenario_from_args(args))
-    omega_w = instability_speed(model).speed_rad_s
-    speed = args.speed_rpm / RPM if args.speed_rpm is not None else omega_w + args.speed_offset_rpm / RPM
-    if not speed > 0:
-        raise UserError(f"speed {speed * RPM:g} rpm must be positive")
+    try:
+        if args.speed_rpm is not None:
+            op = OperatingPoint.at(model, speed_rad_s=rpm_to_rad_s(args.speed_rpm))
+        else:
+            op = OperatingPoint.at(model, speed_offset_rad_s=rpm_to_rad_s(args.speed_offset_rpm))
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
     gamma = model.gamma if args.gamma is None else args.gamma
-    w0, eq = start_state(model, speed, args.start, args.amplitude, gamma=gamma)
-    tr = simulate_transient(model, speed, w0, args.duration, gamma=gamma, rtol=args.rtol)
-    d = summarize(model, tr, eq, speed, omega_w, gamma, args)
-    if args.plot:
+    w0, eq = start_state_at(op, args.start, args.amplitude, gamma=gamma)
+    tr = simulate_transient(model, op.speed_rad_s, w0, args.duration, gamma=gamma, rtol=args.rtol)
+    ref = reference_cycle(op, gamma).summary_dict() if args.start == "cycle" else None
+    d = summarize(op, tr, gamma, args, ref)
+    if plot_dir is not None:
         from reports.transient_plots import plot_transient
 
-        out = Path(args.plot)
-        out.mkdir(parents=True, exist_ok=True)
-        d["plots"] = [str(plot_transient(model, tr, eq, out / "transient.png"))]
+        plot_dir.mkdir(parents=True, exist_ok=True)
+        d["plots"] = [str(plot_transient(model, tr, eq, plot_dir / "transient.png"))]
     if args.json:
         emit_json(d)
     else:
@@ -64,15 +63,18 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def summarize(model, tr, eq, speed, omega_w, gamma, args) -> dict:
-    from plant.transient import measure_cycle
+def summarize(op, tr, gamma, args, reference: dict | None) -> dict:
+    """The transient's summary: the same figures and outcome test as a run's (cosim.summary)."""
+    from cosim.summary import motion_summary
+    from plant.operating_point import rad_s_to_rpm
 
+    model = op.model
     r = tr.relative_bearing(model, 0)
-    r_e = np.array(eq.bearings[0].journal_displacement_m)
     c = model.bearing.clearance
+    m = motion_summary(tr.t, r, op.relative_offset_m[0], c, contact=tr.contact is not None, reference=reference)
     d = {
-        "speed_rad_s": speed,
-        "speed_offset_rpm": (speed - omega_w) * RPM,
+        "speed_rad_s": op.speed_rad_s,
+        "speed_offset_rpm": rad_s_to_rpm(op.speed_offset_rad_s),
         "gamma": gamma,
         "duration_s": float(tr.t[-1]),
         "start": args.start,
@@ -80,35 +82,31 @@ def summarize(model, tr, eq, speed, omega_w, gamma, args) -> dict:
         "contact": None if tr.contact is None else {
             "bearing": tr.contact.bearing_index + 1, "eccentricity_ratio": tr.contact.eccentricity,
             "time_s": float(tr.t[-1])},
-        "eccentricity_max_bearing1": float(np.max(np.hypot(*r)) / c),
+        "eccentricity_max_bearing1": m["eccentricity_max_bearing1"],
         "rhs_evaluations": tr.nfev,
+        "outcome": m["outcome"],
+        "outcome_kind": m["outcome_kind"],
+        "outcome_reason": m["outcome_reason"],
     }
-    try:
-        d["steady"] = measure_cycle(tr.t, r, r_e, c).to_dict()
-    except ValueError as exc:
+    if m["amplitude_rms_bearing1"] is None:
         d["steady"] = None
-        d["note"] = str(exc)
-    st = d["steady"]
-    if tr.contact is not None:
-        d["outcome"] = "contact"
-    elif st is None:
-        d["outcome"] = "undetermined"
-    elif st["amplitude_rms_bearing1"] < 1e-4 or st["growth_rate_per_s"] < -GROWTH_THRESHOLD:
-        d["outcome"] = "decay"
-    elif st["growth_rate_per_s"] > GROWTH_THRESHOLD:
-        d["outcome"] = "growing (whip)"
+        d["note"] = "fewer than two whole periods in the record: simulate longer"
     else:
-        d["outcome"] = "limit cycle (whirl)"
+        d["steady"] = {k: m[k] for k in ("amplitude_rms_bearing1", "frequency_hz", "growth_rate_per_s",
+                                         "growth_rate_ci95_per_s", "periods")}
+        d["steady"]["eccentricity_max_bearing1"] = m["eccentricity_max_bearing1"]
     return d
 
 
 def format_report(d: dict) -> str:
+    from plant.operating_point import rad_s_to_rpm
+
     lines = [
-        f"speed          {d['speed_rad_s'] * RPM:.3f} rpm ({d['speed_offset_rpm']:+.3f} rpm from omega_w), "
+        f"speed          {rad_s_to_rpm(d['speed_rad_s']):.3f} rpm ({d['speed_offset_rpm']:+.3f} rpm from omega_w), "
         f"gamma = {d['gamma']:g} N/m^3",
         f"start          {d['start']} at RMS {d['start_amplitude_rms_bearing1']:g} c_r; "
         f"simulated {d['duration_s']:.3f} s ({d['rhs_evaluations']} rhs evaluations)",
-        f"outcome        {d['outcome']}",
+        f"outcome        {d['outcome']}  ({d['outcome_reason']})",
     ]
     if d["contact"]:
         lines.append(f"contact        journal {d['contact']['bearing']} reached eps = "
@@ -120,6 +118,7 @@ def format_report(d: dict) -> str:
             f"{st['eccentricity_max_bearing1']:.4f}, f = {st['frequency_hz']:.4f} Hz, "
             f"growth {st['growth_rate_per_s']:+.4f} 1/s"
         )
-    for p in d.get("plots", []):
-        lines.append(f"wrote {p}")
+    if d.get("plots"):
+        lines.append("files written:")
+        lines += [f"  {p}" for p in d["plots"]]
     return "\n".join(lines)

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 import numpy as np
 
-from cosim.cli import add_scenario_arguments, emit_json, scenario_from_args
+from cosim.cli import add_scenario_arguments, emit_json, output_dir, scenario_from_args
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -35,16 +34,39 @@ def format_report(d: dict) -> str:
     return "\n".join(lines)
 
 
+def no_instability(scenario, exc) -> dict:
+    """The answer when the scan finds no Hopf crossing: say so, with the range searched."""
+    import inspect
+
+    from plant.linear import instability_speed
+    from plant.operating_point import rad_s_to_rpm
+
+    sig = inspect.signature(instability_speed).parameters
+    lo, hi = sig["speed_min_rad_s"].default, sig["speed_max_rad_s"].default
+    return {"scenario": scenario.name, "instability": None, "searched_rad_s": [lo, hi],
+            "searched_rpm": [rad_s_to_rpm(lo), rad_s_to_rpm(hi)], "detail": str(exc)}
+
+
 def run(args: argparse.Namespace) -> int:
+    from plant.linear import NoInstabilityError
     from plant.stability import analyze_stability, campbell
 
     scenario = scenario_from_args(args)
-    report = analyze_stability(scenario)
+    out = output_dir(args.plot) if args.plot else None
+    try:
+        report = analyze_stability(scenario)
+    except NoInstabilityError as exc:
+        d = no_instability(scenario, exc)
+        if args.json:
+            emit_json(d)
+        else:
+            print(f"no instability: the equilibrium is stable from {d['searched_rpm'][0]:.0f} to "
+                  f"{d['searched_rpm'][1]:.0f} rpm (no Hopf crossing in the searched range)")
+        return 0
     d = report.to_dict()
-    if args.plot:
+    if out is not None:
         from reports.stability_plots import plot_campbell, plot_stability_map
 
-        out = Path(args.plot)
         out.mkdir(parents=True, exist_ok=True)
         w = report.instability.speed_rad_s
         data = campbell(report.model, np.linspace(0.2 * w, 2.0 * w, 60))
@@ -56,6 +78,8 @@ def run(args: argparse.Namespace) -> int:
         emit_json(d)
     else:
         print(format_report(d))
-        for p in d.get("plots", []):
-            print(f"wrote {p}")
+        if d.get("plots"):
+            print("files written:")
+            for p in d["plots"]:
+                print(f"  {p}")
     return 0

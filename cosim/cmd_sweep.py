@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from cosim.cli import UserError, emit_json
+from cosim.cli import UserError, emit_json, output_dir, progress_wanted
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -16,15 +16,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from cosim.sweep import SweepError, load_sweep, run_sweep
+    from cosim.sweep import Quiet, load_sweep, run_sweep
 
     if args.workers is not None and not 1 <= args.workers <= 256:
         raise UserError(f"--workers {args.workers} must be in [1, 256]")
-    try:
-        spec = load_sweep(args.sweep_file)
-    except SweepError as exc:
-        raise UserError(str(exc)) from None
-    res = run_sweep(spec, args.out, workers=args.workers, scheduler=args.scheduler)
+    spec = load_sweep(args.sweep_file)  # SweepError is a UserError: one line, exit 2
+    out = output_dir(args.out, "--out")
+    res = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler,
+                    progress=None if progress_wanted(args) else Quiet())
     if args.json:
         emit_json({"recommendation": res.recommendation, "rows": res.rows, "table": str(res.table_csv),
                    "plots": res.plots, "cached": res.cached})
@@ -36,7 +35,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"  gamma {r.get('gamma', float('nan')):>10.3g}  F_max {r.get('force_limit', 1.0):>6.3g} N  "
               f"delay {r.get('delay_samples', 0):>2}  dOmega {r.get('speed_offset_rpm', 5.0):+5.1f} rpm  -> "
               f"{r.get('outcome'):<8} RMS {'n/a' if amp is None else format(amp, '.4f')}  "
-              f"peak {r.get('control_force_peak_n', float('nan')):.3g} N")
+              f"peak {r.get('control_force_peak_n', float('nan')):.3g} N"
+              + (f"  ({r['outcome_detail']})" if r.get("outcome") == "undetermined" else "")
+              + (f"  failed: {r['error']}" if r.get("error") else ""))
     rec = res.recommendation
     for label in ("without_delay", "with_delay"):
         v = rec.get(label)
@@ -49,6 +50,11 @@ def run(args: argparse.Namespace) -> int:
                   f"[{v['gamma_range'][0]:.3g}, {v['gamma_range'][1]:.3g}] N/m^3 keeps RMS <= "
                   f"{rec['target_amplitude_rms_bearing1']} c_r at {v['speeds_rpm']} rpm "
                   f"(peak {v['peak_force_n']:.3g} N)")
-    for p in res.plots:
-        print(f"wrote {p}")
+    failed = [r for r in res.rows if r.get("outcome") == "error"]
+    if failed:
+        print(f"{len(failed)} point(s) failed; first reason: {failed[0]['error']}")
+    print("files written:")
+    for p in [res.table_csv, *([res.table_parquet] if res.table_parquet else []), res.out_dir / "recommendation.json",
+              *res.plots]:
+        print(f"  {p}")
     return 0

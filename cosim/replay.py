@@ -62,6 +62,13 @@ def log_info(path: str | Path) -> dict:
     }
 
 
+def require_channel(path: str | Path, topic: str) -> None:
+    """ReplayError unless the log holds at least one ``topic`` message."""
+    _complete, counts, _t0, _t1 = log_statistics(path)
+    if not counts.get(topic):
+        raise ReplayError(f"{path}: no {topic} messages")
+
+
 @dataclass
 class PlantColumns:
     t: np.ndarray

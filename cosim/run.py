@@ -30,6 +30,9 @@ from plant.model import RotorModel, build_model
 from plant.operating_point import OperatingPoint, rad_s_to_rpm
 from plant.scenario import Scenario
 
+#: in real time, more deadline misses than this fraction of cycles make the result meaningless
+REALTIME_MISS_LIMIT = 0.1
+
 __all__ = ["RunConfig", "RunPlan", "fmu_for", "prepare_run", "rehearsal", "run_cosim", "summarize"]
 
 
@@ -99,6 +102,14 @@ def prepare_run(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | No
         desc = f"{kind} at RMS {amp:.4g} c_r"
     fmu_path = fmu_for(scenario, op, fmu_cache or cfg.log_dir / ".fmu-cache")
     return RunPlan(scenario, model, op, ref, w0, desc, fmu_path)
+
+
+def realtime_verdict(mode: str, misses: int, cycles: int, rate_hz: float) -> str | None:
+    """The warning when a real-time run missed more than REALTIME_MISS_LIMIT of its deadlines (else None)."""
+    if mode != "realtime" or not cycles or misses <= REALTIME_MISS_LIMIT * cycles:
+        return None
+    return (f"{misses} of {cycles} real-time deadlines missed: the controller did not run at {rate_hz:g} Hz, "
+            "so this result is not meaningful (use --mode lockstep, or a lower rate)")
 
 
 def _busy_poll(cfg: RunConfig) -> tuple[dict, dict[str, str] | None]:
@@ -294,10 +305,6 @@ def _flatten(d: dict, prefix: str = "") -> dict[str, str]:
     return out
 
 
-#: in real time, more deadline misses than this fraction of cycles make the result meaningless
-REALTIME_MISS_LIMIT = 0.1
-
-
 def summarize(plan: RunPlan, rec: RunRecord, cfg: RunConfig, stats: dict, tap: TapBus | None,
               log_path: Path | None, setup_s: float) -> dict:
     """The run summary (figures from :func:`cosim.summary.motion_summary`, as replay computes them)."""
@@ -349,11 +356,10 @@ def summarize(plan: RunPlan, rec: RunRecord, cfg: RunConfig, stats: dict, tap: T
     }
     out["result_meaningful"] = True
     out["warnings"] = []
-    if cfg.mode == "realtime" and rec.n and rec.deadline_misses > REALTIME_MISS_LIMIT * rec.n:
+    verdict = realtime_verdict(cfg.mode, rec.deadline_misses, rec.n, cfg.sample_rate_hz)
+    if verdict is not None:
         out["result_meaningful"] = False
-        out["warnings"].append(
-            f"{rec.deadline_misses} of {rec.n} real-time deadlines missed: the controller did not run at "
-            f"{cfg.sample_rate_hz:g} Hz, so this result is not meaningful (use --mode lockstep, or a lower rate)")
+        out["warnings"].append(verdict)
         out["outcome"] = f"not meaningful ({out['outcome']})"
     if tap is not None:
         out["bus"] = {"frames_tx": tap.frames_tx, "frames_rx": tap.frames_rx,

@@ -308,6 +308,7 @@ def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:
 
 def recover(src: str | Path, dst: str | Path) -> int:
     """Rewrite a log cut short (no footer) into a complete MCAP file; returns the messages kept."""
+    check_log(src)
     from mcap.records import Attachment, Channel, Metadata, Schema
     from mcap.stream_reader import StreamReader
 

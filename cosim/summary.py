@@ -37,6 +37,7 @@ def motion_summary(t: np.ndarray, relative1: np.ndarray, r_e: np.ndarray, cleara
         "frequency_hz": steady.frequency_hz if steady else None,
         "growth_rate_per_s": steady.growth_rate_per_s if steady else None,
         "growth_rate_ci95_per_s": steady.growth_rate_ci95_per_s if steady else None,
+        "periods": steady.periods if steady else 0,
         "eccentricity_max_bearing1": float(np.max(np.hypot(*relative1)) / clearance) if n else None,
         "outcome": outcome.label,
         "outcome_kind": outcome.kind,

@@ -189,6 +189,7 @@ class SweepResult:
     rows: list[dict]
     table_csv: Path
     table_parquet: Path | None
+    out_dir: Path = Path(".")
     plots: list[str] = field(default_factory=list)
     recommendation: dict = field(default_factory=dict)
     cached: int = 0
@@ -220,7 +221,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, workers: int | None = Non
     report.done()
     rows = [rows_by_key[point_key(spec, p)] for p in points]
     csv_path, pq_path = write_table(rows, out)
-    res = SweepResult(rows, csv_path, pq_path, cached=cached)
+    res = SweepResult(rows, csv_path, pq_path, out, cached=cached)
     res.recommendation = recommend(rows, spec.target_amplitude)
     (out / "recommendation.json").write_text(json.dumps(res.recommendation, indent=2, default=float))
     from reports.sweep_plots import plot_sweep
@@ -282,6 +283,16 @@ def _execute(spec, todo, out, workers, scheduler, omega_w):
         futs = {pool.submit(run_point, spec, p, out, omega_w[_scenario_overrides(spec, p)]): k for k, p in todo}
         for f in as_completed(futs):
             yield futs[f], f.result()
+
+
+class Quiet:
+    """No progress output (--json, CI, or stderr not a terminal)."""
+
+    def advance(self) -> None:
+        pass
+
+    def done(self) -> None:
+        pass
 
 
 class _Progress:

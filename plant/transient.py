@@ -83,6 +83,8 @@ class CycleMeasurement:
     periods: int
     growth_rate_ci95_per_s: float = float("inf")  # half width of the growth rate's 95 % confidence interval
     growth_window_s: float = 0.0  # the span of whole periods the growth rate was fitted over
+    growth_change_per_s2: float = 0.0  # d(growth)/dt over the window (quadratic fit of ln RMS)
+    growth_change_ci95_per_s2: float = float("inf")
 
     def to_dict(self) -> dict:
         return {
@@ -92,6 +94,8 @@ class CycleMeasurement:
             "growth_rate_per_s": self.growth_rate_per_s,
             "growth_rate_ci95_per_s": self.growth_rate_ci95_per_s,
             "growth_window_s": self.growth_window_s,
+            "growth_change_per_s2": self.growth_change_per_s2,
+            "growth_change_ci95_per_s2": self.growth_change_ci95_per_s2,
             "periods": self.periods,
         }
 
@@ -130,8 +134,26 @@ def measure_cycle(t: np.ndarray, r: np.ndarray, r_e: np.ndarray, clearance: floa
     log_a = 0.5 * np.log(mean_sq[keep])
     half = slice(len(mid) // 2, None)
     growth, ci = _slope_with_ci(mid[half], log_a[half])
+    change, change_ci = _curvature_with_ci(mid[half], log_a[half])
     span = float(mid[half][-1] - mid[half][0]) if len(mid[half]) else 0.0
-    return CycleMeasurement(rms, ecc, freq, growth, k, ci, span)
+    return CycleMeasurement(rms, ecc, freq, growth, k, ci, span, change, change_ci)
+
+
+def _curvature_with_ci(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """d(slope)/dx of a quadratic least-squares fit, and its 95 % half width (inf with fewer than 5 points)."""
+    n = len(x)
+    if n < 5:
+        return 0.0, float("inf")
+    from scipy.stats import t as student_t
+
+    span = max(float(np.ptp(x)), 1e-300)
+    xc = (x - x.mean()) / span  # y = c0 + c1 xc + c2 xc^2, so d2y/dx2 = 2 c2 / span^2
+    X = np.column_stack([np.ones(n), xc, xc * xc])
+    coef, *_ = np.linalg.lstsq(X, y, rcond=None)
+    resid = y - X @ coef
+    var_c2 = float(np.linalg.inv(X.T @ X)[2, 2]) * float(resid @ resid) / (n - 3)
+    to_x = 2.0 / span**2
+    return float(coef[2] * to_x), float(student_t.ppf(0.975, n - 3) * np.sqrt(var_c2) * to_x)
 
 
 def _slope_with_ci(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
@@ -175,7 +197,9 @@ def label_outcome(m: CycleMeasurement | None, *, duration_s: float, contact: boo
     """The one outcome test of run, simulate, sweep and replay.
 
     Evidence, in order: contact with the wall; a decayed amplitude; a run ending within
-    ``ON_REFERENCE_TOLERANCE`` of a stable reference cycle that is not significantly growing; then
+    ``ON_REFERENCE_TOLERANCE`` of a stable reference cycle that is not significantly growing, or
+    whose growth is significantly slowing down (converging on a cycle next to the reference, as a
+    sampled actuator's does; a run-away whip speeds up instead); then
     the growth rate's 95 % interval against +-``threshold_per_s``: wholly above is whip, wholly below
     is decay, wholly inside is a steady cycle (whirl). An interval that straddles a threshold says
     "undetermined" with the duration at which it would not (the half width shrinks as T^-3/2).
@@ -192,9 +216,11 @@ def label_outcome(m: CycleMeasurement | None, *, duration_s: float, contact: boo
     interval = f"growth {g:+.2e} +- {h:.1e} 1/s (95 %)"
     if reference_stable and reference_amplitude:
         off = m.amplitude_rms_bearing1 / reference_amplitude - 1.0
-        if abs(off) <= ON_REFERENCE_TOLERANCE and g - h <= G:
+        slowing = m.growth_change_per_s2 + m.growth_change_ci95_per_s2 < 0 and g > 0
+        if abs(off) <= ON_REFERENCE_TOLERANCE and (g - h <= G or slowing):
+            why = "" if g - h <= G else f", slowing by {-m.growth_change_per_s2:.1e} 1/s^2"
             return Outcome("limit cycle (whirl)", "whirl",
-                           f"{off * 100:+.2f} % from the stable reference cycle; {interval}")
+                           f"{off * 100:+.2f} % from the stable reference cycle; {interval}{why}")
     if g - h > G:
         return Outcome("growing (whip)", "whip", f"{interval} > {G:g}")
     if g + h < -G:

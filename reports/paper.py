@@ -1,4 +1,4 @@
-"""Regenerate the paper's results (Figs. 3-8) from scratch, with their data and a measured-agreement report."""
+"""The paper's Figs. 3-8: draws and writes what plant.paper_cases computes, with a measured-agreement report."""
 
 from __future__ import annotations
 
@@ -8,13 +8,11 @@ from pathlib import Path
 
 import numpy as np
 
-from plant.bearing import film_force
 from plant.linear import instability_speed
 from plant.model import build_model
-from plant.rotor_cmr import RPM, reduce_rotor
-from plant.rotor_continuation import continue_rotor_cycles
+from plant.operating_point import rpm_to_rad_s
+from plant.paper_cases import cmr_vs_continuation, control_branch, cycle_forces, transients_near_cycles
 from plant.scenario import Scenario, apply_overrides
-from plant.transient import measure_cycle, simulate_transient, start_state
 from reports._pyplot import pyplot as _pyplot
 
 LENGTHS_MM = (17.5, 18.75, 20.0)
@@ -36,56 +34,40 @@ def fig3(base: Scenario, out: Path, report: dict, max_cycles: int) -> None:
     for ax, mm in zip(axes, LENGTHS_MM, strict=True):
         m = build_model(apply_overrides(base, [f"bearing.length={mm / 1000}"]))
         w = instability_speed(m).speed_rad_s
-        br = continue_rotor_cycles(m, omega_w=w, max_steps=max_cycles, p_range_rpm=(-15.0, 15.0))
-        agree = []
+        case = cmr_vs_continuation(m, w, max_cycles)
+        br, agree, folds, onset = case["branch"], case["agree"], case["folds"], case["onset"]
         for q in br.points:
             rows.append([mm, "continuation", q["speed_offset_rpm"], q["amplitude_rms_bearing1"],
                          q["eccentricity_max_bearing1"], q["stable"]])
-        sel = br.points[:: max(1, len(br.points) // 12)]
-        x0 = sigma = None
-        for q in sel:
-            red = reduce_rotor(m, w + q["speed_offset_rpm"] / RPM, order=11, x0=x0, sigma=sigma)
-            x0, sigma = red.equilibrium.x, red.param.lam
-            cyc = red.cycles()
-            if not cyc:
-                continue
-            c = min(cyc, key=lambda c: abs(c.amplitude_rms(0) - q["amplitude_rms_bearing1"]))
-            rows.append([mm, "cmr", q["speed_offset_rpm"], c.amplitude_rms(0), c.eccentricity_max(0), c.stable])
-            agree.append((abs(q["speed_offset_rpm"]), abs(c.amplitude_rms(0) / q["amplitude_rms_bearing1"] - 1),
-                          c.stable == q["stable"], c.within_series_radius is not False))
+        rows += [[mm, "cmr", *r] for r in case["cmr"]]
         p = np.array([q["speed_offset_rpm"] for q in br.points])
         e = np.array([q["eccentricity_max_bearing1"] for q in br.points])
         st = np.array([q["stable"] for q in br.points])
         ax.plot(np.where(st, p, np.nan), np.where(st, e, np.nan), "b-", label="continuation, stable")
         ax.plot(np.where(~st, p, np.nan), np.where(~st, e, np.nan), "r--", label="continuation, unstable")
-        cm = [r for r in rows if r[0] == mm and r[1] == "cmr"]
-        ax.plot([r[2] for r in cm if r[5]], [r[4] for r in cm if r[5]], "bo", mfc="none", label="CMR, stable")
-        ax.plot([r[2] for r in cm if not r[5]], [r[4] for r in cm if not r[5]], "rx", label="CMR, unstable")
-        folds = [s for s in br.special_points if s["type"] == "fold"]
+        cm = case["cmr"]
+        ax.plot([r[0] for r in cm if r[3]], [r[2] for r in cm if r[3]], "bo", mfc="none", label="CMR, stable")
+        ax.plot([r[0] for r in cm if not r[3]], [r[2] for r in cm if not r[3]], "rx", label="CMR, unstable")
         for s in folds:
             ax.axvline(s["speed_offset_rpm"], color="k", lw=0.6, ls=":")
         ax.set_title(f"L_b = {mm} mm")
         ax.set_xlabel("dOmega (rpm)")
         ax.set_ylabel("max eccentricity, bearing 1")
         ax.legend(fontsize=7)
-        onset = reduce_rotor(m, w, order=11)
         near = [a for a in agree if a[0] <= 2.0 and a[3]]
         inside = [a for a in agree if a[3]]
         report["fig3"][f"{mm}"] = {
             "classification": onset.classification(),
             "c1": onset.normal_form()["c1"], "d1": onset.normal_form().get("d1"),
             "continuation_folds_rpm": [s["speed_offset_rpm"] for s in folds],
-            "cmr_fold": None,
+            "cmr_fold": case["cmr_fold_rpm"],
             "max_rel_amplitude_error_within_2rpm": max((a[1] for a in near), default=None),
             "max_rel_amplitude_error_within_series_radius": max((a[1] for a in inside), default=None),
             "max_rel_amplitude_error_all": max((a[1] for a in agree), default=None),
             "stability_agreement": f"{sum(a[2] for a in agree)}/{len(agree)}",
             "cycles": len(br.points),
         }
-        from plant.rotor_cmr import locate_fold
-
-        f = locate_fold(m, w, reduce_rotor(m, w, order=11), order=11, gamma=0.0)
-        report["fig3"][f"{mm}"]["cmr_fold"] = None if f is None else f["speed_offset_rpm"]
+        _step(f"Fig. 3: L_b = {mm} mm done")
     fig.tight_layout()
     fig.savefig(out / "fig3_cmr_vs_continuation.png", dpi=110)
     plt.close(fig)
@@ -100,32 +82,21 @@ def figs45(base: Scenario, out: Path, report: dict, duration: float) -> None:
     for fig_no, mm in ((4, 20.0), (5, 17.5)):
         m = build_model(apply_overrides(base, [f"bearing.length={mm / 1000}"]))
         w = instability_speed(m).speed_rad_s
-        c = m.bearing.clearance
         fig, axes = plt.subplots(1, 2, figsize=(12, 4))
         rows = []
         for ax, off in zip(axes, (-5.0, 5.0), strict=True):
-            speed = w + off / RPM
-            red = reduce_rotor(m, speed, order=11)
-            cycles = red.cycles()
-            ref = min(cycles, key=lambda q: q.a).amplitude_rms(0) if cycles else 0.06
-            for factor in (0.7, 1.3):
-                amp = factor * ref
-                w0, eq = start_state(m, speed, "cycle" if cycles else "perturbed", amp)
-                tr = simulate_transient(m, speed, w0, duration)
-                r = tr.relative_bearing(m, 0)
-                eps = np.hypot(*r) / c
-                meas = measure_cycle(tr.t, r, np.array(eq.bearings[0].journal_displacement_m), c)
-                ax.plot(tr.t, eps, lw=0.5, label=f"start RMS {amp:.3f}")
-                rows += [[off, amp, t, e] for t, e in zip(tr.t[::10], eps[::10], strict=False)]
+            for run in transients_near_cycles(m, w, off, duration):
+                amp, t, eps = run["start_rms"], run["t"], run["eccentricity"]
+                ax.plot(t, eps, lw=0.5, label=f"start RMS {amp:.3f}")
+                rows += [[off, amp, ti, e] for ti, e in zip(t[::10], eps[::10], strict=False)]
                 report["figs45"].append({"figure": fig_no, "bearing_length_mm": mm, "speed_offset_rpm": off,
-                                         "cmr_cycles": [round(q.amplitude_rms(0), 5) for q in cycles],
-                                         "start_rms": amp, "final_rms": meas.amplitude_rms_bearing1,
-                                         "growth_rate_per_s": meas.growth_rate_per_s,
-                                         "contact": tr.contact is not None})
+                                         **{k: run[k] for k in ("cmr_cycles", "start_rms", "final_rms",
+                                                                "growth_rate_per_s", "contact")}})
             ax.set_title(f"Fig. {fig_no}: L_b = {mm} mm, dOmega = {off:+g} rpm")
             ax.set_xlabel("time (s)")
             ax.set_ylabel("eccentricity ratio, bearing 1")
             ax.legend(fontsize=7)
+            _step(f"Fig. {fig_no}: dOmega = {off:+g} rpm done")
         fig.tight_layout()
         fig.savefig(out / f"fig{fig_no}_transients.png", dpi=110)
         plt.close(fig)
@@ -145,25 +116,18 @@ def fig6(base: Scenario, out: Path, report: dict) -> None:
         w = instability_speed(m).speed_rad_s
         report["fig6"][f"{mm}"] = {}
         for g in gammas:
-            pts = []
-            x0 = sigma = None
-            for off in offs:
-                red = reduce_rotor(m, w + off / RPM, order=11, gamma=g, x0=x0, sigma=sigma)
-                x0, sigma = red.equilibrium.x, red.param.lam
-                for cyc in red.cycles():
-                    if cyc.within_series_radius is not False:
-                        pts.append((off, cyc.eccentricity_max(0), cyc.amplitude_rms(0), cyc.stable))
+            branch = control_branch(m, w, g, offs)
+            pts = branch["points"]
             rows += [[mm, g, *p] for p in pts]
             ax.plot([p[0] for p in pts if p[3]], [p[1] for p in pts if p[3]], "o", ms=3, label=f"gamma {g:g}, stable")
             ax.plot([p[0] for p in pts if not p[3]], [p[1] for p in pts if not p[3]], "x", ms=3,
                     label=f"gamma {g:g}, unstable")
-            onset = reduce_rotor(m, w, order=11, gamma=g)
-            report["fig6"][f"{mm}"][f"{g:g}"] = {"classification": onset.classification(),
-                                                 "c1": onset.normal_form()["c1"]}
+            report["fig6"][f"{mm}"][f"{g:g}"] = {"classification": branch["classification"], "c1": branch["c1"]}
         ax.set_title(f"L_b = {mm} mm")
         ax.set_xlabel("dOmega (rpm)")
         ax.set_ylabel("max eccentricity, bearing 1")
         ax.legend(fontsize=6)
+        _step(f"Fig. 6: L_b = {mm} mm done")
     fig.tight_layout()
     fig.savefig(out / "fig6_control.png", dpi=110)
     plt.close(fig)
@@ -175,33 +139,25 @@ def figs78(base: Scenario, out: Path, report: dict) -> None:
     """One cycle at 17.5 mm, +5 rpm, gamma = -8e12 vs -8e13: control force, vertical bearing force, displacements."""
     plt = _pyplot()
     m = build_model(apply_overrides(base, ["bearing.length=0.0175"]))
-    w = instability_speed(m).speed_rad_s + 5 / RPM
+    w = instability_speed(m).speed_rad_s + rpm_to_rad_s(5.0)
     fig7, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4))
     fig8, (b1, b2) = plt.subplots(1, 2, figsize=(12, 4))
     rows = []
     report["figs78"] = {}
     for g in (-8e12, -8e13):
-        red = reduce_rotor(m, w, order=11, gamma=g)
-        stable = [c for c in red.cycles() if c.stable]
-        if not stable:
+        cyc = cycle_forces(m, w, g)
+        if cyc is None:
             continue
-        cyc = stable[0]
-        tt = cyc.theta / (2 * np.pi) / cyc.frequency_hz
-        fc = cyc.control_force()[0]
-        rel = cyc.relative[0]
-        vrel = cyc.journal_velocity[0] - cyc.foundation_velocity[0]
-        fy, fz = film_force(m.bearing, rel[0], rel[1], vrel[0], vrel[1], w)
+        tt, fc, fz = cyc["t"], cyc["control_force_n"], cyc["vertical_bearing_force_n"]
         a1.plot(tt, fc, label=f"gamma {g:g}")
         a2.plot(tt, fz, label=f"gamma {g:g}")
-        b1.plot(tt, cyc.foundation[0, 0] * 1e6, label=f"gamma {g:g}")
-        b2.plot(tt, cyc.journal[0, 1] * 1e6, label=f"gamma {g:g}")
-        rows += [[g, t, f, z, uf, uz] for t, f, z, uf, uz in zip(tt, fc, fz, cyc.foundation[0, 0], cyc.journal[0, 1],
-                                                                  strict=True)]
-        report["figs78"][f"{g:g}"] = {"peak_control_force_n": float(np.max(np.abs(fc))),
-                                      "vertical_bearing_force_range_n": float(np.ptp(fz)),
-                                      "amplitude_rms_bearing1": cyc.amplitude_rms(0),
-                                      "peak_force_fraction_of_rotor_weight": float(np.max(np.abs(fc)) / (
-                                          m.masses.rotor_kg * 9.81))}
+        b1.plot(tt, cyc["foundation_y1_m"] * 1e6, label=f"gamma {g:g}")
+        b2.plot(tt, cyc["journal_z1_m"] * 1e6, label=f"gamma {g:g}")
+        rows += [list(r) for r in zip(np.full(len(tt), g), tt, fc, fz, cyc["foundation_y1_m"], cyc["journal_z1_m"],
+                                      strict=True)]
+        report["figs78"][f"{g:g}"] = {k: cyc[k] for k in ("peak_control_force_n", "vertical_bearing_force_range_n",
+                                                          "amplitude_rms_bearing1",
+                                                          "peak_force_fraction_of_rotor_weight")}
     labels = ((a1, "control force (N)"), (a2, "vertical bearing force (N)"),
               (b1, "foundation horizontal displacement (um)"), (b2, "rotor vertical displacement at bearing (um)"))
     for ax, yl in labels:
@@ -216,16 +172,42 @@ def figs78(base: Scenario, out: Path, report: dict) -> None:
                                     "foundation_y1_m", "journal_z1_m"], rows)
 
 
-def regenerate(base: Scenario, out_dir: str | Path, *, max_cycles: int = 60, transient_s: float = 6.0) -> dict:
+_PROGRESS = {"on": False}
+
+
+def _step(text: str) -> None:
+    """A progress line on stderr (the CLI turns it on for a terminal)."""
+    if _PROGRESS["on"]:
+        import sys
+
+        sys.stderr.write(f"\rpaper: {text}\033[K")
+        sys.stderr.flush()
+
+
+def regenerate(base: Scenario, out_dir: str | Path, *, max_cycles: int = 60, transient_s: float = 6.0,
+               progress: bool = False) -> dict:
+    """Every figure, its data, paper_results.json and REPORT.md in ``out_dir``; the report dict lists the files."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    _PROGRESS["on"] = progress
     report: dict = {}
-    fig3(base, out, report, max_cycles)
-    figs45(base, out, report, transient_s)
-    fig6(base, out, report)
-    figs78(base, out, report)
+    try:
+        fig3(base, out, report, max_cycles)
+        figs45(base, out, report, transient_s)
+        fig6(base, out, report)
+        figs78(base, out, report)
+    finally:
+        if progress:
+            import sys
+
+            sys.stderr.write("\r\033[K")
+        _PROGRESS["on"] = False
     (out / "paper_results.json").write_text(json.dumps(report, indent=2, default=float))
     (out / "REPORT.md").write_text(markdown_report(report))
+    names = ["fig3_cmr_vs_continuation.png", "fig3.csv", "fig4_transients.png", "fig4.csv", "fig5_transients.png",
+             "fig5.csv", "fig6_control.png", "fig6.csv", "fig7_forces.png", "fig8_displacements.png", "figs78.csv",
+             "paper_results.json", "REPORT.md"]
+    report["files"] = [str(out / n) for n in names if (out / n).exists()]
     return report
 
 

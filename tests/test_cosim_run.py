@@ -1,4 +1,4 @@
-"""End-to-end co-simulation: FMU plant + controller process over rotorbus + MCAP log (issue 7)."""
+"""End-to-end co-simulation: FMU plant + controller process over rotorbus + MCAP log."""
 
 import contextlib
 import json

@@ -1,4 +1,4 @@
-"""Replay of MCAP logs: every mode, on a short real co-simulation log (issue 8)."""
+"""Replay of MCAP logs: every mode, on a short real co-simulation log."""
 
 import json
 import subprocess

@@ -1,4 +1,4 @@
-"""Actuator sizing sweeps (issue 9): points, cache/resume, in-process vs process agreement, Dask."""
+"""Actuator sizing sweeps: points, cache/resume, in-process vs process agreement, Dask."""
 
 from dataclasses import replace
 from pathlib import Path

@@ -1,4 +1,4 @@
-"""Direct time integration against the CMR-predicted cycles (issue 4 oracle: time integration)."""
+"""Direct time integration against the CMR-predicted cycles (oracle: time integration)."""
 
 import numpy as np
 import pytest

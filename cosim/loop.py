@@ -25,7 +25,7 @@ import numpy as np
 
 from buscontract.messages import Command, ControllerStatus, Measurement
 from cosim.cdr import encode_f64_block
-from cosim.messages import PLANT
+from cosim.messages import PLANT, PLANT_BLOCK
 from cosim.plant_fmu import PlantError, PlantSample
 from cosim.tapbus import FaultPlan
 
@@ -226,7 +226,7 @@ class SampleLog:
         self.log, self.frames, self.rec = log, frames, rec
         self.speed = speed_rad_s
         self.t_start = t_start
-        self.row = np.zeros(PLANT_BLOCK_FLOATS)
+        self.row = np.zeros(PLANT_BLOCK)
         self.pending: tuple | None = None
         self.newest_event = 0.0
 
@@ -296,9 +296,6 @@ class SampleLog:
         rec = self.rec
         return max(self.frames.t if self.frames is not None else 0.0,
                    float(rec.t[rec.n - 1]) if rec.n else 0.0, self.newest_event)
-
-
-PLANT_BLOCK_FLOATS = max(s.stop for s in _PLANT_FIELDS.values())
 
 
 class _Pacer:

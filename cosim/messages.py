@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from cosim.cdr import MessageType
 
-# field order = the FMU's output block (cosim.plant_fmu.OUT_VRS), so a step is logged from one array
+# one float64 block; the master fills it by field name (cosim.loop.SampleLog), replay reads it by name
 PLANT = MessageType("rotor_cosim/msg/PlantStep", (
     ("float64", "t"),
     ("float64", "speed_rad_s"),
@@ -17,7 +17,7 @@ PLANT = MessageType("rotor_cosim/msg/PlantStep", (
     ("float64[2]", "fmu_control_force"),  # control force the FMU applied (N)
     ("float64[2]", "command_force"),  # actuator command from the controller (N)
 ))
-PLANT_BLOCK = 2 + 24 + 2  # floats per /plant message
+PLANT_BLOCK = max(s.stop for s in PLANT.float_slices().values())  # floats per /plant message
 
 CAN_FRAME = MessageType("rotor_cosim/msg/CanFrame", (
     ("float64", "t"),
@@ -51,7 +51,8 @@ CONTROLLER = MessageType("rotor_cosim/msg/ControllerState", (
 
 EVENT = MessageType("rotor_cosim/msg/Event", (
     ("float64", "t"),
-    ("string", "kind"),  # run_started, contact, watchdog, controller_exit, fault, run_finished, ...
+    ("string", "kind"),  # run_started, missed_command, controller_failure, open_loop, contact, plant_error,
+    #                      sensor_out_of_range, interrupted, controller_exit, run_finished
     ("string", "detail"),
 ))
 

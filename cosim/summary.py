@@ -36,7 +36,9 @@ def motion_summary(t: np.ndarray, relative1: np.ndarray, r_e: np.ndarray, cleara
         "amplitude_rms_bearing1": steady.amplitude_rms_bearing1 if steady else None,
         "frequency_hz": steady.frequency_hz if steady else None,
         "growth_rate_per_s": steady.growth_rate_per_s if steady else None,
-        "growth_rate_ci95_per_s": steady.growth_rate_ci95_per_s if steady else None,
+        # None when too few periods for an interval (JSON has no infinity)
+        "growth_rate_ci95_per_s": steady.growth_rate_ci95_per_s
+        if steady and np.isfinite(steady.growth_rate_ci95_per_s) else None,
         "periods": steady.periods if steady else 0,
         "eccentricity_max_bearing1": float(np.max(np.hypot(*relative1)) / clearance) if n else None,
         "outcome": outcome.label,

@@ -124,7 +124,7 @@ def _cycle(clearance, amp=0.03, centre=(0.13, -0.02), f_hz=20.9, stable=True):
 
 
 def _record(clearance, seconds=2.0, rate=5000.0, f_hz=20.9, amp=0.03, centre=(0.13, -0.02), force=0.03):
-    from cosim.master import RunRecord
+    from cosim.loop import RunRecord
 
     n = int(seconds * rate)
     rec = RunRecord.allocate(n)
@@ -224,7 +224,7 @@ def test_paper_transient_figure_draws_envelopes(tmp_path):
     t = np.linspace(0, 6, 30000)
     traces = [(a, t, 0.2 + a * np.exp(0.05 * t) * np.sin(2 * np.pi * 20.8 * t)) for a in (0.04, 0.07)]
     keep: list = []
-    p = draw_transient_figure(5, 17.5, [(-5.0, None, traces, 1 / 20.8), (5.0, None, traces, 1 / 20.8)],
+    p = draw_transient_figure(5, 17.5, [(-5.0, traces, 1.25 / 20.8), (5.0, traces, 1.25 / 20.8)],
                               tmp_path / "fig5.png", keep=keep)
     assert_figure(keep[0], p, "Fig. 5", "L_b = 17.5 mm", "dΩ = +5 rpm")
     right = keep[0].axes[1]

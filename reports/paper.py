@@ -119,7 +119,7 @@ def draw_transient_figure(fig_no: int, mm: float, panels: list, path: Path, *, k
     they converge to the same cycle.
     """
     plt = _pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.4), layout="constrained", sharey=True)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.4), layout="constrained")
     colours = ("tab:blue", "tab:orange")
     for ax, (off, traces, window_s) in zip(axes, panels, strict=True):
         for i, (amp, t, eps) in enumerate(traces):

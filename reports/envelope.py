@@ -24,17 +24,18 @@ def envelope(t: np.ndarray, y: np.ndarray, window_s: float) -> tuple[np.ndarray,
     return 0.5 * (t[starts] + t[ends]), lo, hi
 
 
-def fill_envelope(ax, t, y, *, period_s: float | None = None, max_windows: int = 1500, fill: bool = True, **kw):
+def fill_envelope(ax, t, y, *, period_s: float | None = None, max_windows: int = 1500, fill: bool = True,
+                  line_below_periods: int = MAX_PERIODS_AS_LINE, **kw):
     """Draw y(t) on ``ax``: the trace itself when it is short, else its min/max band.
 
-    With ``period_s`` (the oscillation's period) and more than ``MAX_PERIODS_AS_LINE`` periods, each window is
+    With ``period_s`` (the oscillation's period) and more than ``line_below_periods`` periods, each window is
     one period, so the band's edges are the oscillation's envelope; otherwise windows are sized to give at most
     ``max_windows``. ``fill=False`` draws only the band's two edges (to show one band over another). ``kw`` go to
     matplotlib (``color``, ``label``, ``alpha``...). Returns the artist carrying the label.
     """
     t = np.asarray(t, dtype=float)
     span = float(t[-1] - t[0]) if len(t) > 1 else 0.0
-    many_periods = period_s is not None and period_s > 0 and span / period_s > MAX_PERIODS_AS_LINE
+    many_periods = period_s is not None and period_s > 0 and span / period_s > line_below_periods
     if not many_periods and len(t) <= 2 * max_windows:
         kw.pop("alpha", None)
         return ax.plot(t, y, lw=0.7, ls="-" if fill else "--", **kw)[0]

@@ -124,7 +124,7 @@ def draw_transient_figure(fig_no: int, mm: float, panels: list, path: Path, *, k
     for ax, (off, traces, window_s) in zip(axes, panels, strict=True):
         for i, (amp, t, eps) in enumerate(traces):
             fill_envelope(ax, t, eps, period_s=window_s, fill=i == 0, color=colours[i % 2], alpha=0.45,
-                          label=f"start RMS {amp:.3f} c_r")
+                          line_below_periods=4, label=f"start RMS {amp:.3f} c_r")
         ax.set_title(f"dΩ = {off:+g} rpm from ω_w", fontsize=9)
         ax.set_xlabel("time (s)")
         ax.set_ylabel("eccentricity ratio ε, bearing 1 (-)")

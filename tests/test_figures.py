@@ -215,13 +215,13 @@ def test_sweep_figures_group_points_and_tell_outcomes_apart(tmp_path):
 
 
 def test_paper_transient_figure_draws_envelopes(tmp_path):
-    """Oracle: synthetic traces of 125 periods: each is drawn as one band point per period, not as 30,000 strokes,
+    """Oracle: synthetic traces of 62 periods: each is drawn as one band point per window, not as 15,000 strokes,
     and the title names Fig. 5's case."""
     from matplotlib.collections import PolyCollection
 
     from reports.paper import draw_transient_figure
 
-    t = np.linspace(0, 6, 30000)
+    t = np.linspace(0, 3, 15000)  # 62 periods: still a band (a run cut short by contact may be far shorter)
     traces = [(a, t, 0.2 + a * np.exp(0.05 * t) * np.sin(2 * np.pi * 20.8 * t)) for a in (0.04, 0.07)]
     keep: list = []
     p = draw_transient_figure(5, 17.5, [(-5.0, traces, 1.25 / 20.8), (5.0, traces, 1.25 / 20.8)],

@@ -43,20 +43,18 @@ class OperatingPoint:
            omega_w_rad_s: float | None = None) -> OperatingPoint:
         """The operating point at an absolute speed, or at ``speed_offset_rad_s`` past omega_w.
 
-        omega_w is located (once) unless given; the equilibrium is solved once, warm-started from
-        the one at omega_w when that is at hand.
+        omega_w is located (once) unless given; the equilibrium is solved once, from a cold start,
+        so the same speed gives bit for bit the same equilibrium whether omega_w was given or found.
         """
         if (speed_rad_s is None) == (speed_offset_rad_s is None):
             raise ValueError("give exactly one of speed_rad_s and speed_offset_rad_s")
-        x0 = None
         if omega_w_rad_s is None:
-            inst = instability_speed(model)
-            omega_w_rad_s, x0 = inst.speed_rad_s, inst.equilibrium.x
+            omega_w_rad_s = instability_speed(model).speed_rad_s
         omega_w = float(omega_w_rad_s)
         speed = float(speed_rad_s) if speed_rad_s is not None else omega_w + float(speed_offset_rad_s)
         if not (np.isfinite(speed) and speed > 0):
             raise ValueError(f"speed {rad_s_to_rpm(speed):g} rpm must be positive")
-        return cls(model, omega_w, speed, solve_equilibrium(model, speed, x0))
+        return cls(model, omega_w, speed, solve_equilibrium(model, speed))
 
     @classmethod
     def at_speed(cls, model: RotorModel, speed_rad_s: float) -> OperatingPoint:

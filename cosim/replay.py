@@ -246,9 +246,9 @@ def export_log(path: str | Path, fmt: str, out_dir: str | Path) -> list[str]:
         except ImportError:
             raise ReplayError("--export parquet needs pyarrow (pip install pyarrow); csv works without it") from None
     plant_names = []
-    for typ, name in PLANT.fields:  # one column per scalar, arrays as name0, name1, ...
+    for typ, name in PLANT.fields:  # one column per scalar, arrays as name_0, name_1, ...
         n = int(typ.split("[")[1][:-1]) if "[" in typ else 0
-        plant_names += [f"{name}{i}" for i in range(n)] if n else [name]
+        plant_names += [f"{name}_{i}" for i in range(n)] if n else [name]
     table = read_tables(open_log_checked(path), {"/plant": PLANT})["/plant"]
     rows = (np.concatenate([np.atleast_1d(r[name]).astype(float) for name in table.dtype.names]) for r in table)
     target = out_dir / f"{stem}-plant.{fmt}"

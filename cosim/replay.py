@@ -250,7 +250,9 @@ def export_log(path: str | Path, fmt: str, out_dir: str | Path) -> list[str]:
         n = int(typ.split("[")[1][:-1]) if "[" in typ else 0
         plant_names += [f"{name}_{i}" for i in range(n)] if n else [name]
     table = read_tables(open_log_checked(path), {"/plant": PLANT})["/plant"]
-    rows = (np.concatenate([np.atleast_1d(r[name]).astype(float) for name in table.dtype.names]) for r in table)
+    from numpy.lib.recfunctions import structured_to_unstructured
+
+    rows = structured_to_unstructured(table)  # the fields in schema order, arrays flattened
     target = out_dir / f"{stem}-plant.{fmt}"
     if fmt == "csv":
         with open(target, "w", newline="") as fh:
@@ -262,7 +264,7 @@ def export_log(path: str | Path, fmt: str, out_dir: str | Path) -> list[str]:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        arr = np.array(list(rows))
+        arr = rows
         pq.write_table(pa.table({n: arr[:, i] for i, n in enumerate(plant_names)}), target)
     written.append(str(target))
     target = out_dir / f"{stem}-can.csv"

@@ -202,7 +202,11 @@ def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None
             frames = attach_log(log, tap, ref, f"speed_rad_s={speed!r} mode={cfg.mode} start={plan.start_description}")
             controller.start()
             try:
-                wait_for_controller(link, controller, cfg.controller_start_timeout_s)
+                try:
+                    wait_for_controller(link, controller, cfg.controller_start_timeout_s)
+                except KeyboardInterrupt:  # Ctrl-C before the loop (which handles it itself) still says so
+                    log.write("/events", 0.0, 0.0, "interrupted", "SIGINT while waiting for the controller")
+                    raise
                 opts = LoopOptions(sample_rate_hz=cfg.sample_rate_hz, mode=cfg.mode,
                                    command_timeout_s=cfg.command_timeout_s,
                                    on_controller_failure=cfg.on_controller_failure, faults=cfg.faults)

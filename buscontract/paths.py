@@ -1,4 +1,4 @@
-"""Where rotorbus hub sockets live: a private (0700) directory, one socket per channel."""
+"""Where rotorbus channels live: a private (0700) directory, one ring file per channel."""
 
 from __future__ import annotations
 
@@ -15,33 +15,38 @@ from pathlib import Path
 
 ENV_DIR = "ROTORBUS_DIR"
 _CHANNEL_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
-_UNIX_PATH_MAX = 107
 
 
 def default_dir() -> Path:
-    """$ROTORBUS_DIR, else $XDG_RUNTIME_DIR/rotorbus, else <tmp>/rotorbus-<uid>."""
+    """$ROTORBUS_DIR, else $XDG_RUNTIME_DIR/rotorbus, else /dev/shm/rotorbus-<uid>, else <tmp>/rotorbus-<uid>.
+
+    The memory file systems come first: a ring on a disk file system works the same, but the
+    kernel writes its pages back to disk now and then.
+    """
     env = os.environ.get(ENV_DIR)
     if env:
         return Path(env)
     xdg = os.environ.get("XDG_RUNTIME_DIR")
     if xdg and os.path.isdir(xdg) and os.access(xdg, os.W_OK):
         return Path(xdg) / "rotorbus"
+    if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK):
+        return Path("/dev/shm") / f"rotorbus-{os.getuid()}"
     return Path(tempfile.gettempdir()) / f"rotorbus-{os.getuid()}"
 
 
 def private_dir(path: str | os.PathLike[str] | None = None) -> Path:
-    """Create (mode 0700) or verify the socket directory; refuse one that is not private."""
+    """Create (mode 0700) or verify the bus directory; refuse one that is not private."""
     d = Path(path) if path is not None else default_dir()
     with contextlib.suppress(FileExistsError):
         d.mkdir(mode=0o700, parents=True)
     st = os.lstat(d)
     if not stat.S_ISDIR(st.st_mode):
-        raise PermissionError(f"rotorbus socket directory {d} is not a directory")
+        raise PermissionError(f"rotorbus directory {d} is not a directory")
     if st.st_uid != os.getuid():
-        raise PermissionError(f"rotorbus socket directory {d} is owned by uid {st.st_uid}")
+        raise PermissionError(f"rotorbus directory {d} is owned by uid {st.st_uid}")
     if st.st_mode & 0o077:
         raise PermissionError(
-            f"rotorbus socket directory {d} has mode {stat.S_IMODE(st.st_mode):o}, needs 700"
+            f"rotorbus directory {d} has mode {stat.S_IMODE(st.st_mode):o}, needs 700"
         )
     return d
 
@@ -54,14 +59,6 @@ def check_channel(channel: str) -> str:
             "A-Z a-z 0-9 _ . - , starting with a letter or digit"
         )
     return channel
-
-
-def socket_path(channel: str, directory: str | os.PathLike[str] | None = None) -> Path:
-    """The hub socket path of ``channel`` inside the private directory."""
-    p = private_dir(directory) / f"{check_channel(channel)}.sock"
-    if len(os.fsencode(p)) > _UNIX_PATH_MAX:
-        raise ValueError(f"rotorbus socket path {p} is longer than {_UNIX_PATH_MAX} bytes")
-    return p
 
 
 @contextlib.contextmanager
@@ -83,14 +80,3 @@ def dir_lock(directory: Path, timeout: float = 10.0) -> Iterator[None]:
         yield
     finally:
         os.close(fd)
-
-
-def try_dir_lock(directory: Path) -> int | None:
-    """Non-blocking variant: return a locked fd (close it to unlock) or None if busy."""
-    fd = os.open(directory, os.O_RDONLY | os.O_DIRECTORY)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        os.close(fd)
-        return None
-    return fd

@@ -113,8 +113,9 @@ def _busy_poll(cfg: RunConfig) -> tuple[dict, dict[str, str] | None]:
     sleeping process on a VM takes tens of microseconds to wake. A busy-poll set in the python-can config
     (``busy_poll_us``) or ``$ROTORBUS_BUSY_POLL_US`` takes precedence.
     """
+    from buscontract.affinity import busy_poll_budget_us
     from buscontract.busconfig import resolve_bus_config
-    from buscontract.hubbus import ENV_BUSY_POLL
+    from buscontract.rotorbus import ENV_BUSY_POLL
 
     try:
         config = resolve_bus_config(cfg.bus_interface, cfg.bus_channel)
@@ -123,9 +124,10 @@ def _busy_poll(cfg: RunConfig) -> tuple[dict, dict[str, str] | None]:
     if cfg.mode != "lockstep" or config.get("interface") != "rotorbus" or "busy_poll_us" in config \
             or ENV_BUSY_POLL in os.environ:
         return {}, None
+    us = busy_poll_budget_us(cfg.busy_poll_us, spinners=2)  # master and controller: 0 unless each has a CPU
     env = dict(os.environ)
-    env[ENV_BUSY_POLL] = repr(cfg.busy_poll_us)
-    return {"busy_poll_us": cfg.busy_poll_us}, env
+    env[ENV_BUSY_POLL] = repr(us)
+    return {"busy_poll_us": us}, env
 
 
 def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None = None) -> dict:

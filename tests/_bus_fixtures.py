@@ -12,27 +12,24 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
-GRACE = 0.2
 
 
 @pytest.fixture
 def bus_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Path]:
-    """A private rotorbus socket directory for this test, short hub grace period.
+    """A private rotorbus directory for this test.
 
-    After the test, waits for every hub of this directory to exit and checks that no
-    socket file is left behind.
+    After the test, checks (within 5 s) that no ring file of this directory is left behind.
     """
     d = tmp_path / "rotorbus"
     monkeypatch.setenv("ROTORBUS_DIR", str(d))
-    monkeypatch.setenv("ROTORBUS_GRACE", str(GRACE))
     for var in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
         monkeypatch.delenv(var, raising=False)
     yield d
     deadline = time.monotonic() + 5.0
-    while d.exists() and list(d.glob("*.sock")) and time.monotonic() < deadline:
+    while d.exists() and list(d.glob("*.ring")) and time.monotonic() < deadline:
         time.sleep(0.02)
-    left = list(d.glob("*.sock")) if d.exists() else []
-    assert not left, f"hub sockets left behind: {left}"
+    left = list(d.glob("*.ring")) if d.exists() else []
+    assert not left, f"ring files left behind: {left}"
 
 
 def process_gone(pid: int) -> bool:

@@ -11,11 +11,10 @@ import time
 from pathlib import Path
 
 import pytest
-from _bus_fixtures import REPO, bus_dir, finish, wait_gone
+from _bus_fixtures import REPO, bus_dir, finish
 
 from buscontract.codec import Codec
 from buscontract.endpoint import PlantLink
-from buscontract.hubbus import HubBus
 from buscontract.messages import (
     Command,
     ControllerState,
@@ -23,6 +22,7 @@ from buscontract.messages import (
     Measurement,
     PlantState,
 )
+from buscontract.rotorbus import RotorBus
 from controller import cli
 from controller.launch import ControllerOptions, ControllerProcess
 from controller.law import CubicLaw, LawParams
@@ -67,7 +67,7 @@ def test_lockstep_answers_n_frames_with_exactly_n_commands(bus_dir: Path) -> Non
     """Oracle: in-process CubicLaw on the same quantized samples — bit-identical commands,
     exactly one per measurement, none extra; SIGTERM ends it with a SHUTDOWN status."""
     n = 400
-    with HubBus("ls") as bus:
+    with RotorBus("ls") as bus:
         link = PlantLink(bus, CODEC)
         cp = ControllerProcess(options("ls")).start()
         try:
@@ -93,7 +93,7 @@ def test_lockstep_answers_n_frames_with_exactly_n_commands(bus_dir: Path) -> Non
 def test_sigint_clean_shutdown_writes_stats_json(bus_dir: Path, tmp_path: Path) -> None:
     """Oracle: shutdown contract — SIGINT gives exit 0, a final status frame, JSON stats."""
     out = tmp_path / "stats.json"
-    with HubBus("si") as bus:
+    with RotorBus("si") as bus:
         link = PlantLink(bus, CODEC)
         with ControllerProcess(options("si", stats_json=out, delay_samples=0)) as cp:
             link.wait_for_controller(10.0)
@@ -107,7 +107,7 @@ def test_sigint_clean_shutdown_writes_stats_json(bus_dir: Path, tmp_path: Path) 
 
 def test_live_bad_frames_counted_and_plant_stop_ends_the_process(bus_dir: Path) -> None:
     """Oracle: reject counting over a real bus; PlantStatus STOP makes the process exit 0."""
-    with HubBus("bad") as bus:
+    with RotorBus("bad") as bus:
         link = PlantLink(bus, CODEC)
         with ControllerProcess(options("bad", delay_samples=0)) as cp:
             link.wait_for_controller(10.0)
@@ -129,7 +129,7 @@ def test_realtime_mode_watchdog_trips_and_recovers(bus_dir: Path) -> None:
     """Oracle: real-time contract, generous tolerances — commands at the controller's own
     rate; failsafe about 0.2 s after measurements stop; normal forces when they return."""
     rate, timeout = 500.0, 0.2
-    with HubBus("rt") as bus:
+    with RotorBus("rt") as bus:
         link = PlantLink(bus, CODEC)
         opts = options("rt", mode="realtime", sample_rate=rate, watchdog_timeout=timeout,
                        delay_samples=0)
@@ -239,13 +239,11 @@ def test_controller_does_not_import_plant_cosim_or_fmu_export() -> None:
     assert out.strip() == "[]"
 
 
-def test_no_hub_left_after_a_controller_run(bus_dir: Path) -> None:
-    """Oracle: lifetime — after master and controller close, the hub exits and its socket goes."""
-    with HubBus("gone") as bus:
-        hub = bus.hub_pid
+def test_no_ring_left_after_a_controller_run(bus_dir: Path) -> None:
+    """Oracle: lifetime — after master and controller close, the channel's ring file goes."""
+    with RotorBus("gone") as bus:
         link = PlantLink(bus, CODEC)
         with ControllerProcess(options("gone")) as cp:
             link.wait_for_controller(10.0)
             cp.stop()
-    assert wait_gone(hub)
-    assert not (bus_dir / "gone.sock").exists()
+    assert not (bus_dir / "gone.ring").exists()

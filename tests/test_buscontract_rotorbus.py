@@ -1,4 +1,4 @@
-"""The embedded software bus (python-can interface "rotorbus"): vcan semantics and lifetime."""
+"""The embedded software bus (python-can interface "rotorbus"): vcan semantics, loss reporting, lifetime."""
 
 from __future__ import annotations
 
@@ -14,10 +14,10 @@ from pathlib import Path
 
 import can
 import pytest
-from _bus_fixtures import GRACE, bus_dir, finish, process_gone, python, wait_gone
+from _bus_fixtures import bus_dir, finish, python
 
 from buscontract.busconfig import BusUnavailableError, open_bus, resolve_bus_config
-from buscontract.hubbus import HubBus
+from buscontract.rotorbus import CAN_ERR_CRTL, CAN_ERR_CRTL_RX_OVERFLOW, RotorBus
 
 __all__ = ["bus_dir"]  # the fixture is used by name
 
@@ -45,9 +45,9 @@ def key(m: can.Message) -> tuple:
 
 def test_frames_reach_every_other_bus_not_the_sender(bus_dir: Path) -> None:
     """Oracle: vcan semantics — others receive, sender only with receive_own_messages."""
-    a = HubBus("sem")
-    b = HubBus("sem")
-    c = HubBus("sem", receive_own_messages=True)
+    a = RotorBus("sem")
+    b = RotorBus("sem")
+    c = RotorBus("sem", receive_own_messages=True)
     try:
         t0 = time.time()
         sent = [frame(1, i) for i in range(8)]
@@ -74,7 +74,7 @@ def test_frames_reach_every_other_bus_not_the_sender(bus_dir: Path) -> None:
 
 def test_invalid_frames_refused_on_send(bus_dir: Path) -> None:
     """Oracle: CAN limits — classic <= 8 bytes, FD <= 64, 11-bit id <= 0x7FF."""
-    with HubBus("lim") as a:
+    with RotorBus("lim") as a:
         with pytest.raises(can.CanOperationError, match="classic CAN"):
             a.send(can.Message(arbitration_id=1, is_extended_id=False, data=bytes(12)))
         with pytest.raises(can.CanOperationError, match="CAN FD"):
@@ -85,7 +85,7 @@ def test_invalid_frames_refused_on_send(bus_dir: Path) -> None:
 
 def test_software_filters_apply(bus_dir: Path) -> None:
     """Oracle: python-can filter semantics (id & mask)."""
-    with HubBus("flt") as a, HubBus("flt", can_filters=[
+    with RotorBus("flt") as a, RotorBus("flt", can_filters=[
             {"can_id": 0x123, "can_mask": 0x7FF, "extended": False}]) as b:
         a.send(can.Message(arbitration_id=0x100, is_extended_id=False))
         a.send(can.Message(arbitration_id=0x123, is_extended_id=False, data=b"x"))
@@ -94,62 +94,72 @@ def test_software_filters_apply(bus_dir: Path) -> None:
         assert b.recv(0.05) is None
 
 
-def test_hub_starts_on_demand_and_cleans_up(bus_dir: Path) -> None:
-    """Oracle: lifetime contract — socket 0600 in a 0700 dir while used, removed after grace."""
-    sock = bus_dir / "life.sock"
-    assert not sock.exists()
-    bus = HubBus("life")
-    pid = bus.hub_pid
-    assert pid != os.getpid() and not process_gone(pid)
+def test_ring_lives_while_used_and_goes_with_the_last_bus(bus_dir: Path) -> None:
+    """Oracle: lifetime contract — ring file 0600 in a 0700 dir while used, removed by the last bus."""
+    ring = bus_dir / "life.ring"
+    assert not ring.exists()
+    bus = RotorBus("life")
     assert stat.S_IMODE(os.stat(bus_dir).st_mode) == 0o700
-    st = os.stat(sock)
-    assert stat.S_ISSOCK(st.st_mode) and stat.S_IMODE(st.st_mode) & 0o077 == 0
-    second = HubBus("life")
-    assert second.hub_pid == pid
+    st = os.stat(ring)
+    assert stat.S_ISREG(st.st_mode) and stat.S_IMODE(st.st_mode) == 0o600
+    second = RotorBus("life")
     bus.shutdown()
-    time.sleep(GRACE * 2)
-    assert sock.exists() and not process_gone(pid)  # one client still connected
+    assert ring.exists()  # one bus still attached
+    bus.shutdown()  # a second shutdown is harmless
     second.shutdown()
-    assert wait_gone(pid), "hub did not exit after its last client left"
-    assert not sock.exists()
+    assert not ring.exists()
 
 
-def test_channel_outlives_the_process_that_started_the_hub(bus_dir: Path) -> None:
+def test_channel_outlives_the_process_that_opened_it(bus_dir: Path) -> None:
     """Oracle: vcan semantics — the device persists for the others when its first user exits."""
     child = python(
-        "import sys; from buscontract.hubbus import HubBus\n"
-        "b = HubBus('keep'); print(b.hub_pid, flush=True); sys.stdin.readline(); b.shutdown()",
+        "import sys; from buscontract.rotorbus import RotorBus\n"
+        "b = RotorBus('keep'); print('up', flush=True); sys.stdin.readline(); b.shutdown()",
         stdin=subprocess.PIPE,
     )
-    hub_pid = int(child.stdout.readline())
-    b = HubBus("keep")
+    assert child.stdout.readline().strip() == "up"
+    b = RotorBus("keep")
     child.stdin.write("bye\n")
     child.stdin.flush()
     finish(child)
     assert child.returncode == 0
-    time.sleep(GRACE * 2)
     try:
-        assert b.hub_pid == hub_pid and not process_gone(hub_pid)
-        with HubBus("keep") as c:
+        with RotorBus("keep") as c:
             b.send(can.Message(arbitration_id=0x42, is_extended_id=False, data=b"ok"))
             got = c.recv(2.0)
             assert got is not None and bytes(got.data) == b"ok"
     finally:
         b.shutdown()
-    assert wait_gone(hub_pid)
+    assert not (bus_dir / "keep.ring").exists()
 
 
-def test_stale_socket_is_replaced(bus_dir: Path) -> None:
-    """Oracle: a socket file without a listening hub (crashed hub) must not block the channel."""
-    bus_dir.mkdir(mode=0o700, exist_ok=True)
-    stale = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-    stale.bind(str(bus_dir / "stale.sock"))
-    stale.close()
-    with HubBus("stale") as a, HubBus("stale") as b:
+def test_a_killed_process_leaves_nothing_that_blocks_the_channel(bus_dir: Path) -> None:
+    """Oracle: crash safety — after SIGKILL mid-run the channel works and its leftover ring is removed.
+
+    The child holds the ring (and may hold the writer lock) when it dies; the kernel drops its
+    locks, so the next bus of the directory finds the ring unheld and replaces it.
+    """
+    child = python(
+        "import can\nfrom buscontract.rotorbus import RotorBus\n"
+        "b = RotorBus('crash'); print('up', flush=True)\n"
+        "while True: b.send(can.Message(arbitration_id=1, is_extended_id=False, data=b'x'))",
+    )
+    assert child.stdout.readline().strip() == "up"
+    time.sleep(0.2)
+    child.kill()
+    finish(child)
+    assert (bus_dir / "crash.ring").exists()  # left by the dead process, held by nobody
+    with RotorBus("crash") as a, RotorBus("crash") as b:
+        assert b.recv(0.05) is None  # a fresh ring: nothing of the dead sender's
         a.send(can.Message(arbitration_id=7, is_extended_id=False))
-        assert b.recv(2.0) is not None
-        pid = a.hub_pid
-    assert wait_gone(pid)
+        got = b.recv(2.0)
+        assert got is not None and got.arbitration_id == 7
+    assert not (bus_dir / "crash.ring").exists()
+    child = python("from buscontract.rotorbus import RotorBus\nimport os\nb = RotorBus('other'); os._exit(0)")
+    finish(child)
+    assert (bus_dir / "other.ring").exists()
+    RotorBus("third").shutdown()  # any bus of the directory prunes the rings nobody holds
+    assert not (bus_dir / "other.ring").exists()
 
 
 def test_refuses_a_non_private_directory(bus_dir: Path) -> None:
@@ -157,16 +167,16 @@ def test_refuses_a_non_private_directory(bus_dir: Path) -> None:
     bus_dir.mkdir(mode=0o700, exist_ok=True)
     os.chmod(bus_dir, 0o755)
     with pytest.raises(can.CanInitializationError, match="needs 700"):
-        HubBus("x")
+        RotorBus("x")
     os.chmod(bus_dir, 0o700)
     with pytest.raises(can.CanInitializationError, match="invalid"):
-        HubBus("../escape")
+        RotorBus("../escape")
 
 
-def test_slow_reader_loses_nothing_and_does_not_stall_the_sender(bus_dir: Path) -> None:
-    """Oracle: 'none lost' — 30000 frames buffered for a reader that starts late, in order."""
+def test_late_reader_within_a_ring_loses_nothing_and_does_not_stall_the_sender(bus_dir: Path) -> None:
+    """Oracle: 'none lost' up to the ring's size — 30000 frames kept for a reader that starts late."""
     n = 30000
-    with HubBus("slow") as a, HubBus("slow") as b, HubBus("slow"):
+    with RotorBus("slow") as a, RotorBus("slow") as b, RotorBus("slow"):
         t0 = time.monotonic()
         for i in range(n):
             a.send(can.Message(arbitration_id=0x10, is_extended_id=False,
@@ -174,15 +184,37 @@ def test_slow_reader_loses_nothing_and_does_not_stall_the_sender(bus_dir: Path) 
         assert time.monotonic() - t0 < 15.0
         got = [int.from_bytes(b.recv(5.0).data, "little") for _ in range(n)]
         assert got == list(range(n))
+        assert b.frames_lost == 0 and b.recv(0.0) is None
+
+
+def test_reader_a_ring_behind_gets_an_overflow_error_frame_and_the_exact_count(bus_dir: Path) -> None:
+    """Oracle: counting — frames 0..n-1 sent into a ring of s slots; the reader gets an RX-overflow
+    error frame, ``frames_lost`` equals the sequence numbers it never saw, the rest arrive in order."""
+    slots, n = 64, 200
+    with RotorBus("ovf", ring_slots=slots) as a, RotorBus("ovf") as b:
+        for i in range(n):
+            a.send(can.Message(arbitration_id=0x10, is_extended_id=False, data=i.to_bytes(4, "little")))
+        err = b.recv(1.0)
+        assert err is not None and err.is_error_frame and err.arbitration_id == CAN_ERR_CRTL
+        assert err.data[1] == CAN_ERR_CRTL_RX_OVERFLOW
+        rest = []
+        while (m := b.recv(0.05)) is not None:
+            rest.append(int.from_bytes(m.data, "little"))
+        assert rest == list(range(rest[0], n)) and len(rest) <= slots
+        assert b.frames_lost == rest[0] > 0
+        a.send(can.Message(arbitration_id=0x11, is_extended_id=False))  # back in step: no new loss
+        assert b.recv(1.0).arbitration_id == 0x11 and b.frames_lost == rest[0]
+    with pytest.raises(can.CanInitializationError, match=r"ring_slots must be in \[16, 4194304\]"):
+        RotorBus("ovf", ring_slots=8)
 
 
 CHILD = r"""
 import json, sys
-from buscontract.hubbus import HubBus
-from test_buscontract_hubbus import frame, key
+from buscontract.rotorbus import CAN_ERR_CRTL, CAN_ERR_CRTL_RX_OVERFLOW, RotorBus
+from test_buscontract_rotorbus import frame, key
 me, n = int(sys.argv[1]), int(sys.argv[2])
-bus = HubBus("three")
-print(json.dumps({"hub": bus.hub_pid}), flush=True)
+bus = RotorBus("three")
+print(json.dumps({"up": True}), flush=True)
 sys.stdin.readline()
 for i in range(n):
     bus.send(frame(me, i))
@@ -203,8 +235,7 @@ def test_three_processes_every_frame_in_order_none_lost(bus_dir: Path) -> None:
     n = 1500
     kids = [python(CHILD, str(i), str(n), stdin=subprocess.PIPE) for i in (1, 2, 3)]
     try:
-        hubs = {json.loads(k.stdout.readline())["hub"] for k in kids}
-        assert len(hubs) == 1, "all processes must share one hub"
+        assert all(json.loads(k.stdout.readline())["up"] for k in kids)
         for k in kids:
             k.stdin.write("go\n")
             k.stdin.flush()
@@ -221,7 +252,6 @@ def test_three_processes_every_frame_in_order_none_lost(bus_dir: Path) -> None:
             if s != me:
                 assert got[str(s)] == expected[s], f"process {me}: frames of {s} differ"
     assert all(k.returncode == 0 for k in kids)
-    assert wait_gone(hubs.pop())
 
 
 def test_python_can_config_env_and_file(bus_dir: Path, tmp_path: Path,
@@ -234,8 +264,8 @@ def test_python_can_config_env_and_file(bus_dir: Path, tmp_path: Path,
     (home / "can.conf").write_text("[default]\ninterface = rotorbus\nchannel = fromfile\n"
                                    "[rig]\ninterface = rotorbus\nchannel = rig1\n")
     with can.Bus() as b1, can.Bus(config_context="rig") as b2:
-        assert isinstance(b1, HubBus) and b1.channel == "fromfile"
-        assert isinstance(b2, HubBus) and b2.channel == "rig1"
+        assert isinstance(b1, RotorBus) and b1.channel == "fromfile"
+        assert isinstance(b2, RotorBus) and b2.channel == "rig1"
     monkeypatch.setenv("CAN_INTERFACE", "rotorbus")
     monkeypatch.setenv("CAN_CHANNEL", "fromenv")
     with can.Bus() as b3, open_bus() as b4:
@@ -253,9 +283,9 @@ def test_python_can_logger_and_player_clis(bus_dir: Path, tmp_path: Path) -> Non
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
         line = logger.stdout.readline()
-        assert "Connected to HubBus" in line, line + logger.stderr.read()
+        assert "Connected to RotorBus" in line, line + logger.stderr.read()
         sent = [frame(5, i) for i in range(8)]
-        with HubBus("cli") as bus:
+        with RotorBus("cli") as bus:
             for m in sent:
                 bus.send(m)
             time.sleep(0.3)
@@ -267,7 +297,7 @@ def test_python_can_logger_and_player_clis(bus_dir: Path, tmp_path: Path) -> Non
             logger.communicate()
     recorded = list(can.LogReader(str(log)))
     assert [key(m) for m in recorded] == [key(m) for m in sent]
-    with HubBus("cli2") as rx:
+    with RotorBus("cli2") as rx:
         player = subprocess.Popen(
             [sys.executable, "-m", "can.player", "-i", "rotorbus", "-c", "cli2", str(log)],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -308,7 +338,7 @@ def test_socketcan_without_af_can_gives_a_clear_error() -> None:
 
 def test_busy_poll_delivers_like_sleeping_and_respects_timeouts(bus_dir: Path) -> None:
     """Oracle: vcan semantics are unchanged by spinning; recv(timeout) still returns None on time."""
-    with HubBus("spin") as a, HubBus("spin", busy_poll_us=100_000) as b:
+    with RotorBus("spin") as a, RotorBus("spin", busy_poll_us=100_000) as b:
         assert b.busy_poll_s == pytest.approx(0.1)
         sent = [frame(1, i) for i in range(40)]
         for m in sent:
@@ -326,10 +356,10 @@ def test_busy_poll_bad_values_are_refused_with_the_range(bus_dir: Path,
                                                          monkeypatch: pytest.MonkeyPatch) -> None:
     """A user's mistake (argument or environment) names the parameter and its allowed range."""
     with pytest.raises(can.CanInitializationError, match=r"busy_poll_us must be in \[0, 100000\] us"):
-        HubBus("bad", busy_poll_us=-1)
+        RotorBus("bad", busy_poll_us=-1)
     monkeypatch.setenv("ROTORBUS_BUSY_POLL_US", "fast")
     with pytest.raises(can.CanInitializationError, match=r"\$ROTORBUS_BUSY_POLL_US must be a number"):
-        HubBus("bad")
+        RotorBus("bad")
     monkeypatch.setenv("ROTORBUS_BUSY_POLL_US", "250")
-    with HubBus("bad") as bus:
+    with RotorBus("bad") as bus:
         assert bus.busy_poll_s == pytest.approx(250e-6)

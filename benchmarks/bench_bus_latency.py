@@ -1,13 +1,14 @@
-"""Bus benchmarks: hub round trip, one-way throughput, lock-step controller cycle rate.
+"""Bus benchmarks: round trip, one-way throughput, lock-step controller cycle rate on rotorbus.
 
 Usage::
 
     .venv/bin/python benchmarks/bench_bus_latency.py [--runs 5] [--frames 5000]
         [--cycles 5000] [--output benchmarks/RESULTS_bus.md]
 
-Every figure is the median over ``--runs`` runs. Each variant runs twice: unpinned, and
-with the whole chain (this process, the hub it spawns, the echo or controller child)
-pinned to one CPU, which is how lock-step runs should be started on a VM.
+Every figure is the median over ``--runs`` runs. Each variant runs three times: sleeping in
+``recv`` on any CPU, sleeping with both processes (this one and the echo or controller
+child) pinned to one CPU, and busy-polling 200 us on any CPU (only meaningful when each
+of the two processes has a CPU of its own).
 """
 
 from __future__ import annotations
@@ -31,8 +32,8 @@ sys.path.insert(0, str(ROOT))
 from buscontract.affinity import pin_current_process  # noqa: E402
 from buscontract.codec import Codec  # noqa: E402
 from buscontract.endpoint import Endpoint, PlantLink  # noqa: E402
-from buscontract.hubbus import HubBus  # noqa: E402
 from buscontract.messages import Command, Measurement  # noqa: E402
+from buscontract.rotorbus import RotorBus  # noqa: E402
 from controller.launch import ControllerOptions, ControllerProcess  # noqa: E402
 
 READY_ID, STOP_ID, DATA_ID = 0x7F0, 0x7F1, 0x100
@@ -40,7 +41,7 @@ READY_ID, STOP_ID, DATA_ID = 0x7F0, 0x7F1, 0x100
 
 def echo_main(channel: str, mode: str) -> None:
     """Child: echo every frame (mode 'echo') or count them and report ('sink')."""
-    bus = HubBus(channel)
+    bus = RotorBus(channel)
     bus.send(can.Message(arbitration_id=READY_ID, is_extended_id=False))
     count, first, last = 0, 0.0, 0.0
     while True:
@@ -67,7 +68,7 @@ def _child(channel: str, mode: str) -> subprocess.Popen[bytes]:
     return subprocess.Popen([sys.executable, __file__, "--child", channel, mode])
 
 
-def _wait_ready(bus: HubBus) -> None:
+def _wait_ready(bus: RotorBus) -> None:
     while (m := bus.recv(10.0)) is None or m.arbitration_id != READY_ID:
         if m is None:
             raise RuntimeError("child did not come up")
@@ -75,7 +76,7 @@ def _wait_ready(bus: HubBus) -> None:
 
 def round_trip(channel: str, frames: int) -> tuple[float, float]:
     """(median, p99) round-trip seconds for 16-byte FD frames through an echo child."""
-    with HubBus(channel) as bus:
+    with RotorBus(channel) as bus:
         child = _child(channel, "echo")
         _wait_ready(bus)
         msg = can.Message(arbitration_id=DATA_ID, is_extended_id=False, is_fd=True,
@@ -94,7 +95,7 @@ def round_trip(channel: str, frames: int) -> tuple[float, float]:
 
 def throughput(channel: str, frames: int) -> float:
     """Frames/s received by a sink child while this process sends as fast as it can."""
-    with HubBus(channel) as bus:
+    with RotorBus(channel) as bus:
         child = _child(channel, "sink")
         _wait_ready(bus)
         msg = can.Message(arbitration_id=DATA_ID, is_extended_id=False, is_fd=True,
@@ -110,7 +111,7 @@ def throughput(channel: str, frames: int) -> float:
 
 def lockstep_rate(channel: str, cycles: int, codec: Codec) -> float:
     """Cycles/s: measurement out, command back, through the real controller process."""
-    with HubBus(channel) as bus:
+    with RotorBus(channel) as bus:
         link = PlantLink(bus, codec)
         opts = ControllerOptions(gamma=-8e13, force_limit=50.0, sample_rate=5000.0,
                                  delay_samples=2, bus_interface="rotorbus", bus_channel=channel)
@@ -163,7 +164,7 @@ def report(results: dict[str, dict[str, list[float]]], costs: dict[str, float],
            args: argparse.Namespace, command: str, loads: tuple[float, float]) -> str:
     med = statistics.median
     lines = [
-        "## Bus and controller benchmarks (issue 6)",
+        "## Bus and controller benchmarks (rotorbus ring)",
         "",
         f"Command: `{command}`  ",
         f"Machine: `nproc` = {os.cpu_count()}, Python {platform.python_version()}, "
@@ -200,25 +201,25 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     own_dir = None
     if "ROTORBUS_DIR" not in os.environ:
-        own_dir = tempfile.mkdtemp(prefix="rotorbus-bench-")
+        own_dir = tempfile.mkdtemp(prefix="rotorbus-bench-", dir="/dev/shm" if os.path.isdir("/dev/shm") else None)
         os.environ["ROTORBUS_DIR"] = own_dir
-    os.environ.setdefault("ROTORBUS_GRACE", "0.2")
     load_start = os.getloadavg()[0]
     codec = Codec()
     costs = codec_costs(codec)
-    results = {"unpinned": run_variant("free", args, codec)}
+    os.environ["ROTORBUS_BUSY_POLL_US"] = "0"
+    results = {"sleeping, any CPU": run_variant("free", args, codec)}
+    os.environ["ROTORBUS_BUSY_POLL_US"] = "200"
+    results["busy-poll 200 us, any CPU"] = run_variant("spin", args, codec)
+    os.environ["ROTORBUS_BUSY_POLL_US"] = "0"
     cpu = pin_current_process()
-    results[f"pinned to CPU {cpu}"] = run_variant("pinned", args, codec)
+    results[f"sleeping, both pinned to CPU {cpu}"] = run_variant("pinned", args, codec)
     command = "python benchmarks/bench_bus_latency.py " + " ".join(
         a for a in (argv if argv is not None else sys.argv[1:]))
     text = report(results, costs, args, command.strip(), (load_start, os.getloadavg()[0]))
     print(text)
     if args.output is not None:
         args.output.write_text(text + "\n", encoding="utf-8")
-    if own_dir is not None:  # hubs remove their sockets after the grace period
-        deadline = time.monotonic() + 5.0
-        while any(Path(own_dir).iterdir()) and time.monotonic() < deadline:
-            time.sleep(0.05)
+    if own_dir is not None:  # the last bus of each channel removed its ring
         Path(own_dir).rmdir()
     return 0
 

@@ -4,7 +4,9 @@ Run:  .venv/bin/python benchmarks/bench_cosim.py [--repeats 3] [--cycles 20000] 
 
 Throughput counts controller cycles per second with the FMU, the embedded bus, the controller process
 and MCAP logging all included. Medians over repeats; the in-process controller run (no bus, no log)
-is the baseline measured in the same run.
+is the baseline measured in the same run. The bus directory is a fresh one under /dev/shm unless
+$ROTORBUS_DIR names one. The busy-poll row uses the run's policy (``busy_poll_budget_us``): 200 us
+when the master and the controller each have a CPU, else 0.
 """
 
 from __future__ import annotations
@@ -30,6 +32,9 @@ def main() -> None:
     ap.add_argument("--cycles", type=int, default=20000)
     ap.add_argument("--replay-minutes", type=float, default=0.0, help="also record and replay a log this long")
     args = ap.parse_args()
+    if "ROTORBUS_DIR" not in os.environ:
+        os.environ["ROTORBUS_DIR"] = tempfile.mkdtemp(prefix="rotorbus-bench-",
+                                                      dir="/dev/shm" if os.path.isdir("/dev/shm") else None)
     print(f"python {platform.python_version()}, {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.2f} "
           f"(1-min average at start)")
     sc = apply_overrides(load_scenario(), ["bearing.length=0.0175"])
@@ -43,7 +48,8 @@ def main() -> None:
         s = run_cosim(sc, cfg)
         t = s["timing"]
         full.append(t["cycles_per_s"])
-        shares.append((t["fmu_median_us"], t["bus_median_us"], t["cycle_median_us"], t["log_median_us"]))
+        shares.append((t["fmu_median_us"], t["bus_median_us"], t["cycle_median_us"], t["log_median_us"],
+                       t["cycle_p99_us"]))
         sleeping.append(run_cosim(sc, RunConfig(**{**cfg.__dict__, "busy_poll_us": 0.0}))["timing"]["cycles_per_s"])
         s2, _ = run_inprocess(sc, cfg, fmu_cache=str(tmp / ".fmu-cache"))
         base.append(s2["timing"]["cycles_per_s"])
@@ -51,6 +57,7 @@ def main() -> None:
     bus_us = statistics.median(x[1] for x in shares)
     cyc_us = statistics.median(x[2] for x in shares)
     log_us = statistics.median(x[3] for x in shares)
+    p99_us = statistics.median(x[4] for x in shares)
     per_cycle_us = 1e6 / statistics.median(full)
     print(f"\n## Lock-step throughput, {args.cycles} cycles at {rate:g} Hz, median of {args.repeats}")
     print("| setup | cycles/s | ratio to in-process |")
@@ -66,7 +73,9 @@ def main() -> None:
           f"FMU step {fmu_us:.0f} us ({100 * fmu_us / cyc_us:.0f} %), "
           f"exchange with the controller process {bus_us:.0f} us ({100 * bus_us / cyc_us:.0f} %), "
           f"of which MCAP logging of the previous sample {log_us:.0f} us (overlapped with the controller's "
-          f"work); mean minus median (scheduler outliers) {rest:.0f} us")
+          f"work); mean minus median (scheduler outliers) {rest:.0f} us; cycle p99 {p99_us:.0f} us "
+          f"({p99_us / cyc_us:.1f}x the median)")
+    print(f"1-min load average at the end {os.getloadavg()[0]:.2f}")
     if args.replay_minutes > 0:
         replay_bench(sc, tmp, args.replay_minutes)
 

@@ -13,8 +13,10 @@ to process B and back, ``--rounds`` times; the figure is the median round trip o
 - ``shm ring + futex``: one shared-memory ring per channel, the reader sleeps on a futex on
   the ring's write counter, the writer wakes it after each frame.
 
-Each runs sleeping (blocking receive) and spinning (non-blocking polls before sleeping), and
-unpinned or with both processes pinned to one CPU. Only the standard library is used, so the
+Each runs sleeping (blocking receive) and spinning (non-blocking polls with ``sched_yield``
+for up to 200 us, then sleeping, as the bus does), and unpinned or with both processes
+pinned to one CPU (not spinning there: a spinner on the CPU of the process it waits for only
+delays it). Only the standard library is used, so the
 figures are the mechanisms' own cost, not the bus classes'.
 """
 
@@ -33,6 +35,7 @@ import time
 from pathlib import Path
 
 FRAME = bytes(96)
+SPIN_S = 200e-6
 _SYS_FUTEX = 202  # x86-64
 _FUTEX_WAIT, _FUTEX_WAKE = 0, 1
 _libc = ctypes.CDLL(None, use_errno=True)
@@ -60,12 +63,13 @@ def dgram_side(d: Path, me: str, peer: str, rounds: int, first: bool, spin: bool
 
     def recv() -> None:
         if spin:
-            while True:
+            end = time.perf_counter() + SPIN_S
+            while time.perf_counter() < end:
                 try:
                     s.recv(256, socket.MSG_DONTWAIT)
                     return
                 except BlockingIOError:
-                    pass
+                    os.sched_yield()
         s.recv(256)
 
     for _ in range(rounds):
@@ -116,12 +120,13 @@ def hub_side(path: Path, rounds: int, first: bool, spin: bool) -> list[float]:
 
     def recv() -> None:
         got = 0
+        end = time.perf_counter() + SPIN_S
         while got < len(FRAME):
-            if spin:
+            if spin and time.perf_counter() < end:
                 try:
                     got += len(s.recv(len(FRAME) - got, socket.MSG_DONTWAIT))
                 except BlockingIOError:
-                    continue
+                    os.sched_yield()
             else:
                 got += len(s.recv(len(FRAME) - got))
 
@@ -160,13 +165,16 @@ def shm_side(path: Path, rounds: int, first: bool, spin: bool) -> list[float]:
 
     def recv() -> None:
         nonlocal seen
+        end = time.perf_counter() + SPIN_S if spin else 0.0
         while True:
             v = unpack(mm, theirs)[0]
             if v != seen:
                 bytes(mm[theirs + 8: theirs + 8 + len(FRAME)])
                 seen = v
                 return
-            if not spin:
+            if time.perf_counter() < end:
+                os.sched_yield()
+            else:
                 _libc.syscall(_SYS_FUTEX, ctypes.c_void_p(base + theirs), _FUTEX_WAIT, v, None, None, 0)
 
     time.sleep(0.1)

@@ -363,3 +363,17 @@ def test_busy_poll_bad_values_are_refused_with_the_range(bus_dir: Path,
     monkeypatch.setenv("ROTORBUS_BUSY_POLL_US", "250")
     with RotorBus("bad") as bus:
         assert bus.busy_poll_s == pytest.approx(250e-6)
+
+
+def test_busy_poll_budget_needs_a_cpu_per_spinner_beyond_the_other_runnable_tasks() -> None:
+    """Oracle: the rule itself — spin iff cpus >= spinners + other runnable tasks; never 3 spinners on 2."""
+    from buscontract.affinity import busy_poll_budget_us, runnable_others
+
+    assert busy_poll_budget_us(200.0, 2, cpus=2, others=0) == 200.0
+    assert busy_poll_budget_us(200.0, 2, cpus=2, others=1) == 0.0  # one core busy with another job
+    assert busy_poll_budget_us(200.0, 3, cpus=2, others=0) == 0.0
+    assert busy_poll_budget_us(200.0, 2, cpus=1, others=0) == 0.0
+    assert busy_poll_budget_us(200.0, 2, cpus=8, others=5) == 200.0
+    assert runnable_others() >= 0
+    with pytest.raises(ValueError, match="spinners must be at least 1"):
+        busy_poll_budget_us(200.0, 0)

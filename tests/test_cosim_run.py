@@ -187,6 +187,8 @@ def test_busy_poll_applies_to_lockstep_on_the_embedded_bus_only(monkeypatch):
     for var in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_CONFIG", "ROTORBUS_BUSY_POLL_US"):
         monkeypatch.delenv(var, raising=False)
     monkeypatch.setenv("HOME", "/nonexistent")  # no ~/can.conf
+    monkeypatch.setattr("buscontract.affinity.usable_cpus", lambda: 2)  # a quiet 2-CPU machine
+    monkeypatch.setattr("buscontract.affinity.runnable_others", lambda: 0)
     kwargs, env = _busy_poll(RunConfig(busy_poll_us=150.0, bus_interface="rotorbus"))
     assert kwargs == {"busy_poll_us": 150.0} and env["ROTORBUS_BUSY_POLL_US"] == "150.0"
     assert _busy_poll(RunConfig(mode="realtime", bus_interface="rotorbus")) == ({}, None)

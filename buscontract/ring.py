@@ -141,6 +141,7 @@ class Ring:
         self.position = self._words[_WRITE_WORD]  # a new bus hears what is sent from now on
         self.lost = 0
         self.closed = False
+        self._owner_pid = os.getpid()  # a forked child shares our lock: it must not remove the ring
 
     @staticmethod
     def _attach(fd: int, slots: int) -> int:
@@ -256,6 +257,9 @@ class Ring:
             self._words.release()
             del self._anchor
             self._mm.close()
+        if os.getpid() != self._owner_pid:
+            os.close(self._fd)
+            return
         try:
             with paths.dir_lock(self.path.parent):
                 try:

@@ -65,7 +65,11 @@ def main() -> None:
     print(f"| in-process controller, no bus, no log (baseline) | {statistics.median(base):.0f} | 1.00 |")
     print(f"| controller process + rotorbus + MCAP log, busy-poll 0 (both ends sleep in recv) | "
           f"{statistics.median(sleeping):.0f} | {statistics.median(sleeping) / statistics.median(base):.2f} |")
-    print(f"| controller process + rotorbus + MCAP log, busy-poll {cfg.busy_poll_us:g} us (the default) | "
+    from buscontract.affinity import busy_poll_budget_us
+
+    granted = busy_poll_budget_us(cfg.busy_poll_us, spinners=2)
+    print(f"| controller process + rotorbus + MCAP log, the default: busy-poll {cfg.busy_poll_us:g} us asked, "
+          f"{granted:g} us granted now by the CPU/load rule | "
           f"{statistics.median(full):.0f} | {statistics.median(full) / statistics.median(base):.2f} |")
     print(f"\nPer-run cycles/s: default {[round(x) for x in full]}, busy-poll 0 {[round(x) for x in sleeping]}")
     rest = per_cycle_us - cyc_us

@@ -103,8 +103,10 @@ def prune_stale(directory: Path) -> list[Path]:
 
 
 def live_channels(directory: Path) -> list[str]:
-    """Channels of ``directory`` with at least one bus attached."""
-    return sorted(p.stem for p in directory.glob("*.ring") if not _unheld(p))
+    """Channels of ``directory`` with at least one bus attached (the probe holds the directory lock,
+    so it never meets a bus half attached)."""
+    with paths.dir_lock(directory):
+        return sorted(p.stem for p in directory.glob("*.ring") if not _unheld(p))
 
 
 class Ring:

@@ -253,8 +253,8 @@ class RotorBus(can.BusABC):
     def _detect_available_configs() -> Sequence[can.typechecking.AutoDetectedConfig]:
         """Channels with at least one bus attached in the default private directory."""
         try:
-            d = paths.private_dir()
+            channels = ring.live_channels(paths.private_dir())
         except OSError:
             return []
         return [{"interface": "rotorbus", "channel": c}  # type: ignore[typeddict-item]
-                for c in ring.live_channels(d)]
+                for c in channels]

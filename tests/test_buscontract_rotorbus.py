@@ -103,11 +103,13 @@ def test_ring_lives_while_used_and_goes_with_the_last_bus(bus_dir: Path) -> None
     st = os.stat(ring)
     assert stat.S_ISREG(st.st_mode) and stat.S_IMODE(st.st_mode) == 0o600
     second = RotorBus("life")
+    assert {"interface": "rotorbus", "channel": "life"} in can.detect_available_configs(interfaces=["rotorbus"])
     bus.shutdown()
     assert ring.exists()  # one bus still attached
     bus.shutdown()  # a second shutdown is harmless
     second.shutdown()
     assert not ring.exists()
+    assert can.detect_available_configs(interfaces=["rotorbus"]) == []
 
 
 def test_channel_outlives_the_process_that_opened_it(bus_dir: Path) -> None:

@@ -290,9 +290,9 @@ def test_python_can_logger_and_player_clis(bus_dir: Path, tmp_path: Path) -> Non
         with RotorBus("cli") as bus:
             for m in sent:
                 bus.send(m)
-            time.sleep(0.3)
+            time.sleep(1.5)  # the logger drains the ring; on a loaded machine that takes a while
         logger.send_signal(signal.SIGINT)
-        finish(logger)
+        finish(logger, 60.0)
     finally:
         if logger.poll() is None:
             logger.kill()

@@ -15,7 +15,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--range-rpm", default="-20:20", help="speed-offset window LOW:HIGH, rpm (default -20:20)")
     p.add_argument("--seed-offset-rpm", type=float, help="where to seed from the CMR (default +/-1 rpm)")
     p.add_argument("--ntst", type=int, default=60,
-                   help="collocation intervals (default 60: 100 cycles in < 60 s; 80 for the last 1e-3)")
+                   help="collocation intervals (default 60; a seed that fails is retried at twice this)")
     p.add_argument("--wall", type=float, default=0.9, help="stop when a journal's eccentricity reaches this")
     p.add_argument("--json", action="store_true", help="print the branch as JSON")
     p.add_argument("--plot", metavar="DIR", help="write continuation.png (continuation over the CMR) to DIR")
@@ -36,17 +36,21 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--max-cycles {args.max_cycles} must be in [1, 5000]")
     if not 8 <= args.ntst <= 400:
         raise UserError(f"--ntst {args.ntst} must be in [8, 400]")
+    if not 0.0 < args.wall <= 1.0:
+        raise UserError(f"--wall {args.wall} must be in (0, 1]")
+    if args.seed_offset_rpm is not None and not lo <= args.seed_offset_rpm <= hi:
+        raise UserError(f"--seed-offset-rpm {args.seed_offset_rpm} must lie in --range-rpm [{lo:g}, {hi:g}]")
     model = build_model(scenario_from_args(args))
     w = instability_speed(model).speed_rad_s
     try:
         br = continue_rotor_cycles(model, gamma=args.gamma, omega_w=w, seed_offset_rpm=args.seed_offset_rpm,
                                    p_range_rpm=(lo, hi), max_steps=args.max_cycles, wall=args.wall, ntst=args.ntst)
-    except (ValueError, RuntimeError) as exc:
+        # the Hopf point as located by continuing the equilibrium (an independent check on omega_w)
+        eqc = continue_rotor_equilibria(model, omega_w=w, gamma=args.gamma, range_rpm=(lo, hi))
+    except (ValueError, RuntimeError) as exc:  # ContinuationError, CMRError, bad options
         raise UserError(str(exc)) from None
     d = {"instability_speed_rad_s": w, **br.to_dict()}
-    # the Hopf point as located by continuing the equilibrium (an independent check on omega_w)
-    eqc = continue_rotor_equilibria(model, omega_w=w, gamma=args.gamma)
-    d["equilibrium_branch"] = {k: eqc[k] for k in ("points", "status", "hopf_points")}
+    d["equilibrium_branch"] = {k: eqc[k] for k in ("points", "status", "range_rpm", "hopf_points", "folds")}
     if eqc["hopf_points"]:
         hopf = [{"type": "hopf", "speed_offset_rpm": h["speed_offset_rpm"], "amplitude_rms_bearing1": 0.0}
                 for h in eqc["hopf_points"]]
@@ -67,8 +71,12 @@ def run(args: argparse.Namespace) -> int:
               f"{pt['eccentricity_max_bearing1']:.5f}  {pt['period_s']:.7f}  {'yes' if pt['stable'] else 'no ':>3}"
               f"    {pt['floquet_max_abs']:.5f}")
     for sp in d["special_points"]:
+        where = "equilibrium" if sp["type"] == "hopf" else "cycles"
+        located = "" if sp.get("located", True) else ", not located"
         print(f"special point  {sp['type']:<16} at {sp['speed_offset_rpm']:+.5f} rpm, "
-              f"RMS {sp['amplitude_rms_bearing1']:.5f} c_r")
+              f"RMS {sp['amplitude_rms_bearing1']:.5f} c_r ({where}{located})")
+    if not any(sp["type"] == "hopf" for sp in d["special_points"]):
+        print(f"no Hopf point on the equilibrium branch over [{lo:g}, {hi:g}] rpm")
     for p in d.get("plots", []):
         print(f"wrote {p}")
     return 0

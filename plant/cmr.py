@@ -70,6 +70,19 @@ class Parameterization:
         """[b2, c2, d2, ...] of Eq. (24b): theta' = b2 + c2 a^2 + d2 a^4 + ..."""
         return np.array([self.lam.imag] + [r.imag for r in self.resonant])
 
+    def truncated(self, order: int) -> Parameterization:
+        """The same expansion cut at ``order`` (odd, <= self.order): W and r of that order, for free.
+
+        The invariance equation is solved order by order and no coefficient of degree m depends on
+        higher ones, so the truncation equals a reduction computed at ``order`` directly.
+        """
+        order = check_order(order)
+        if order > self.order:
+            raise CMRError(f"cannot truncate an order-{self.order} expansion at order {order}")
+        space = JetSpace(2, order)
+        return Parameterization(order, space, self.W[:, : space.size].copy(), self.lam,
+                                list(self.resonant[: (order - 1) // 2]), list(self.warnings))
+
     def monomials(self, p1: np.ndarray) -> np.ndarray:
         """p^k for p = (p1, conj(p1)) for every basis monomial, shape (size, len(p1))."""
         p1 = np.atleast_1d(p1)
@@ -103,6 +116,33 @@ class Parameterization:
             d2 = np.where(k2 > 0, k2 * p1[None, :] ** k1 * p2[None, :] ** np.maximum(k2 - 1, 0), 0)
         W = self.W if rows is None else self.W[rows]
         return np.real(W @ (d1 * r1[None, :] + d2 * r2[None, :]))
+
+
+@dataclass(frozen=True)
+class OrderControl:
+    """How the adaptive order works: raise P from ``first_order`` by ``order_step`` (up to ``max_order``)
+    until the fold moves less than ``fold_tol_rpm`` and every valid cycle's RMS amplitude less than
+    ``amplitude_tol`` (fraction of c_r), or until ``time_budget_s`` (CPU seconds) would be exceeded."""
+
+    fold_tol_rpm: float = 1e-3
+    amplitude_tol: float = 1e-4
+    first_order: int = 11
+    order_step: int = 4
+    max_order: int = 41
+    time_budget_s: float = 60.0
+
+    def __post_init__(self) -> None:
+        for name in ("fold_tol_rpm", "amplitude_tol", "time_budget_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and np.isfinite(v) and v > 0):
+                raise CMRError(f"{name} = {v!r} must be a finite number > 0")
+        check_order(self.first_order)
+        check_order(self.max_order)
+        if self.first_order < 7 or self.max_order < self.first_order:
+            raise CMRError(f"orders must satisfy 7 <= first_order <= max_order <= 41, got "
+                           f"{self.first_order}, {self.max_order}")
+        if not (isinstance(self.order_step, int) and self.order_step >= 2 and self.order_step % 2 == 0):
+            raise CMRError(f"order_step = {self.order_step!r} must be an even integer >= 2")
 
 
 def check_order(order: int) -> int:
@@ -226,14 +266,52 @@ def amplitude_roots(coefficients: np.ndarray) -> list[tuple[float, bool]]:
 
 
 def series_radius(coefficients: np.ndarray) -> float | None:
-    """Ratio-test estimate of the radius (in s = a^2) of the amplitude series b1 + c1 s + d1 s^2 + ...
+    """Root-test estimate of the radius (in s = a^2) of the amplitude series b1 + c1 s + d1 s^2 + ...
 
-    Uses the last two nonlinear coefficients; None when fewer than three are known (P < 7).
+    From the upper half of the K nonlinear coefficients: (|c_{K-j}| / |c_K|)^(1/j), j = K // 2
+    (the ratio test of the last two when K = 3), which is far less erratic than one ratio when
+    the coefficients alternate in size. None when fewer than three are known (P < 7).
     """
     nonlin = np.abs(np.asarray(coefficients[1:], dtype=float))
     if len(nonlin) < 3 or nonlin[-1] == 0:
         return None
-    return float(nonlin[-2] / nonlin[-1])
+    j = max(1, len(nonlin) // 2)
+    if nonlin[-1 - j] == 0:
+        return None
+    return float((nonlin[-1 - j] / nonlin[-1]) ** (1.0 / j))
+
+
+def truncation_error(values: list[float]) -> float:
+    """Estimated error of the last of a quantity's values at orders P-4, P-2, P.
+
+    The last change d1, enlarged by the geometric tail d1 r / (1 - r) with r = d1 / d0 (capped at 0.9, so
+    a non-contracting sequence counts 9 d1): the series' terms fall roughly geometrically with the order.
+    Infinite when a value is missing (the cycle does not exist at a lower order).
+    """
+    v = np.asarray(values, dtype=float)
+    if v.size < 2 or not np.all(np.isfinite(v)):
+        return float("inf")
+    d1 = abs(v[-1] - v[-2])
+    if v.size < 3 or d1 == 0.0:
+        return float(d1)
+    d0 = abs(v[-2] - v[-3])
+    r = 0.9 if d0 == 0.0 else min(d1 / d0, 0.9)
+    return float(d1 * max(1.0, r / (1.0 - r)))
+
+
+def orders_needed(values: list[float], tol: float) -> int | None:
+    """How many more steps of 2 in the order should bring the error of ``values`` (at P-4, P-2, P) below
+    ``tol``, from the observed contraction r = d1 / d0 (None: not contracting or not known)."""
+    v = np.asarray(values, dtype=float)
+    if v.size < 3 or not np.all(np.isfinite(v)):
+        return None
+    d1, d0 = abs(v[-1] - v[-2]), abs(v[-2] - v[-3])
+    err = truncation_error(values)
+    if err <= tol:
+        return 0
+    if d0 == 0.0 or not d1 < 0.9 * d0:
+        return None
+    return int(np.ceil(np.log(tol / err) / np.log(d1 / d0)))
 
 
 def fold_of_cycles(coefficients: np.ndarray) -> tuple[float, float] | None:

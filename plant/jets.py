@@ -14,7 +14,6 @@ from functools import lru_cache
 from itertools import combinations_with_replacement
 
 import numpy as np
-import scipy.sparse as sp
 
 
 @dataclass(frozen=True)
@@ -39,7 +38,7 @@ class JetSpace:
     def index(self, exponent: tuple[int, ...]) -> int:
         return _index_map(self.nvar, self.order)[tuple(exponent)]
 
-    def product_table(self) -> tuple[np.ndarray, np.ndarray, sp.csr_matrix]:
+    def product_table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return _product_table(self.nvar, self.order)
 
 
@@ -65,8 +64,9 @@ def _index_map(nvar: int, order: int) -> dict[tuple[int, ...], int]:
 
 
 @lru_cache(maxsize=64)
-def _product_table(nvar: int, order: int) -> tuple[np.ndarray, np.ndarray, sp.csr_matrix]:
-    """Pairs (a, b) of monomials with deg(a)+deg(b) <= order, and the sparse sum onto a*b."""
+def _product_table(nvar: int, order: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pairs (a, b) of monomials with deg(a)+deg(b) <= order, sorted by the product monomial a*b,
+    and ``starts``: where each product monomial's run of pairs begins (for ``np.add.reduceat``)."""
     ex = _exponents(nvar, order)
     imap = _index_map(nvar, order)
     deg = ex.sum(axis=1)
@@ -77,11 +77,10 @@ def _product_table(nvar: int, order: int) -> tuple[np.ndarray, np.ndarray, sp.cs
                 ia.append(a)
                 ib.append(b)
                 ic.append(imap[tuple(int(x) for x in ex[a] + ex[b])])
-    ia_arr, ib_arr = np.array(ia), np.array(ib)
-    summ = sp.csr_matrix(
-        (np.ones(len(ic)), (np.array(ic), np.arange(len(ic)))), shape=(len(ex), len(ic))
-    )
-    return ia_arr, ib_arr, summ
+    ic_arr = np.array(ic)
+    by_product = np.argsort(ic_arr, kind="stable")
+    starts = np.searchsorted(ic_arr[by_product], np.arange(len(ex)))  # every monomial is 1*itself
+    return np.array(ia)[by_product], np.array(ib)[by_product], starts
 
 
 class Jet:
@@ -159,11 +158,10 @@ class Jet:
             return Jet(self.space, _pad(self.coef, nb) * other[None])
         other = self._lift(other)
         nb = max(self.coef.ndim, other.coef.ndim) - 1
-        ia, ib, summ = self.space.product_table()
-        prod = _pad(self.coef, nb)[ia] * _pad(other.coef, nb)[ib]
-        flat = prod.reshape(prod.shape[0], -1)
-        out = summ @ flat if not np.iscomplexobj(flat) else (summ @ flat.real + 1j * (summ @ flat.imag))
-        return Jet(self.space, np.asarray(out).reshape((self.space.size, *prod.shape[1:])))
+        ia, ib, starts = self.space.product_table()
+        # take() is ~10x faster than fancy indexing here; reduceat sums each product monomial's run
+        prod = _pad(self.coef, nb).take(ia, axis=0) * _pad(other.coef, nb).take(ib, axis=0)
+        return Jet(self.space, np.add.reduceat(prod, starts, axis=0))
 
     __rmul__ = __mul__
 

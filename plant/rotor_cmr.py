@@ -16,12 +16,14 @@ from plant.bearing import film_force
 from plant.cmr import (
     CMRError,
     HopfProblem,
+    OrderControl,
     Parameterization,
     amplitude_roots,
     critical_eigentriplet,
     fold_of_cycles,
     series_radius,
     solve_invariance,
+    truncation_error,
 )
 from plant.equilibrium import Equilibrium, solve_equilibrium
 from plant.jets import Jet, JetSpace
@@ -30,6 +32,8 @@ from plant.model import RotorModel
 
 RPM = 30.0 / np.pi
 N_THETA = 256
+FREQUENCY_TOLERANCE = 0.25  # |f / f_whirl - 1| beyond this: a series artefact, not the whirl cycle
+UNCONVERGED_FRACTION = 0.1  # an estimated truncation error beyond this fraction of the RMS: not a prediction
 
 
 def rotor_nonlinearity(model: RotorModel, eq: Equilibrium, gamma: float) -> callable:
@@ -81,6 +85,14 @@ class RotorReduction:
     def speed_rad_s(self) -> float:
         return self.equilibrium.speed_rad_s
 
+    @property
+    def order(self) -> int:
+        return self.param.order
+
+    def truncated(self, order: int) -> RotorReduction:
+        """This reduction cut at a lower odd ``order`` (identical to reducing at that order, no cost)."""
+        return RotorReduction(self.model, self.equilibrium, self.gamma, self.param.truncated(order))
+
     def normal_form(self) -> dict[str, float]:
         a, ph = self.param.amplitude_coefficients, self.param.phase_coefficients
         d = {"b1": a[0], "b2": ph[0], "c1": a[1], "c2": ph[1]}
@@ -100,8 +112,28 @@ class RotorReduction:
         r = series_radius(self.param.amplitude_coefficients)
         return None if r is None else float(np.sqrt(r))
 
-    def cycles(self) -> list[PredictedCycle]:
-        return [self.cycle(np.sqrt(s), stable) for s, stable in amplitude_roots(self.param.amplitude_coefficients)]
+    def cycles(self, include_invalid: bool = False) -> list[PredictedCycle]:
+        """The predicted cycles (roots of Eq. 24a). Impossible ones (see :attr:`PredictedCycle.invalid_reasons`:
+        beyond the series radius, through the bearing wall, far from the whirl frequency) are dropped unless
+        ``include_invalid``, in which case they come flagged."""
+        out = [self.cycle(np.sqrt(s), stable) for s, stable in amplitude_roots(self.param.amplitude_coefficients)]
+        self._estimate_errors(out)
+        return out if include_invalid else [c for c in out if c.valid]
+
+    def _estimate_errors(self, cycles: list[PredictedCycle]) -> None:
+        """Each cycle's ``error_rms`` from the same cycle at orders P-4 and P-2 (truncations: no cost)."""
+        if self.order < 7 or not cycles:
+            return
+        lower = [self.truncated(self.order - 4), self.truncated(self.order - 2)]
+        roots = [np.sqrt([s for s, _ in amplitude_roots(r.param.amplitude_coefficients)]) for r in lower]
+        for c in cycles:
+            values = []
+            for r, a in zip(lower, roots, strict=True):
+                k = int(np.argmin(np.abs(a - c.a))) if a.size else -1
+                same = k >= 0 and abs(a[k] - c.a) <= 0.25 * c.a + 1e-3  # the same root, moved a little
+                values.append(r.cycle(float(a[k]), c.stable).amplitude_rms(0) if same else np.nan)
+            c.error_history = [*values, c.amplitude_rms(0)]
+            c.error_rms = truncation_error(c.error_history)
 
     def cycle(self, a: float, stable: bool | None = None) -> PredictedCycle:
         """The cycle of normal-form amplitude ``a`` mapped to physical coordinates through h(p)."""
@@ -126,6 +158,7 @@ class RotorReduction:
         return PredictedCycle(
             speed_rad_s=self.speed_rad_s, gamma=self.gamma, a=a, stable=stable, frequency_hz=freq, theta=theta,
             within_series_radius=None if radius is None else bool(a < radius),
+            series_radius=radius, whirl_frequency_hz=float(self.param.lam.imag / (2 * np.pi)), order=self.order,
             journal=journal, foundation=found, journal_velocity=vel[:4].reshape(2, 2, -1),
             foundation_velocity=vel[4:].reshape(2, 2, -1), clearance=m.bearing.clearance,
             r_e=(self.equilibrium.x[m.journal_dofs] - self.equilibrium.x[m.foundation_dofs]),
@@ -149,10 +182,46 @@ class PredictedCycle:
     foundation_velocity: np.ndarray
     clearance: float
     r_e: np.ndarray  # (2, 2) equilibrium relative displacement
+    series_radius: float | None = None  # estimated radius of Eq. (24a) in a at this speed
+    whirl_frequency_hz: float = float("nan")  # Im(lambda_1) / 2 pi at this speed
+    order: int | None = None  # expansion order P of the reduction
+    error_rms: float | None = None  # estimated error of amplitude_rms(0) (from lower truncations), c_r
+    error_history: list[float] | None = None  # amplitude_rms(0) at orders P-4, P-2, P
 
     @property
     def relative(self) -> np.ndarray:
         return self.journal - self.foundation
+
+    @property
+    def invalid_reasons(self) -> list[str]:
+        """Why this root of the amplitude equation is not a cycle the series can vouch for (empty: valid):
+        the reasons of :attr:`plausible`, and an estimated truncation error above 10 % of the amplitude."""
+        reasons = self._implausible_reasons()
+        if self.error_rms is not None and not self.error_rms <= UNCONVERGED_FRACTION * self.amplitude_rms(0):
+            reasons.append(f"not converged in the order (estimated error {self.error_rms:.2g} c_r)")
+        return reasons
+
+    @property
+    def plausible(self) -> bool:
+        """Inside the series radius, inside the bearing, near the whirl frequency (convergence aside)."""
+        return not self._implausible_reasons()
+
+    def _implausible_reasons(self) -> list[str]:
+        reasons = []
+        if self.within_series_radius is False:
+            reasons.append(f"outside the series radius (a = {self.a:.4g} >= {self.series_radius:.4g})")
+        eps = max(self.eccentricity_max(0), self.eccentricity_max(1))
+        if not np.isfinite(eps) or eps >= 1.0:
+            reasons.append(f"eps_max = {eps:.4g} >= 1 (through the bearing wall)")
+        f_w = self.whirl_frequency_hz
+        if not np.isfinite(self.frequency_hz) or (
+                np.isfinite(f_w) and abs(self.frequency_hz / f_w - 1.0) > FREQUENCY_TOLERANCE):
+            reasons.append(f"frequency {self.frequency_hz:.4g} Hz is not near the whirl frequency {f_w:.4g} Hz")
+        return reasons
+
+    @property
+    def valid(self) -> bool:
+        return not self.invalid_reasons
 
     def amplitude_rms(self, bearing: int = 0) -> float:
         d = self.relative[bearing] - self.r_e[bearing][:, None]
@@ -179,7 +248,13 @@ class PredictedCycle:
             "frequency_hz": self.frequency_hz,
             "stable": self.stable,
             "normal_form_amplitude": self.a,
+            "series_radius_amplitude": self.series_radius,
             "within_series_radius": self.within_series_radius,
+            "whirl_frequency_hz": self.whirl_frequency_hz,
+            "valid": self.valid,
+            "invalid_reasons": self.invalid_reasons,
+            "order": self.order,
+            "error_rms_estimate": self.error_rms,
             "peak_control_force_n": self.peak_control_force_n(),
         }
 
@@ -193,10 +268,21 @@ def _sigma_guess(model: RotorModel, eq: Equilibrium, gamma: float) -> complex:
     return critical_eigenvalue(eigenvalues(model, eq, gamma=gamma))
 
 
-def reduce_rotor(model: RotorModel, speed_rad_s: float, *, order: int = 5, gamma: float | None = None,
-                 x0: np.ndarray | None = None, sigma: complex | None = None) -> RotorReduction:
-    """The CMR of the rotor at ``speed_rad_s`` (Eqs. 11-24)."""
+def reduce_rotor(model: RotorModel, speed_rad_s: float, *, order: int | None = 5, gamma: float | None = None,
+                 x0: np.ndarray | None = None, sigma: complex | None = None,
+                 control: OrderControl | None = None) -> RotorReduction:
+    """The CMR of the rotor at ``speed_rad_s`` (Eqs. 11-24) at a fixed ``order``.
+
+    ``order=None``: the lowest order (from ``control.first_order`` up) at which every valid predicted cycle's
+    amplitude moves less than ``control.amplitude_tol`` (:func:`plant.cmr_convergence.converged_reduction`);
+    the cycles then carry their estimated error.
+    """
     gamma = model.gamma if gamma is None else float(gamma)
+    if order is None:
+        from plant.cmr_convergence import converged_reduction
+
+        return converged_reduction(model, speed_rad_s, gamma=gamma, control=control or OrderControl(),
+                                   x0=x0, sigma=sigma).reduction
     eq = solve_equilibrium(model, speed_rad_s, x0)
     A, B = first_order_pencil(model, eq, gamma)
     if sigma is None:
@@ -216,8 +302,9 @@ class CMRStudy:
     gamma: float
     instability_speed_rad_s: float
     at_onset: RotorReduction
-    branch: list[tuple[float, PredictedCycle]]  # (speed offset rpm, cycle)
+    branch: list[tuple[float, PredictedCycle]]  # (speed offset rpm, cycle), invalid cycles flagged
     fold: dict | None
+    convergence: dict | None = None  # the adaptive order's report (None: fixed order)
 
     def to_dict(self) -> dict:
         red = self.at_onset
@@ -232,43 +319,61 @@ class CMRStudy:
             "series_radius_amplitude": red.series_radius_amplitude(),
             "fold": self.fold,
             "branch": [{"speed_offset_rpm": off, **c.to_dict()} for off, c in self.branch],
+            "convergence": self.convergence,
             "warnings": red.param.warnings,
         }
 
 
 def predicted_branch(model: RotorModel, omega_w: float, offsets_rpm: np.ndarray, *, order: int, gamma: float,
                      x0: np.ndarray | None = None) -> list[tuple[float, PredictedCycle]]:
-    """Predicted cycles at each speed offset, recomputing the reduction at every speed."""
+    """Predicted cycles at each speed offset, recomputing the reduction at every speed (invalid ones flagged)."""
     out = []
     sigma = None
     for off in offsets_rpm:
         red = reduce_rotor(model, omega_w + off / RPM, order=order, gamma=gamma, x0=x0, sigma=sigma)
         x0, sigma = red.equilibrium.x, red.param.lam
-        out.extend((float(off), c) for c in red.cycles())
+        out.extend((float(off), c) for c in red.cycles(include_invalid=True))
     return out
 
 
 def locate_fold(model: RotorModel, omega_w: float, onset: RotorReduction, *, order: int, gamma: float,
-                iterations: int = 4) -> dict | None:
-    """Fold of cycles: where the amplitude equation turns (g'(s) = 0), refined at the fold's own speed."""
+                iterations: int = 4, speed0: float | None = None) -> dict | None:
+    """Fold of cycles: where the amplitude equation turns (g'(s) = 0), refined at the fold's own speed.
+
+    ``speed0``: a first guess of the fold's speed (e.g. the fold at a lower order); the iteration then
+    starts with a reduction there instead of at ``onset``.
+    """
+    found = fold_reduction(model, omega_w, onset, order=order, gamma=gamma, iterations=iterations,
+                           speed0=speed0)
+    return None if found is None else found[0]
+
+
+def fold_reduction(model: RotorModel, omega_w: float, onset: RotorReduction, *, order: int, gamma: float,
+                   iterations: int = 4, speed0: float | None = None,
+                   tol_rad_s: float = 1e-8) -> tuple[dict, RotorReduction, float] | None:
+    """:func:`locate_fold` plus the reduction at the fold's speed and d Re(lambda_1)/d Omega there."""
     red = onset
+    if speed0 is not None:
+        red = reduce_rotor(model, speed0, order=order, gamma=gamma, x0=onset.equilibrium.x, sigma=onset.param.lam)
     fold = fold_of_cycles(red.param.amplitude_coefficients)
     if fold is None:
         return None
-    speed = omega_w
+    speed = red.speed_rad_s
+    slope = _b1_slope(model, speed, gamma, red)
     for _ in range(iterations):
         s_f, b1_f = fold
         # the speed at which b1 = Re(lambda_1) reaches b1_f (b1 is monotone near omega_w)
-        b1_shift = b1_f - red.param.lam.real
-        slope = _b1_slope(model, speed, gamma, red)
-        speed_new = speed + b1_shift / slope
+        speed_new = speed + (b1_f - red.param.lam.real) / slope
         if not np.isfinite(speed_new) or speed_new <= 0 or abs(speed_new - omega_w) > 0.5 * omega_w:
             return None
-        speed = speed_new
+        step, speed = abs(speed_new - speed), speed_new
         red = reduce_rotor(model, speed, order=order, gamma=gamma, x0=red.equilibrium.x, sigma=red.param.lam)
         fold = fold_of_cycles(red.param.amplitude_coefficients)
         if fold is None:
             return None
+        if step < tol_rad_s:
+            break
+        slope = _b1_slope(model, speed, gamma, red)
     s_f, _ = fold
     cyc = red.cycle(np.sqrt(s_f), stable=False)
     return {
@@ -277,7 +382,8 @@ def locate_fold(model: RotorModel, omega_w: float, onset: RotorReduction, *, ord
         "amplitude_rms_bearing1": cyc.amplitude_rms(0),
         "eccentricity_max_bearing1": cyc.eccentricity_max(0),
         "normal_form_amplitude": float(np.sqrt(s_f)),
-    }
+        "order": red.order,
+    }, red, slope
 
 
 def _b1_slope(model: RotorModel, speed: float, gamma: float, red: RotorReduction) -> float:
@@ -289,17 +395,26 @@ def _b1_slope(model: RotorModel, speed: float, gamma: float, red: RotorReduction
     return (hi - lo) / (2 * h)
 
 
-def cmr_study(model: RotorModel, *, order: int = 5, gamma: float | None = None,
-              offsets_rpm: np.ndarray | None = None, omega_w: float | None = None) -> CMRStudy:
-    """The CMR at omega_w, the predicted branch over ``offsets_rpm`` and the fold of cycles."""
+def cmr_study(model: RotorModel, *, order: int | None = None, gamma: float | None = None,
+              offsets_rpm: np.ndarray | None = None, omega_w: float | None = None,
+              control: OrderControl | None = None) -> CMRStudy:
+    """The CMR at omega_w, the predicted branch over ``offsets_rpm`` and the fold of cycles.
+
+    ``order=None`` (default) adapts the order to the fold and to every cycle until they stop moving
+    (:mod:`plant.cmr_convergence`, tolerances and time budget in ``control``); an integer fixes it.
+    """
     gamma = model.gamma if gamma is None else float(gamma)
     if omega_w is None:
         omega_w = instability_speed(model).speed_rad_s
     if offsets_rpm is None:
         offsets_rpm = np.arange(-20.0, 20.5, 1.0)
+    offsets_rpm = np.asarray(offsets_rpm, dtype=float)
+    if order is None:
+        from plant.cmr_convergence import adaptive_study
+
+        return adaptive_study(model, omega_w, offsets_rpm, gamma=gamma, control=control or OrderControl())
     onset = reduce_rotor(model, omega_w, order=order, gamma=gamma)
-    branch = predicted_branch(model, omega_w, np.asarray(offsets_rpm, dtype=float), order=order, gamma=gamma,
-                              x0=onset.equilibrium.x)
+    branch = predicted_branch(model, omega_w, offsets_rpm, order=order, gamma=gamma, x0=onset.equilibrium.x)
     fold = locate_fold(model, omega_w, onset, order=order, gamma=gamma)
     return CMRStudy(order, gamma, omega_w, onset, branch, fold)
 

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from plant.continuation import CycleSeed, PeriodicOptions, continue_periodic_orbits
+from plant.continuation import floquet as fl
 from plant.equilibrium import solve_equilibrium
 from plant.linear import instability_speed
 from plant.model import RotorModel
@@ -59,6 +60,30 @@ def scaled_rotor(model: RotorModel, omega_w: float, gamma: float) -> ScaledRotor
     return ScaledRotor(model, omega_w, eq.state, scale, gamma)
 
 
+MAX_NTST = 400
+
+
+class ContinuationError(RuntimeError):
+    """The continuation of the rotor could not start or failed (one line, for the CLI)."""
+
+
+def _cmr_seeds(model: RotorModel, omega_w: float, sr: ScaledRotor, offsets_rpm: list[float], gamma: float,
+               order: int) -> list[CycleSeed]:
+    """The smallest valid CMR cycle at each offset that has one, as a seed in scaled coordinates."""
+    seeds = []
+    for off in offsets_rpm:
+        red = reduce_rotor(model, omega_w + off / RPM, order=order, gamma=gamma)
+        cycles = sorted(red.cycles(), key=lambda c: c.a)
+        if not cycles:
+            continue
+        cyc = cycles[0]
+        period = 1.0 / cyc.frequency_hz
+        states = red.equilibrium.state[:, None] + red.param.evaluate(cyc.a * np.exp(1j * cyc.theta))
+        Y = (states - sr.w_ref[:, None]) / sr.scale[:, None]
+        seeds.append(CycleSeed(t=cyc.theta / (2 * np.pi) * period, x=Y, period=period, p=off))
+    return seeds
+
+
 @dataclass
 class ContinuedBranch:
     """The continued branch in the CMR's terms, plus the special points found along it."""
@@ -81,7 +106,9 @@ def continue_rotor_cycles(model: RotorModel, *, gamma: float | None = None, omeg
     The seed defaults to +/-1 rpm on the side where the CMR predicts cycles. ``direction`` (default:
     the sign of the seed offset) is the way the speed moves first, away from the Hopf point. The
     branch stops at ``max_steps``, at the ends of ``p_range_rpm``, or when a journal's eccentricity
-    reaches ``wall``.
+    reaches ``wall``. A seed Newton cannot correct is retried on a mesh twice as fine, then from the
+    next seed closer to omega_w (0.5 and 0.25 of the offset); :class:`ContinuationError` names every
+    attempt when all fail.
     """
     gamma = model.gamma if gamma is None else float(gamma)
     if omega_w is None:
@@ -91,21 +118,11 @@ def continue_rotor_cycles(model: RotorModel, *, gamma: float | None = None, omeg
         side = 1.0 if onset.classification() == "supercritical" else -1.0
         candidates = [side * x for x in (1.0, 0.5, 0.25, 0.1)]  # a fold close to omega_w needs a close seed
     else:
-        candidates = [seed_offset_rpm]
-    for seed_offset_rpm in candidates:
-        red = reduce_rotor(model, omega_w + seed_offset_rpm / RPM, order=order, gamma=gamma)
-        cycles = sorted(red.cycles(), key=lambda c: c.a)
-        if cycles:
-            break
-    else:
-        raise ValueError(f"the CMR predicts no cycle at {candidates} rpm to seed the continuation from")
-    cyc = cycles[0]
+        candidates = [seed_offset_rpm] + [seed_offset_rpm * f for f in (0.5, 0.25)]  # then closer to omega_w
     sr = scaled_rotor(model, omega_w, gamma)
-    theta = cyc.theta
-    period = 1.0 / cyc.frequency_hz
-    states = red.equilibrium.state[:, None] + red.param.evaluate(cyc.a * np.exp(1j * theta))
-    Y = (states - sr.w_ref[:, None]) / sr.scale[:, None]
-    seed = CycleSeed(t=theta / (2 * np.pi) * period, x=Y, period=period, p=seed_offset_rpm)
+    seeds = _cmr_seeds(model, omega_w, sr, candidates, gamma, order)
+    if not seeds:
+        raise ContinuationError(f"the CMR predicts no valid cycle at {candidates} rpm to seed the continuation from")
     n = model.n_dof
     c = model.bearing.clearance
     jd, fd = model.journal_dofs, model.foundation_dofs
@@ -118,12 +135,24 @@ def continue_rotor_cycles(model: RotorModel, *, gamma: float | None = None, omeg
         X = sr.unscale(point.orbit.sample(64)[1])
         return eps_max(X) >= wall
 
-    if direction is None:
-        direction = 1 if seed_offset_rpm >= 0 else -1
-    opts = PeriodicOptions(ntst=ntst, p_min=p_range_rpm[0], p_max=p_range_rpm[1], max_steps=max_steps,
-                           direction=direction, step=step, step_max=10 * step, hopf_amplitude=0.01)
-    branch = continue_periodic_orbits(sr.f, sr.jac, seed, f_batch=sr.f_batch, jac_batch=sr.jac_batch,
-                                      callback=near_wall, options=opts)
+    # a seed that Newton cannot correct is retried on a finer mesh, then from closer to the Hopf point
+    attempts = [(seed, m) for seed in seeds for m in (ntst, min(2 * ntst, MAX_NTST))]
+    failures = []
+    for seed, mesh in attempts:
+        if not p_range_rpm[0] <= seed.p <= p_range_rpm[1]:
+            failures.append(f"seed at {seed.p:+g} rpm lies outside the range {p_range_rpm}")
+            continue
+        dirn = direction if direction is not None else (1 if seed.p >= 0 else -1)
+        opts = PeriodicOptions(ntst=mesh, p_min=p_range_rpm[0], p_max=p_range_rpm[1], max_steps=max_steps,
+                               direction=dirn, step=step, step_max=10 * step, hopf_amplitude=0.01)
+        try:
+            branch = continue_periodic_orbits(sr.f, sr.jac, seed, f_batch=sr.f_batch, jac_batch=sr.jac_batch,
+                                              callback=near_wall, options=opts)
+            break
+        except RuntimeError as exc:
+            failures.append(f"seed at {seed.p:+g} rpm, NTST {mesh}: {exc}")
+    else:
+        raise ContinuationError("no seed could be corrected to a periodic orbit (" + "; ".join(failures) + ")")
     points = []
     x_eq = None
     for k, pt in enumerate(branch.points):
@@ -143,7 +172,7 @@ def continue_rotor_cycles(model: RotorModel, *, gamma: float | None = None, omeg
             "stable": bool(branch.stable[k]), "floquet_max_abs": float(branch.max_multiplier[k]),
         })
     _ = n
-    special = [{"type": "hopf", "speed_offset_rpm": 0.0, "amplitude_rms_bearing1": 0.0}]
+    special = []  # of the cycles; the Hopf point comes from continue_rotor_equilibria
     names = {"LP": "fold", "PD": "period_doubling", "NS": "neimark_sacker"}
     for sp in branch.special:
         kind = names.get(sp.kind)
@@ -153,16 +182,20 @@ def continue_rotor_cycles(model: RotorModel, *, gamma: float | None = None, omeg
         eq = solve_equilibrium(model, sr.speed(float(sp.p)))
         r = X[jd[0]] - X[fd[0]]
         d = r - np.array(eq.bearings[0].journal_displacement_m)[:, None]
+        mu = fl.split_trivial(sp.multipliers)[1]
+        crit = complex(mu[np.argmin(np.abs(np.abs(mu) - 1.0))]) if mu.size else complex(np.nan)
         special.append({"type": kind, "speed_offset_rpm": float(sp.p),
                         "amplitude_rms_bearing1": float(np.sqrt(np.mean(np.sum(d * d, axis=0))) / c),
-                        "period_s": float(sp.period), "located": bool(sp.located)})
+                        "period_s": float(sp.period), "located": bool(sp.located),
+                        "critical_multiplier": [crit.real, crit.imag]})
     return ContinuedBranch(points, special, str(branch.status), branch)
 
 
 def continue_rotor_equilibria(model: RotorModel, *, omega_w: float | None = None, gamma: float | None = None,
                               range_rpm: tuple[float, float] = (-300.0, 300.0)) -> dict:
-    """Pseudo-arclength continuation of the equilibrium in speed, with Hopf detection (an independent
-    check on :func:`plant.linear.instability_speed`, which scans and uses Brent's method)."""
+    """Pseudo-arclength continuation of the equilibrium in speed over ``range_rpm`` (offsets from omega_w),
+    with Hopf and fold detection (an independent check on :func:`plant.linear.instability_speed`, which
+    scans and uses Brent's method)."""
     from plant.continuation import EquilibriumOptions, HopfPoint, continue_equilibria
 
     gamma = model.gamma if gamma is None else float(gamma)
@@ -170,15 +203,23 @@ def continue_rotor_equilibria(model: RotorModel, *, omega_w: float | None = None
         omega_w = instability_speed(model).speed_rad_s
     sr = scaled_rotor(model, omega_w, gamma)
     p0, p1 = range_rpm
+    span = abs(p1 - p0)
     eq0 = solve_equilibrium(model, sr.speed(p0))
     y0 = (eq0.state - sr.w_ref) / sr.scale
-    br = continue_equilibria(sr.f, sr.jac, y0, p0, p1, options=EquilibriumOptions(step=2.0, step_max=20.0))
+    # steps of at most a tenth of the range: the eigenvalue test sees every crossing between two points
+    opts = EquilibriumOptions(step=min(2.0, span / 20), step_max=min(20.0, span / 10))
+    try:
+        br = continue_equilibria(sr.f, sr.jac, y0, p0, p1, options=opts)
+    except RuntimeError as exc:
+        raise ContinuationError(f"equilibrium continuation: {exc}") from None
     hopf = [sp for sp in br.special if isinstance(sp, HopfPoint)]
     return {
         "points": len(br.p),
         "status": br.status,
+        "range_rpm": [float(p0), float(p1)],
         "hopf_points": [{"speed_offset_rpm": float(h.p), "speed_rad_s": sr.speed(float(h.p)),
                          "whirl_frequency_hz": float(h.omega / (2 * np.pi))} for h in hopf],
+        "folds": [{"speed_offset_rpm": float(f.p), "speed_rad_s": sr.speed(float(f.p))} for f in br.folds],
         "stable": [bool(s) for s in br.stable],
         "speed_offset_rpm": [float(p) for p in br.p],
     }

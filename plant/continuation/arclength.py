@@ -30,6 +30,7 @@ __all__ = [
     "illinois",
     "next_step",
     "predict_correct",
+    "rounding_floor",
     "tangent",
 ]
 
@@ -143,6 +144,7 @@ def correct(
     prev = np.inf
     first = 0.0
     W = problem.metric()
+    floored = None
     for it in range(1, settings.max_iter + 1):
         F = problem.residual(u)
         if not np.all(np.isfinite(F)):
@@ -150,6 +152,10 @@ def correct(
         if lin is None or (settings.mode == "full" and it > 1):
             lin = problem.linearize(u)
             n_lin += 1
+        scale = getattr(problem, "row_scale", None)
+        if scale is not None and lin is not floored:
+            problem.floor = rounding_floor(lin, scale, row, u)
+            floored = lin
         du = lin.solve(-F, row, float(c - row @ u))
         if not np.all(np.isfinite(du)):
             return None
@@ -185,6 +191,26 @@ def _backtrack(problem: ContinuationProblem, u: np.ndarray, du: np.ndarray,
             return lam
         lam *= 0.5
     return 1.0
+
+
+ROUNDING_FACTOR = 64.0  # residual noise ~ ROUNDING_FACTOR * eps * sum_j |J_ij| max(|u_j|, 1)
+FLOOR_CAP = 1e-7  # never accept a correction above this (relative to max(1, |u|_inf)) as noise
+
+
+def rounding_floor(lin: Linearization, row_scale: np.ndarray, row: np.ndarray, u: np.ndarray) -> float:
+    """The size of a Newton correction that is only rounding noise (inf-norm).
+
+    ``row_scale[i]`` ~ sum_j |J_ij| max(|u_j|, 1) bounds the terms summed in residual row i, so rounding
+    leaves noise ~ ROUNDING_FACTOR eps row_scale in it; the floor is the correction that noise causes in
+    the bordered system actually solved (border ``row``), with alternating signs (a typical, not a
+    worst-case, direction), capped at FLOOR_CAP max(1, |u|). Tolerances tighter than this cannot be met
+    however many Newton steps are taken.
+    """
+    noise = ROUNDING_FACTOR * np.finfo(float).eps * np.asarray(row_scale, dtype=float)
+    noise = noise * np.where(np.arange(noise.size) % 2 == 0, 1.0, -1.0)
+    z = lin.solve(noise, row, 0.0)
+    floor = float(np.max(np.abs(z))) if np.all(np.isfinite(z)) else np.inf
+    return min(floor, FLOOR_CAP * max(1.0, float(np.max(np.abs(u)))))
 
 
 def tangent(

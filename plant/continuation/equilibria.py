@@ -181,6 +181,8 @@ class _EqProblem:
         self.f, self.jac, self.f_p, self.n, self.opts = f, jac, f_p, n, opts
         self._W = np.ones(n + 1)
         self._W[-1] = opts.weight_parameter
+        self.floor = 0.0  # Newton corrections below this are rounding noise (set by arclength.correct)
+        self.row_scale: np.ndarray | None = None  # sum_j |J_ij| max(|u_j|, 1) per residual row
 
     def residual(self, u: np.ndarray) -> np.ndarray:
         return np.asarray(self.f(u[:-1], float(u[-1])), dtype=float)
@@ -203,6 +205,7 @@ class _EqProblem:
         else:
             d = self.opts.fd_step * max(1.0, abs(p))
             fp = (np.asarray(self.f(x, p + d)) - np.asarray(self.f(x, p - d))) / (2 * d)
+        self.row_scale = abs(A) @ np.maximum(np.abs(x), 1.0)
         return _EqLinearization(A, fp)
 
     def metric(self) -> np.ndarray:
@@ -210,8 +213,9 @@ class _EqProblem:
 
     def converged(self, u: np.ndarray, du: np.ndarray) -> bool:
         o = self.opts
-        x_ok = np.linalg.norm(du[:-1], np.inf) <= o.atol + o.rtol * np.linalg.norm(u[:-1], np.inf)
-        return bool(x_ok and abs(du[-1]) <= o.atol + o.rtol * abs(u[-1]))
+        x_tol = o.atol + o.rtol * np.linalg.norm(u[:-1], np.inf) + self.floor
+        x_ok = np.linalg.norm(du[:-1], np.inf) <= x_tol
+        return bool(x_ok and abs(du[-1]) <= o.atol + o.rtol * abs(u[-1]) + self.floor)
 
 
 def _is_complex(lam: np.ndarray) -> np.ndarray:

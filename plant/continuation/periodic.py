@@ -490,6 +490,8 @@ class _PeriodicProblem:
         self._reduced: dict[int, tuple[np.ndarray, np.ndarray, int]] = {}
         self._sparse_pattern: tuple[np.ndarray, np.ndarray] | None = None
         self.n_linearizations = 0
+        self.floor = 0.0  # Newton corrections below this are rounding noise (set by arclength.correct)
+        self.row_scale: np.ndarray | None = None  # bound on the terms of each residual row
         self.set_mesh(mesh)
         self.phase_row = np.zeros(self.G * n + 2)
         self.X_ref = np.zeros((self.G, n))
@@ -529,9 +531,10 @@ class _PeriodicProblem:
         X, dX = u[:-2].reshape(self.G, self.n), du[:-2].reshape(self.G, self.n)
         nx = np.sqrt(w @ np.sum(X * X, axis=1))
         ndx = np.sqrt(w @ np.sum(dX * dX, axis=1))
-        return bool(ndx <= o.atol + o.rtol * nx
-                    and abs(du[-2]) <= o.atol + o.rtol * abs(u[-2])
-                    and abs(du[-1]) <= o.atol + o.rtol * abs(u[-1]))
+        fl_ = self.floor
+        return bool(ndx <= o.atol + o.rtol * nx + fl_
+                    and abs(du[-2]) <= o.atol + o.rtol * abs(u[-2]) + fl_
+                    and abs(du[-1]) <= o.atol + o.rtol * abs(u[-1]) + fl_)
 
     # -- residual
     def _eval_f(self, xi: np.ndarray, p: float) -> np.ndarray:
@@ -568,8 +571,20 @@ class _PeriodicProblem:
             if not dense:
                 A = np.array([a.toarray() if sp.issparse(a) else a for a in A]) \
                     if isinstance(A, list | tuple) else _blocks_from_blockdiag(A, M, n)
-            return self._condensed(np.asarray(A, dtype=float).reshape(N, m, n, n), hT, Eb)
-        return self._sparse(A, hT, Eb, dense)
+            A = np.asarray(A, dtype=float).reshape(N, m, n, n)
+            lin = self._condensed(A, hT, Eb)
+            scale = np.einsum("jkab,jkb->jka", np.abs(A), np.maximum(np.abs(xi), 1.0))
+        else:
+            lin = self._sparse(A, hT, Eb, dense)
+            C = _as_blockdiag(A, M, n)
+            scale = (abs(C) @ np.maximum(np.abs(xi.reshape(M * n)), 1.0)).reshape(N, m, n)
+        # rows of x' - hT f: the derivative part sums |D| |X|, the f part hT |f_x| |x|
+        xmax = np.maximum(np.abs(X[coll.idx]).max(axis=1), 1.0)  # (N, n)
+        dsum = np.abs(coll.D).sum(axis=1)  # (m,)
+        rows = hT[:, None, None] * scale + dsum[None, :, None] * xmax[:, None, :]
+        per = np.abs(X[0]) + np.abs(X[-1])
+        self.row_scale = np.concatenate([rows.ravel(), per, [1.0]])
+        return lin
 
     def _condensed(self, A: np.ndarray, hT: np.ndarray, Eb: np.ndarray) -> _CondensedLin:
         coll, n = self.coll, self.n

@@ -11,6 +11,10 @@ Run (the script pins OpenBLAS to one thread unless OPENBLAS_NUM_THREADS is set):
 
     .venv/bin/python benchmarks/bench_continuation.py --n 80 --jac dense --points 100
     .venv/bin/python benchmarks/bench_continuation.py --n 400 --jac sparse --points 30
+    .venv/bin/python benchmarks/bench_continuation.py --rotor 0.0175 --points 20 --meshes 40,60,80
+
+``--rotor L_B`` times the rotor's own continuation instead (CPU time per step, medians, the amplitude
+against the finest mesh).
 
 Reports the median over ``--repeats`` runs of the wall time of the periodic branch
 (Hopf switch included), time per point, and linearizations per point.
@@ -149,8 +153,58 @@ def run_once(n: int, jac: str, points: int, ntst: int, ncol: int,
             "trivial_err": max(abs(q.trivial - 1) for q in br.points)}
 
 
+def _monotone_head(p: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The branch up to its first turn in p (where amplitude is a function of p), sorted by p."""
+    dp = np.sign(np.diff(p))
+    k = int(np.argmax(dp != dp[0])) + 1 if np.any(dp != dp[0]) else p.size
+    order = np.argsort(p[:k])
+    return p[:k][order], a[:k][order]
+
+
+def run_rotor(length: float, steps: int, meshes: list[int], repeats: int) -> None:
+    """The rotor's continuation (``rotor-cosim continue``'s path) per mesh: CPU time per step (median of
+    ``repeats``, so other jobs on the machine do not count) and the amplitude against the finest mesh."""
+    from plant.linear import instability_speed
+    from plant.model import build_model
+    from plant.rotor_continuation import continue_rotor_cycles
+    from plant.scenario import resolve_scenario
+
+    model = build_model(resolve_scenario(None, [f"bearing.length={length}"]))
+    w = instability_speed(model).speed_rad_s
+    results = {}
+    for ntst in meshes:
+        cpu, wall = [], []
+        for _ in range(repeats):
+            t0, c0 = time.perf_counter(), time.process_time()
+            br = continue_rotor_cycles(model, omega_w=w, max_steps=steps, ntst=ntst)
+            wall.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
+        pts = br.points
+        p = np.array([q["speed_offset_rpm"] for q in pts])
+        a = np.array([q["amplitude_rms_bearing1"] for q in pts])
+        results[ntst] = (statistics.median(cpu) / len(pts), statistics.median(wall) / len(pts),
+                         br.raw.n_linearizations / len(pts), p, a, cpu)
+    fine = max(meshes)
+    pf, af = _monotone_head(results[fine][3], results[fine][4])
+    load = os.getloadavg()
+    print(f"rotor L_b = {length} m, {steps} steps, repeats {repeats}, load average {load[0]:.1f} "
+          f"{load[1]:.1f} {load[2]:.1f}, OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")
+    for ntst in meshes:
+        cpu_step, wall_step, lin, p, a, cpu = results[ntst]
+        pc, ac = _monotone_head(p, a)
+        inside = (pc >= pf[0]) & (pc <= pf[-1])
+        diff = float(np.max(np.abs(ac[inside] - np.interp(pc[inside], pf, af)))) if np.any(inside) else np.nan
+        print(f"NTST {ntst:3d}: CPU {cpu_step * 1e3:.0f} ms/step (runs {', '.join(f'{c:.1f}' for c in cpu)} s), "
+              f"wall {wall_step * 1e3:.0f} ms/step, {lin:.2f} Jacobians/step, "
+              f"max |RMS - RMS(NTST {fine})| = {diff:.1e} c_r, CPU ratio to NTST {fine} "
+              f"{cpu_step / results[fine][0]:.2f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rotor", type=float, metavar="L_B",
+                    help="time the rotor (bearing length L_B, m) instead of the synthetic problem")
+    ap.add_argument("--meshes", default="60,80", help="--rotor: NTST values, the largest is the reference")
     ap.add_argument("--n", type=int, default=80)
     ap.add_argument("--jac", choices=("dense", "sparse"), default="dense")
     ap.add_argument("--points", type=int, default=100)
@@ -160,6 +214,9 @@ def main() -> None:
     ap.add_argument("--floquet", default="all",
                     help="'all', 'none' or k (ARPACK, k largest multipliers)")
     a = ap.parse_args()
+    if a.rotor is not None:
+        run_rotor(a.rotor, a.points, [int(v) for v in a.meshes.split(",")], a.repeats)
+        return
     floquet = a.floquet if a.floquet in ("all", "none") else int(a.floquet)
     runs = [run_once(a.n, a.jac, a.points, a.ntst, a.ncol, floquet) for _ in range(a.repeats)]
     med = {key: statistics.median(r[key] for r in runs) for key in runs[0]}

@@ -132,6 +132,8 @@ class RotorReduction:
                 k = int(np.argmin(np.abs(a - c.a))) if a.size else -1
                 same = k >= 0 and abs(a[k] - c.a) <= 0.25 * c.a + 1e-3  # the same root, moved a little
                 values.append(r.cycle(float(a[k]), c.stable).amplitude_rms(0) if same else np.nan)
+            if np.isnan(values[0]) and not np.isnan(values[1]):
+                values = values[1:]  # a root born between P-4 and P-2: judge it on the last change alone
             c.error_history = [*values, c.amplitude_rms(0)]
             c.error_rms = truncation_error(c.error_history)
 

@@ -40,7 +40,9 @@ def plot_branch(study: CMRStudy, path: Path, ax=None, label: str | None = None) 
     eps_e = np.hypot(*study.at_onset.cycle(0.0).r_e[0]) / study.at_onset.model.bearing.clearance
     ax.axhline(eps_e, color="k", lw=0.6)
     if study.fold:
-        ax.plot(study.fold["speed_offset_rpm"], study.fold["eccentricity_max_bearing1"], "k*", ms=10, label="fold")
+        ok = study.fold.get("valid", True)
+        ax.plot(study.fold["speed_offset_rpm"], study.fold["eccentricity_max_bearing1"], "*", ms=10,
+                color="k" if ok else "0.6", label="fold" if ok else "fold (not valid: outside radius/unconverged)")
     ax.set_xlabel("speed offset from omega_w (rpm)")
     ax.set_ylabel("max eccentricity ratio, bearing 1")
     ax.legend(fontsize=8)

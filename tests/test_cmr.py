@@ -1,14 +1,26 @@
 """Center manifold reduction: closed-form normal forms, Kuznetsov's l1, invariance residual, paper results."""
 
+import json
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from plant.cmr import CMRError, HopfProblem, amplitude_roots, fold_of_cycles, solve_invariance
+from plant.cmr import (
+    CMRError,
+    HopfProblem,
+    amplitude_roots,
+    fold_of_cycles,
+    orders_needed,
+    solve_invariance,
+    truncation_error,
+)
 from plant.jets import Jet, JetSpace
 from plant.linear import first_order_pencil, instability_speed
 from plant.lyapunov import first_lyapunov
-from plant.rotor_cmr import cmr_study, coefficients_vs_gamma, reduce_rotor, rotor_nonlinearity
+from plant.rotor_cmr import RPM, cmr_study, coefficients_vs_gamma, reduce_rotor, rotor_nonlinearity
 
 LAM = -0.02 + 3.0j
 ALPHA, BETA, DELTA, EPS = -0.7, 0.4, 0.25, -0.9  # cubic and quintic normal-form coefficients
@@ -191,3 +203,81 @@ def test_fold_and_roots_helpers():
     exact = sorted(np.roots([d1, c1, b1]).real)
     np.testing.assert_allclose([r for r, _ in roots], exact)
     assert [st for _, st in roots] == [True, False]
+
+
+def test_truncation_equals_a_direct_reduction(model_for):
+    """Oracle: the order-by-order solve: the order-7 truncation of an order-11 reduction is the order-7
+    reduction itself (same W and resonant coefficients to rounding), so P-2 and P-4 come for free."""
+    m = model_for("bearing.length=0.0175")
+    w = instability_speed(m).speed_rad_s
+    r11, r7 = reduce_rotor(m, w, order=11), reduce_rotor(m, w, order=7)
+    t7 = r11.truncated(7)
+    np.testing.assert_allclose(t7.param.resonant, r7.param.resonant, rtol=1e-9)
+    np.testing.assert_allclose(t7.param.W, r7.param.W, rtol=1e-9, atol=1e-12 * np.abs(r7.param.W).max())
+    with pytest.raises(CMRError, match="cannot truncate"):
+        r7.truncated(11)
+
+
+def test_truncation_error_and_orders_needed():
+    """Oracle: a geometric sequence v_k = L + c r^k: the estimate from three terms is the exact error c r^2 of
+    the last, and the steps needed to reach tol are ceil(log(tol / err) / log r)."""
+    L, c, r = 5.77, 0.4, 0.5
+    v = [L + c, L + c * r, L + c * r**2]
+    assert truncation_error(v) == pytest.approx(c * r**2, rel=1e-12)
+    assert orders_needed(v, 1e-3) == int(np.ceil(np.log(1e-3 / (c * r**2)) / np.log(r)))
+    assert truncation_error([1.0, np.nan, 1.0]) == np.inf  # the root is missing at one order
+    assert orders_needed([1.0, 2.0, 4.0], 1e-3) is None  # not contracting
+
+
+def test_impossible_cycles_are_flagged_and_dropped(default_model):
+    """Oracle: geometry and the linear whirl frequency. On the 20 mm rotor with gamma = -8e13 at -2.5 rpm
+    the order-11 amplitude equation has a 'stable' root far outside the bearing (eps_max ~ 1e4, ~157 kHz):
+    it is flagged invalid (radius, wall, frequency) and cycles() leaves it out."""
+    w = instability_speed(default_model).speed_rad_s
+    red = reduce_rotor(default_model, w - 2.5 / RPM, order=11, gamma=-8e13)
+    every = red.cycles(include_invalid=True)
+    wild = [c for c in every if c.eccentricity_max(0) >= 1]
+    assert wild and all(not c.valid for c in wild)
+    d = wild[0].to_dict()
+    assert d["valid"] is False and d["within_series_radius"] is False
+    assert any("bearing wall" in why for why in d["invalid_reasons"])
+    assert all(c.valid and c.eccentricity_max(0) < 1 for c in red.cycles())
+
+
+def test_cli_cmr_never_marks_an_impossible_cycle_valid():
+    """Oracle: the bearing wall (eps < 1) and the series radius: the reproduction of the reported case."""
+    p = subprocess.run([sys.executable, "-m", "cosim.cli", "cmr", "--gamma", "-8e13", "--order", "11",
+                        "--speed-offsets-rpm=-4:1:0.5", "--json"], capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)
+    assert any(not b["valid"] for b in d["branch"])
+    for b in d["branch"]:
+        if b["eccentricity_max_bearing1"] >= 1 or b["within_series_radius"] is False:
+            assert b["valid"] is False
+    assert all(b["stable"] for b in d["branch"] if b["valid"])  # only the small whirl cycles remain
+
+
+def test_orbit_plot_draws_stable_and_unstable(model_for):
+    """Oracle: 17.5 mm between omega_w and the fold has a stable and an unstable cycle at each speed:
+    both kinds are drawn (not every second branch entry)."""
+    from reports.cmr_plots import orbits_to_draw
+
+    st = cmr_study(model_for("bearing.length=0.0175"), order=11, offsets_rpm=np.array([2.0, 4.0]))
+    kinds = {c.stable for _, c in orbits_to_draw(st)}
+    assert kinds == {True, False}
+
+
+@pytest.mark.slow
+def test_adaptive_fold_matches_the_continuation(model_for):
+    """Oracle: numerical continuation (plant.continuation): the 17.5 mm fold of cycles at +5.770 rpm. The
+    adaptive order gets there (P = 11 alone is 0.25 rpm off) and its error estimate covers the difference."""
+    from plant.cmr import OrderControl
+    from plant.cmr_convergence import converged_fold
+
+    m = model_for("bearing.length=0.0175")
+    w = instability_speed(m).speed_rad_s
+    onset = reduce_rotor(m, w, order=11)
+    fold = converged_fold(m, w, onset, gamma=0.0, control=OrderControl(fold_tol_rpm=2e-3, time_budget_s=120))
+    assert fold["order"] > 11
+    assert fold["speed_offset_rpm"] == pytest.approx(5.770, abs=0.02)
+    assert abs(fold["speed_offset_rpm"] - 5.770) <= 3 * fold["error_rpm"] + 2e-3

@@ -71,3 +71,52 @@ def test_equilibrium_continuation_finds_the_hopf_point(default_model):
     assert h["speed_rad_s"] == pytest.approx(r.speed_rad_s, rel=1e-6)
     assert h["whirl_frequency_hz"] == pytest.approx(r.whirl_frequency_hz, rel=1e-6)
     assert d["stable"][0] and not d["stable"][-1]  # stable below omega_w, unstable above
+
+
+def test_equilibrium_continuation_from_far_below_finds_the_hopf_point(model_for):
+    """Oracle: plant.linear.instability_speed. The reported failure: from -300 rpm at 17.5 mm, Newton's
+    tolerance was below rounding (now floored by it) and the Hopf crossing was missed."""
+    from plant.rotor_continuation import continue_rotor_equilibria
+
+    m = model_for("bearing.length=0.0175")
+    r = instability_speed(m)
+    d = continue_rotor_equilibria(m, omega_w=r.speed_rad_s, range_rpm=(-300.0, 300.0))
+    assert d["status"] == "reached p_end"
+    assert len(d["hopf_points"]) == 1
+    assert d["hopf_points"][0]["speed_rad_s"] == pytest.approx(r.speed_rad_s, rel=1e-8)
+
+
+def test_cli_continue_failure_is_one_line():
+    """Oracle: the bad-input contract: no seed inside --range-rpm is one line on stderr, exit 2."""
+    import subprocess
+    import sys
+
+    p = subprocess.run([sys.executable, "-m", "cosim.cli", "continue", "--set", "bearing.length=0.0175",
+                        "--range-rpm=5:10"], capture_output=True, text=True, timeout=600)
+    assert p.returncode == 2
+    assert "Traceback" not in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and "seed" in p.stderr
+
+
+CASES = [(length, gamma) for length in (0.0175, 0.01875, 0.02) for gamma in (0.0, -8e12, -8e13)]
+FOLDS = {(0.0175, 0.0): 5.770, (0.01875, 0.0): 0.362}  # rpm (the CMR at P = 25 agrees to 1e-3)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("length", "gamma"), CASES)
+def test_cli_continue_every_case_of_the_paper(length, gamma):
+    """Oracle: the paper's cases from the command line with no options (exit 0, a Hopf point on the
+    equilibrium branch), and the fold of cycles of the CMR at P = 25 where there is one."""
+    import json
+    import subprocess
+    import sys
+
+    p = subprocess.run([sys.executable, "-m", "cosim.cli", "continue", "--set", f"bearing.length={length}",
+                        "--gamma", str(gamma), "--json"], capture_output=True, text=True, timeout=3000)
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)
+    assert [sp["type"] for sp in d["special_points"]].count("hopf") == 1
+    assert len(d["branch"]) > 10
+    if (length, gamma) in FOLDS:
+        folds = [sp for sp in d["special_points"] if sp["type"] == "fold"]
+        assert folds and folds[0]["speed_offset_rpm"] == pytest.approx(FOLDS[length, gamma], abs=2e-3)

@@ -1,5 +1,8 @@
 """Rotor limit cycles: numerical continuation vs the CMR, and direct time integration vs continuation."""
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -7,6 +10,8 @@ from plant.linear import instability_speed
 from plant.rotor_cmr import RPM, reduce_rotor
 from plant.rotor_continuation import continue_rotor_cycles
 from plant.transient import measure_cycle, simulate_transient
+
+CLI = Path(sys.executable).with_name("rotor-cosim")  # the entry point (not python -m, which imports cli twice)
 
 
 @pytest.fixture(scope="module")
@@ -89,10 +94,9 @@ def test_equilibrium_continuation_from_far_below_finds_the_hopf_point(model_for)
 def test_cli_continue_failure_is_one_line():
     """Oracle: the bad-input contract: no seed inside --range-rpm is one line on stderr, exit 2."""
     import subprocess
-    import sys
 
-    p = subprocess.run([sys.executable, "-m", "cosim.cli", "continue", "--set", "bearing.length=0.0175",
-                        "--range-rpm=5:10"], capture_output=True, text=True, timeout=600)
+    p = subprocess.run([str(CLI), "continue", "--set", "bearing.length=0.0175", "--range-rpm=5:10"],
+                       capture_output=True, text=True, timeout=600)
     assert p.returncode == 2
     assert "Traceback" not in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1 and "seed" in p.stderr
@@ -109,10 +113,9 @@ def test_cli_continue_every_case_of_the_paper(length, gamma):
     equilibrium branch), and the fold of cycles of the CMR at P = 25 where there is one."""
     import json
     import subprocess
-    import sys
 
-    p = subprocess.run([sys.executable, "-m", "cosim.cli", "continue", "--set", f"bearing.length={length}",
-                        "--gamma", str(gamma), "--json"], capture_output=True, text=True, timeout=3000)
+    p = subprocess.run([str(CLI), "continue", "--set", f"bearing.length={length}", "--gamma", str(gamma),
+                        "--json"], capture_output=True, text=True, timeout=3000)
     assert p.returncode == 0, p.stderr
     d = json.loads(p.stdout)
     assert [sp["type"] for sp in d["special_points"]].count("hopf") == 1

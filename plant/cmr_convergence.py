@@ -11,7 +11,7 @@ order P is its change from P-2, enlarged by the geometric tail (:func:`plant.cmr
 Time is the process's CPU time (``time.process_time``), so a loaded machine changes how long the answer
 takes, not the answer. The order jumps to where the observed contraction of the changes predicts the
 tolerance is met (one ``OrderControl.order_step`` when it does not contract), cut to what the time
-budget allows (cost ~ P^3),
+budget allows (cost ~ P^4),
 until every estimate is below its tolerance, the maximum order is reached or no higher order fits in
 the time left; the report says which.
 """
@@ -41,7 +41,7 @@ class ConvergedReduction:
     seconds: float
 
 
-COST_EXPONENT = 3.0  # a reduction's time grows about like P^3 (measured 0.56 s at P = 11, 2.2 s at 21)
+COST_EXPONENT = 4.0  # a reduction's time: ~P^2 at low orders (0.56 s at P = 11, 2.2 s at 21), steeper above
 
 
 def _next_order(order: int, control: OrderControl, steps: int | None, last_seconds: float,

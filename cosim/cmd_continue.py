@@ -64,7 +64,9 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         emit_json(d)
         return 0
-    print(f"{len(br.points)} cycles ({br.status}); instability speed {w * 30 / 3.141592653589793:.3f} rpm")
+    print(f"{len(br.points)} cycles ({br.status}); instability speed {w * 30 / 3.141592653589793:.3f} rpm; "
+          f"seeded at {br.seed_offset_rpm:+g} rpm, NTST {br.ntst}"
+          + (f" after {len(br.attempts)} failed attempt(s)" if br.attempts else ""))
     print("  dOmega(rpm)  RMS/c_r   eps_max   period(s)   stable  max|mu|")
     for pt in br.points[:: max(1, len(br.points) // 25)]:
         print(f"  {pt['speed_offset_rpm']:+9.3f}  {pt['amplitude_rms_bearing1']:.5f}  "

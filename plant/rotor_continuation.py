@@ -92,9 +92,13 @@ class ContinuedBranch:
     special_points: list[dict]
     status: str
     raw: object  # the PeriodicBranch
+    ntst: int | None = None  # the mesh the seed converged on (twice the request after a retry)
+    seed_offset_rpm: float | None = None
+    attempts: list[str] | None = None  # the seeds that failed before this one
 
     def to_dict(self) -> dict:
-        return {"branch": self.points, "special_points": self.special_points, "status": self.status}
+        return {"branch": self.points, "special_points": self.special_points, "status": self.status,
+                "ntst": self.ntst, "seed_offset_rpm": self.seed_offset_rpm, "failed_attempts": self.attempts or []}
 
 
 def continue_rotor_cycles(model: RotorModel, *, gamma: float | None = None, omega_w: float | None = None,
@@ -188,7 +192,7 @@ def continue_rotor_cycles(model: RotorModel, *, gamma: float | None = None, omeg
                         "amplitude_rms_bearing1": float(np.sqrt(np.mean(np.sum(d * d, axis=0))) / c),
                         "period_s": float(sp.period), "located": bool(sp.located),
                         "critical_multiplier": [crit.real, crit.imag]})
-    return ContinuedBranch(points, special, str(branch.status), branch)
+    return ContinuedBranch(points, special, str(branch.status), branch, mesh, float(seed.p), failures)
 
 
 def continue_rotor_equilibria(model: RotorModel, *, omega_w: float | None = None, gamma: float | None = None,

@@ -272,8 +272,9 @@ def _sigma_guess(model: RotorModel, eq: Equilibrium, gamma: float) -> complex:
 
 def reduce_rotor(model: RotorModel, speed_rad_s: float, *, order: int | None = 5, gamma: float | None = None,
                  x0: np.ndarray | None = None, sigma: complex | None = None,
-                 control: OrderControl | None = None) -> RotorReduction:
-    """The CMR of the rotor at ``speed_rad_s`` (Eqs. 11-24) at a fixed ``order``.
+                 equilibrium: Equilibrium | None = None, control: OrderControl | None = None) -> RotorReduction:
+    """The CMR of the rotor at ``speed_rad_s`` (Eqs. 11-24) at a fixed ``order``; ``equilibrium``: the one
+    there, if known.
 
     ``order=None``: the lowest order (from ``control.first_order`` up) at which every valid predicted cycle's
     amplitude moves less than ``control.amplitude_tol`` (:func:`plant.cmr_convergence.converged_reduction`);
@@ -283,9 +284,10 @@ def reduce_rotor(model: RotorModel, speed_rad_s: float, *, order: int | None = 5
     if order is None:
         from plant.cmr_convergence import converged_reduction
 
+        x0 = equilibrium.x if equilibrium is not None and x0 is None else x0
         return converged_reduction(model, speed_rad_s, gamma=gamma, control=control or OrderControl(),
                                    x0=x0, sigma=sigma).reduction
-    eq = solve_equilibrium(model, speed_rad_s, x0)
+    eq = solve_equilibrium(model, speed_rad_s, x0) if equilibrium is None else equilibrium
     A, B = first_order_pencil(model, eq, gamma)
     if sigma is None:
         sigma = _sigma_guess(model, eq, gamma)

@@ -229,9 +229,12 @@ def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None
     summary["warnings"] = warnings + summary.get("warnings", [])
     files = [str(log_path)]
     if cfg.plots:
+        from reports.case import case_label
         from reports.run_plots import plot_run
 
-        summary["plots"] = plot_run(rec.trimmed(), ref, model.bearing.clearance, log_path.with_suffix(""))
+        case = case_label(bearing_length_m=model.bearing.length, speed_rad_s=speed, omega_w_rad_s=op.omega_w_rad_s,
+                          gamma=cfg.gamma)
+        summary["plots"] = plot_run(rec.trimmed(), ref, model.bearing.clearance, log_path.with_suffix(""), case=case)
         files += summary["plots"]
     json_path = log_path.with_suffix(".json")
     summary["files"] = [*files, str(json_path)]

@@ -28,9 +28,9 @@ class BearingState:
 class Equilibrium:
     speed_rad_s: float
     x: np.ndarray  # nodal displacements, shape (n_dof,)
-    bearings: tuple[BearingState, BearingState]
-    disk_sag_m: float  # vertical displacement of the disk node (negative = down)
-    foundation_sag_m: tuple[float, float]
+    bearings: tuple[BearingState, ...]  # one per bearing
+    disk_sag_m: float  # vertical displacement of the (first) disk node (negative = down)
+    foundation_sag_m: tuple[float, ...]  # one per bearing (0 on rigid ground)
     iterations: int
 
     @property
@@ -45,31 +45,74 @@ def _residual(model: RotorModel, x: np.ndarray, speed: float) -> np.ndarray:
 
 
 def cold_start(model: RotorModel, speed_rad_s: float) -> np.ndarray:
-    """Initial guess: rigid-rotor bearing loads by the lever rule, Ocvirk eccentricities, rigid shaft."""
+    """Initial guess: rigid-rotor bearing loads by the lever rule, Ocvirk eccentricities, rigid shaft.
+
+    Two bearings (statically determinate) anywhere along the shaft; three or more take
+    :func:`cold_start_general`.
+    """
+    if model.n_bearings != 2:
+        return cold_start_general(model, speed_rad_s)
     fz = model.f_gravity[1 : DOF_PER_NODE * model.n_nodes : DOF_PER_NODE]
     x_nodes = model.node_x
+    xa, xb = (float(x_nodes[n]) for n in model.bearing_nodes)
     total = -fz.sum()
-    w2 = -(fz * x_nodes).sum() / x_nodes[-1]
+    w2 = -(fz * (x_nodes - xa)).sum() / (xb - xa)
     loads = (total - w2, w2)
     x = np.zeros(model.n_dof)
-    m_f = model.masses.foundation_kg
-    g0 = model.scenario.environment.gravity
+    g0 = model.layout.gravity
     journal_abs = []
     for b in range(2):
-        eps = min(ocvirk_eccentricity(model.bearing, max(loads[b], 1e-9), speed_rad_s), 0.95)
-        alpha = -np.pi / 2 + attitude_angle_closed_form(max(eps, 1e-6))
-        zf = -(m_f * g0 + loads[b]) / model.scenario.foundation.stiffness
-        fy_dof, fz_dof = model.foundation_dofs[b]
-        x[fz_dof] = zf
-        c = model.bearing.clearance
+        found = model.layout.bearings[b].foundation
+        brg = model.bearings[b]
+        eps = min(ocvirk_eccentricity(brg, max(abs(loads[b]), 1e-9), speed_rad_s), 0.95)
+        alpha = (-np.pi / 2 if loads[b] >= 0 else np.pi / 2) + attitude_angle_closed_form(max(eps, 1e-6))
+        zf = 0.0
+        if found is not None:
+            zf = -(found.mass * g0 + loads[b]) / found.stiffness_z
+            x[model.foundation_dofs[b, 1]] = zf
+        c = brg.clearance
         journal_abs.append((c * eps * np.cos(alpha), zf + c * eps * np.sin(alpha)))
     ja = np.array(journal_abs)
-    s = x_nodes / x_nodes[-1]
+    s = (x_nodes - xa) / (xb - xa)
     for node in range(model.n_nodes):
         y = (1 - s[node]) * ja[0, 0] + s[node] * ja[1, 0]
         z = (1 - s[node]) * ja[0, 1] + s[node] * ja[1, 1]
         x[DOF_PER_NODE * node] = y
         x[DOF_PER_NODE * node + 1] = z
+    return x
+
+
+def cold_start_general(model: RotorModel, speed_rad_s: float) -> np.ndarray:
+    """Initial guess for any layout: bearing load shares from the structure on stiff linear springs,
+    then each journal placed at its Ocvirk eccentricity and attitude for that load.
+
+    The springs (stiffness: a bearing's share of the weight over half its clearance) make the
+    statically indeterminate load sharing of three or more bearings come out of one sparse solve.
+    """
+    import scipy.sparse as sp
+
+    nb = model.n_bearings
+    weight = max(float(-model.f_gravity[1 : DOF_PER_NODE * model.n_nodes : DOF_PER_NODE].sum()), 1e-9)
+    P = model.relative_map
+    k_s = np.repeat(weight / nb / (0.5 * model.clearances), 2)
+    K = (model.K + P.T @ sp.diags(k_s) @ P).tocsc()
+    x = spla.spsolve(K, model.f_gravity)
+    r_lin = (P @ x).reshape(nb, 2)
+    load = k_s.reshape(nb, 2) * r_lin  # force each journal puts on its film, N
+    target = np.zeros((nb, 2))
+    for b in range(nb):
+        w = float(np.hypot(*load[b]))
+        eps = min(ocvirk_eccentricity(model.bearings[b], max(w, 1e-9), speed_rad_s), 0.95)
+        theta = np.arctan2(load[b, 1], load[b, 0]) if w > 0 else -np.pi / 2
+        alpha = theta + attitude_angle_closed_form(max(eps, 1e-6))
+        target[b] = model.bearings[b].clearance * eps * np.array([np.cos(alpha), np.sin(alpha)])
+    # shift the shaft's translations by the change of relative position, interpolated between journals
+    shift = target - r_lin
+    xb = model.node_x[list(model.bearing_nodes)]
+    order = np.argsort(xb)
+    for c in range(2):
+        dn = np.interp(model.node_x, xb[order], shift[order, c])
+        x[c : DOF_PER_NODE * model.n_nodes : DOF_PER_NODE] += dn
     return x
 
 
@@ -108,7 +151,7 @@ def solve_equilibrium(model: RotorModel, speed_rad_s: float, x0: np.ndarray | No
         else:
             raise EquilibriumError(f"equilibrium line search failed at {speed_rad_s:.6g} rad/s")
         x, res = trial, r_trial
-        small_step = np.linalg.norm(step * dx) <= 1e-9 * model.bearing.clearance + 1e-12 * np.linalg.norm(x)
+        small_step = np.linalg.norm(step * dx) <= 1e-9 * float(np.min(model.clearances)) + 1e-12 * np.linalg.norm(x)
         # rounding floor: the residual cannot beat eps * |K| |x| (stiff short elements) or the loads
         scale = np.linalg.norm(model.f_gravity) + 1e2 * np.linalg.norm(abs_k @ np.abs(x)) * np.finfo(float).eps / tol
         if np.linalg.norm(res) <= tol * scale and small_step:
@@ -123,13 +166,13 @@ def _describe(model: RotorModel, x: np.ndarray, speed: float, iterations: int) -
     r, _ = model.relative_motion(x, zero)
     fb = model.bearing_forces(x, zero, speed)
     states = []
-    for b in range(2):
+    for b in range(model.n_bearings):
         ry, rz = r[b]
-        eps = float(np.hypot(ry, rz) / model.bearing.clearance)
+        eps = float(np.hypot(ry, rz) / model.bearings[b].clearance)
         load_dir = -fb[b] / np.linalg.norm(fb[b])
         e_r = np.array([ry, rz]) / np.hypot(ry, rz)
         phi = np.arctan2(load_dir[0] * e_r[1] - load_dir[1] * e_r[0], load_dir @ e_r)
         states.append(BearingState(eps, float(np.degrees(phi)), float(np.linalg.norm(fb[b])), (float(ry), float(rz))))
     disk_sag = float(x[DOF_PER_NODE * model.disk_node + 1])
-    fsag = tuple(float(x[d]) for d in model.foundation_dofs[:, 1])
+    fsag = tuple(0.0 if d < 0 else float(x[d]) for d in model.foundation_dofs[:, 1])
     return Equilibrium(speed, x, tuple(states), disk_sag, fsag, iterations)

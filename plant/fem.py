@@ -8,6 +8,7 @@ the closed-form element stiffness EI/(L^3(1+Phi)) [12, 6L, ...] exactly.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,20 +23,25 @@ _SIGN_Z = np.array([1.0, -1.0, 1.0, -1.0])
 
 @dataclass(frozen=True)
 class BeamSection:
-    """A uniform circular shaft section."""
+    """A uniform circular shaft section, solid or hollow (``diameter`` is the outer diameter)."""
 
     diameter: float
     youngs_modulus: float
     poisson_ratio: float
     density: float
+    inner_diameter: float = 0.0
 
     @property
     def area(self) -> float:
-        return np.pi * self.diameter**2 / 4.0
+        if self.inner_diameter == 0.0:
+            return np.pi * self.diameter**2 / 4.0
+        return np.pi * (self.diameter**2 - self.inner_diameter**2) / 4.0
 
     @property
     def second_moment(self) -> float:
-        return np.pi * self.diameter**4 / 64.0
+        if self.inner_diameter == 0.0:
+            return np.pi * self.diameter**4 / 64.0
+        return np.pi * (self.diameter**4 - self.inner_diameter**4) / 64.0
 
     @property
     def shear_modulus(self) -> float:
@@ -43,9 +49,13 @@ class BeamSection:
 
     @property
     def shear_coefficient(self) -> float:
-        """Cowper's coefficient for a solid circular section, 6(1+nu)/(7+6nu)."""
+        """Cowper's coefficient: 6(1+nu)/(7+6nu) solid; with m = d_i/d_o for a hollow circle
+        6(1+nu)(1+m^2)^2 / ((7+6nu)(1+m^2)^2 + (20+12nu) m^2) (Cowper 1966, Table 1)."""
         nu = self.poisson_ratio
-        return 6.0 * (1.0 + nu) / (7.0 + 6.0 * nu)
+        if self.inner_diameter == 0.0:
+            return 6.0 * (1.0 + nu) / (7.0 + 6.0 * nu)
+        m2 = (self.inner_diameter / self.diameter) ** 2
+        return 6.0 * (1.0 + nu) * (1 + m2) ** 2 / ((7.0 + 6.0 * nu) * (1 + m2) ** 2 + (20.0 + 12.0 * nu) * m2)
 
 
 def shape_functions(xi: np.ndarray, length: float, phi: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -120,17 +130,29 @@ def rigid_body_matrices(mass: float, polar: float, diametral: float) -> tuple[np
     return m, g
 
 
-def assemble_shaft(section: BeamSection, node_x: np.ndarray) -> tuple[sp.csr_matrix, sp.csr_matrix, sp.csr_matrix]:
-    """Sparse (banded) global M, K, G of the shaft for nodes at ``node_x``."""
+def element_sections(section: BeamSection | Sequence[BeamSection], n_el: int) -> list[BeamSection]:
+    """One section per element: a single section for all, or one given per element."""
+    if isinstance(section, BeamSection):
+        return [section] * n_el
+    out = list(section)
+    if len(out) != n_el:
+        raise ValueError(f"{len(out)} sections given for {n_el} elements")
+    return out
+
+
+def assemble_shaft(section: BeamSection | Sequence[BeamSection],
+                   node_x: np.ndarray) -> tuple[sp.csr_matrix, sp.csr_matrix, sp.csr_matrix]:
+    """Sparse (banded) global M, K, G of the shaft for nodes at ``node_x`` (one section, or one per element)."""
     n_el = len(node_x) - 1
     lengths = np.diff(node_x)
+    sections = element_sections(section, n_el)
     ndof = DOF_PER_NODE * len(node_x)
     rows, cols, vm, vk, vg = [], [], [], [], []
-    cache: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+    cache: dict[tuple[float, BeamSection], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
     for e in range(n_el):
-        key = round(float(lengths[e]), 15)
+        key = (round(float(lengths[e]), 15), sections[e])
         if key not in cache:
-            cache[key] = timoshenko_element(section, float(lengths[e]))
+            cache[key] = timoshenko_element(sections[e], float(lengths[e]))
         m, k, g = cache[key]
         idx = np.arange(DOF_PER_NODE * e, DOF_PER_NODE * e + 8)
         r, c = np.meshgrid(idx, idx, indexing="ij")
@@ -147,12 +169,14 @@ def assemble_shaft(section: BeamSection, node_x: np.ndarray) -> tuple[sp.csr_mat
     return build(vm), build(vk), build(vg)
 
 
-def shaft_gravity_load(section: BeamSection, node_x: np.ndarray, gravity: float) -> np.ndarray:
+def shaft_gravity_load(section: BeamSection | Sequence[BeamSection], node_x: np.ndarray,
+                       gravity: float) -> np.ndarray:
     """Consistent nodal load of the shaft's own weight (acting along -z)."""
     ndof = DOF_PER_NODE * len(node_x)
     f = np.zeros(ndof)
-    q = -section.density * section.area * gravity
+    sections = element_sections(section, len(node_x) - 1)
     for e, L in enumerate(np.diff(node_x)):
+        q = -sections[e].density * sections[e].area * gravity
         # consistent load of a uniform q on a beam element: (qL/2, qL^2/12, qL/2, -qL^2/12) in (w, psi)
         plane = q * np.array([L / 2, L**2 / 12, L / 2, -(L**2) / 12])
         f[DOF_PER_NODE * e + _PLANE_Z] += plane * _SIGN_Z

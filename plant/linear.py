@@ -128,26 +128,24 @@ def instability_speed(model: RotorModel, *, speed_min_rad_s: float = 10.0, speed
 def linear_plant(model: RotorModel, eq: Equilibrium, gamma: float | None = None):
     """python-control state-space model of the linearized plant.
 
-    Inputs: horizontal control force on foundation 1 and 2 (N). Outputs: relative journal
-    displacement (y, z) at bearing 1 and 2 (m), then horizontal foundation displacement 1 and 2 (m).
+    Inputs: horizontal force of actuator 1 .. n_a (N). Outputs: relative journal displacement (y, z)
+    at bearing 1 .. n_b (m), then the horizontal foundation displacement under each actuator (m).
     """
     import control
 
-    n = model.n_dof
+    n, nb, na = model.n_dof, model.n_bearings, model.n_actuators
     A = state_matrix(model, eq, gamma)
-    bf = np.zeros((n, 2))
-    bf[model.foundation_dofs[:, 0], [0, 1]] = 1.0
-    B = np.vstack([np.zeros((n, 2)), model.solve_mass(bf)])
-    C = np.zeros((6, 2 * n))
-    for b in range(2):
-        for c in range(2):
-            C[2 * b + c, model.journal_dofs[b, c]] = 1.0
-            C[2 * b + c, model.foundation_dofs[b, c]] = -1.0
-    C[4, model.foundation_dofs[0, 0]] = 1.0
-    C[5, model.foundation_dofs[1, 0]] = 1.0
+    bf = np.zeros((n, na))
+    bf[model.actuator_dofs, np.arange(na)] = 1.0
+    B = np.vstack([np.zeros((n, na)), model.solve_mass(bf)])
+    C = np.zeros((2 * nb + na, 2 * n))
+    C[: 2 * nb, :n] = model.relative_map.toarray()
+    C[2 * nb + np.arange(na), model.actuator_dofs] = 1.0
+    outputs = [f"r{c}{b + 1}" for b in range(nb) for c in "yz"] + [f"uyf{model.actuator_bearings[a] + 1}"
+                                                                   for a in range(na)]
     return control.ss(
-        A, B, C, np.zeros((6, 2)),
-        inputs=["fc1", "fc2"], outputs=["ry1", "rz1", "ry2", "rz2", "uyf1", "uyf2"],
+        A, B, C, np.zeros((2 * nb + na, na)),
+        inputs=[f"fc{model.actuator_bearings[a] + 1}" for a in range(na)], outputs=outputs,
     )
 
 
@@ -173,7 +171,7 @@ def critical_mode(model: RotorModel, eq: Equilibrium, gamma: float | None = None
 
 def normalize_mode(model: RotorModel, phi: np.ndarray) -> np.ndarray:
     """Scale a complex state vector so bearing 1's relative motion has unit RMS per c_r (real y-phase)."""
-    rel = phi[model.journal_dofs[0]] - phi[model.foundation_dofs[0]]
+    rel = model.relative(phi[: model.n_dof])[0]
     # w = 2 Re(phi e^{i t}) gives mean |r|^2 = 2 |rel|^2; want sqrt(2)|rel| = c_r
     scale = model.bearing.clearance / (np.sqrt(2.0) * np.linalg.norm(rel))
     phase = np.exp(-1j * np.angle(rel[0]))

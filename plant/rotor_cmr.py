@@ -34,33 +34,36 @@ N_THETA = 256
 
 def rotor_nonlinearity(model: RotorModel, eq: Equilibrium, gamma: float) -> callable:
     """F(W(p)) of Eq. (3) as jets: bearing forces on the relative motion (Eq. 6) and gamma u_yf^3."""
-    n = model.n_dof
+    n, nb = model.n_dof, model.n_bearings
     jd, fd = model.journal_dofs, model.foundation_dofs
-    r_e = eq.x[jd] - eq.x[fd]  # (2 bearings, 2)
-    fy_dofs = fd[:, 0]
+    r_e = model.relative(eq.x)  # (n_bearings, 2)
+    fy_dofs = model.actuator_dofs
+    g = model.gamma_vector(gamma)
     speed = eq.speed_rad_s
+    film = model.film_parameters()
 
     def F(space: JetSpace, w: np.ndarray) -> np.ndarray:
-        def jet(rows_x: np.ndarray, rows_f: np.ndarray, offset: int, const: np.ndarray) -> Jet:
-            coef = (w[offset + rows_x] - w[offset + rows_f]).T  # (size, 2 bearings)
-            j = Jet(space, coef.copy())
+        def jet(rel: np.ndarray, const: np.ndarray) -> Jet:
+            j = Jet(space, np.ascontiguousarray(rel.T))  # (size, n_bearings)
             j.coef[0] = const
             return j
 
-        y = jet(jd[:, 0], fd[:, 0], 0, r_e[:, 0])
-        z = jet(jd[:, 1], fd[:, 1], 0, r_e[:, 1])
-        vy = jet(jd[:, 0], fd[:, 0], n, np.zeros(2))
-        vz = jet(jd[:, 1], fd[:, 1], n, np.zeros(2))
-        fy, fz = film_force(model.bearing, y, z, vy, vz, speed)
+        rx, rv = model.relative(w[:n]), model.relative(w[n:])  # (n_bearings, 2, size)
+        y = jet(rx[:, 0], r_e[:, 0])
+        z = jet(rx[:, 1], r_e[:, 1])
+        vy = jet(rv[:, 0], np.zeros(nb))
+        vz = jet(rv[:, 1], np.zeros(nb))
+        fy, fz = film_force(film, y, z, vy, vz, speed)
         out = np.zeros((w.shape[0], space.size), dtype=complex)
-        for b in range(2):
+        for b in range(nb):
             for comp, f in ((0, fy), (1, fz)):
                 out[n + jd[b, comp]] += f.coef[:, b]
-                out[n + fd[b, comp]] -= f.coef[:, b]
-        if gamma != 0.0:
+                if not model.grounded[b]:
+                    out[n + fd[b, comp]] -= f.coef[:, b]
+        if np.any(g != 0.0):
             u = Jet(space, w[fy_dofs].T.copy())
             u.coef[0] = eq.x[fy_dofs]
-            fc = (u * u * u) * gamma
+            fc = (u * u * u) * g
             out[n + fy_dofs] += fc.coef.T
         out[:, 0] = 0.0
         return out
@@ -108,16 +111,21 @@ class RotorReduction:
         m = self.model
         theta = np.linspace(0.0, 2 * np.pi, N_THETA, endpoint=False)
         p1 = a * np.exp(1j * theta)
-        n = m.n_dof
-        rows = np.concatenate([m.journal_dofs.ravel(), m.foundation_dofs.ravel(),
-                               n + m.journal_dofs.ravel(), n + m.foundation_dofs.ravel()])
+        n, nb = m.n_dof, m.n_bearings
+        # rigid ground (foundation index -1) reads a journal DOF and is zeroed below
+        fdofs = np.where(m.foundation_dofs < 0, m.journal_dofs, m.foundation_dofs).ravel()
+        rows = np.concatenate([m.journal_dofs.ravel(), fdofs, n + m.journal_dofs.ravel(), n + fdofs])
         dev = self.param.evaluate(p1, rows)
         x_eq = self.equilibrium.x
-        x_e = np.concatenate([x_eq[m.journal_dofs.ravel()], x_eq[m.foundation_dofs.ravel()]])
-        disp = dev[:8] + x_e[:, None]
-        vel = dev[8:]
-        journal = disp[:4].reshape(2, 2, -1)
-        found = disp[4:].reshape(2, 2, -1)
+        x_e = np.concatenate([x_eq[m.journal_dofs.ravel()], x_eq[fdofs]])
+        k = 2 * nb
+        disp = dev[: 2 * k] + x_e[:, None]
+        vel = dev[2 * k :].copy()
+        ground = np.repeat(m.grounded, 2)
+        disp[k:][ground] = 0.0
+        vel[k:][ground] = 0.0
+        journal = disp[:k].reshape(nb, 2, -1)
+        found = disp[k:].reshape(nb, 2, -1)
         s = a * a
         freq = float(np.polynomial.Polynomial(self.param.phase_coefficients)(s)) / (2 * np.pi)
         if stable is None:
@@ -126,9 +134,10 @@ class RotorReduction:
         return PredictedCycle(
             speed_rad_s=self.speed_rad_s, gamma=self.gamma, a=a, stable=stable, frequency_hz=freq, theta=theta,
             within_series_radius=None if radius is None else bool(a < radius),
-            journal=journal, foundation=found, journal_velocity=vel[:4].reshape(2, 2, -1),
-            foundation_velocity=vel[4:].reshape(2, 2, -1), clearance=m.bearing.clearance,
-            r_e=(self.equilibrium.x[m.journal_dofs] - self.equilibrium.x[m.foundation_dofs]),
+            journal=journal, foundation=found, journal_velocity=vel[:k].reshape(nb, 2, -1),
+            foundation_velocity=vel[k:].reshape(nb, 2, -1), clearance=m.bearing.clearance,
+            r_e=m.relative(self.equilibrium.x), actuator_bearings=m.actuator_bearings,
+            clearances=m.clearances,
         )
 
 
@@ -143,30 +152,36 @@ class PredictedCycle:
     frequency_hz: float
     theta: np.ndarray
     within_series_radius: bool | None  # False: amplitude beyond the ratio-test radius (less trustworthy)
-    journal: np.ndarray  # (2 bearings, 2 [y, z], n_theta) absolute displacement, m
-    foundation: np.ndarray  # (2, 2, n_theta), m
+    journal: np.ndarray  # (n_bearings, 2 [y, z], n_theta) absolute displacement, m
+    foundation: np.ndarray  # (n_bearings, 2, n_theta), m (0 on rigid ground)
     journal_velocity: np.ndarray
     foundation_velocity: np.ndarray
-    clearance: float
-    r_e: np.ndarray  # (2, 2) equilibrium relative displacement
+    clearance: float  # bearing 1's c_r
+    r_e: np.ndarray  # (n_bearings, 2) equilibrium relative displacement
+    actuator_bearings: tuple[int, ...] = (0, 1)  # the bearing under each actuator
+    clearances: np.ndarray | None = None  # every bearing's c_r (None: all equal to clearance)
 
     @property
     def relative(self) -> np.ndarray:
         return self.journal - self.foundation
 
+    def _clearance(self, bearing: int) -> float:
+        return self.clearance if self.clearances is None else float(self.clearances[bearing])
+
     def amplitude_rms(self, bearing: int = 0) -> float:
         d = self.relative[bearing] - self.r_e[bearing][:, None]
-        return float(np.sqrt(np.mean(np.sum(d * d, axis=0))) / self.clearance)
+        return float(np.sqrt(np.mean(np.sum(d * d, axis=0))) / self._clearance(bearing))
 
     def eccentricity(self, bearing: int = 0) -> np.ndarray:
-        return np.hypot(*self.relative[bearing]) / self.clearance
+        return np.hypot(*self.relative[bearing]) / self._clearance(bearing)
 
     def eccentricity_max(self, bearing: int = 0) -> float:
         return float(self.eccentricity(bearing).max())
 
     def control_force(self) -> np.ndarray:
-        """gamma u_yf^3 at both foundations over the cycle, N, shape (2, n_theta)."""
-        return self.gamma * self.foundation[:, 0] ** 3
+        """gamma u_yf^3 at every actuated foundation over the cycle, N, shape (n_actuators, n_theta)."""
+        g = np.asarray(self.gamma, dtype=float).reshape(-1, 1)
+        return g * self.foundation[list(self.actuator_bearings), 0] ** 3
 
     def peak_control_force_n(self) -> float:
         return float(np.max(np.abs(self.control_force())))
@@ -189,6 +204,12 @@ class PredictedCycle:
         return reduction.equilibrium.state + dev
 
 
+def _gain(gamma) -> float | np.ndarray:
+    """One gain for every actuator (a float), or one per actuator (an array)."""
+    g = np.asarray(gamma, dtype=float)
+    return float(g) if g.ndim == 0 else g
+
+
 def _sigma_guess(model: RotorModel, eq: Equilibrium, gamma: float) -> complex:
     return critical_eigenvalue(eigenvalues(model, eq, gamma=gamma))
 
@@ -196,7 +217,7 @@ def _sigma_guess(model: RotorModel, eq: Equilibrium, gamma: float) -> complex:
 def reduce_rotor(model: RotorModel, speed_rad_s: float, *, order: int = 5, gamma: float | None = None,
                  x0: np.ndarray | None = None, sigma: complex | None = None) -> RotorReduction:
     """The CMR of the rotor at ``speed_rad_s`` (Eqs. 11-24)."""
-    gamma = model.gamma if gamma is None else float(gamma)
+    gamma = model.gamma if gamma is None else _gain(gamma)
     eq = solve_equilibrium(model, speed_rad_s, x0)
     A, B = first_order_pencil(model, eq, gamma)
     if sigma is None:

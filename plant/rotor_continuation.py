@@ -108,11 +108,9 @@ def continue_rotor_cycles(model: RotorModel, *, gamma: float | None = None, omeg
     seed = CycleSeed(t=theta / (2 * np.pi) * period, x=Y, period=period, p=seed_offset_rpm)
     n = model.n_dof
     c = model.bearing.clearance
-    jd, fd = model.journal_dofs, model.foundation_dofs
 
     def eps_max(orbit_states: np.ndarray) -> float:
-        r = orbit_states[jd] - orbit_states[fd]
-        return float(np.max(np.hypot(r[:, 0], r[:, 1])) / c)
+        return float(np.max(model.eccentricity(orbit_states[:n])))
 
     def near_wall(point) -> bool:
         X = sr.unscale(point.orbit.sample(64)[1])
@@ -132,7 +130,7 @@ def continue_rotor_cycles(model: RotorModel, *, gamma: float | None = None, omeg
         x_eq = eq.x
         _, Yk = pt.orbit.sample(256)
         X = sr.unscale(Yk)
-        r = X[jd[0]] - X[fd[0]]
+        r = model.relative(X[:n])[0]
         r_e = np.array(eq.bearings[0].journal_displacement_m)
         d = r - r_e[:, None]
         points.append({
@@ -142,7 +140,6 @@ def continue_rotor_cycles(model: RotorModel, *, gamma: float | None = None, omeg
             "period_s": float(branch.period[k]), "frequency_hz": float(1.0 / branch.period[k]),
             "stable": bool(branch.stable[k]), "floquet_max_abs": float(branch.max_multiplier[k]),
         })
-    _ = n
     special = [{"type": "hopf", "speed_offset_rpm": 0.0, "amplitude_rms_bearing1": 0.0}]
     names = {"LP": "fold", "PD": "period_doubling", "NS": "neimark_sacker"}
     for sp in branch.special:
@@ -151,7 +148,7 @@ def continue_rotor_cycles(model: RotorModel, *, gamma: float | None = None, omeg
             continue
         X = sr.unscale(sp.orbit.sample(256)[1])
         eq = solve_equilibrium(model, sr.speed(float(sp.p)))
-        r = X[jd[0]] - X[fd[0]]
+        r = model.relative(X[:n])[0]
         d = r - np.array(eq.bearings[0].journal_displacement_m)[:, None]
         special.append({"type": kind, "speed_offset_rpm": float(sp.p),
                         "amplitude_rms_bearing1": float(np.sqrt(np.mean(np.sum(d * d, axis=0))) / c),

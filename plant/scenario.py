@@ -1,13 +1,21 @@
-"""Scenario: every model parameter (paper Table 1) as validated dataclasses, in SI units.
+"""Scenario: every model parameter as validated dataclasses, in SI units.
 
-A scenario is read from TOML (``plant/scenarios/default.toml`` when none is given) and may be
-overridden with ``key=value`` strings such as ``bearing.length=0.0175``.
+Two TOML formats are read (``plant/scenarios/default.toml`` when no file is given):
+
+* the paper's format (Table 1): ``[shaft]``, ``[disk]``, ``[journal]``, ``[bearing]``, ``[foundation]``,
+  ``[control]``, ``[mesh]``, ``[environment]``: one uniform shaft, one disk, journals at both ends;
+* the general format, recognised by ``[[sections]]``: shaft sections, any number of disks, bearings
+  anywhere on their own foundations (or rigid ground) and actuators (see :mod:`plant.layout`).
+
+Either is overridden with ``key=value`` strings such as ``bearing.length=0.0175`` (paper format) or
+``bearings.2.viscosity=0.03`` (general format, 1-based list items); ``control.gamma=...`` sets the
+gain of every actuator in both. ``Scenario.layout`` is the resolved geometry the model assembles.
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
-import math
 import tomllib
 from dataclasses import dataclass, field, fields
 from importlib import resources
@@ -15,17 +23,14 @@ from pathlib import Path
 from typing import Any
 
 
-class ScenarioError(ValueError):
-    """A scenario value is missing, malformed or out of its allowed range."""
+from plant.layout import RotorLayout, layout_from_dict, legacy_layout
+from plant.scenario_check import ScenarioError, check_number
+
+__all__ = ["Scenario", "ScenarioError", "apply_overrides", "load_scenario", "resolve_scenario", "scenario_from_dict"]
 
 
 def _check(key: str, value: float, lo: float, hi: float, *, open_lo: bool = False) -> None:
-    if not isinstance(value, int | float) or isinstance(value, bool) or not math.isfinite(value):
-        raise ScenarioError(f"{key} = {value!r} is not a finite number")
-    bad_lo = value <= lo if open_lo else value < lo
-    if bad_lo or value > hi:
-        lo_bracket = "(" if open_lo else "["
-        raise ScenarioError(f"{key} = {value!r} is outside its allowed range {lo_bracket}{lo:g}, {hi:g}]")
+    check_number(key, value, lo, hi, open_lo=open_lo)
 
 
 @dataclass(frozen=True)
@@ -125,7 +130,11 @@ class Environment:
 
 @dataclass(frozen=True)
 class Scenario:
-    """All parameters of the rotor-foundation-bearing system (paper Table 1), SI units."""
+    """All parameters of the rotor-foundation-bearing system, SI units.
+
+    The paper's format fills the named sections (paper Table 1); the general format is kept as its
+    TOML data in ``rotor_data`` (the paper's sections then keep their defaults and are not used).
+    """
 
     name: str = "paper-table1"
     shaft: Shaft = field(default_factory=Shaft)
@@ -136,8 +145,12 @@ class Scenario:
     control: Control = field(default_factory=Control)
     mesh: Mesh = field(default_factory=Mesh)
     environment: Environment = field(default_factory=Environment)
+    rotor_data: dict[str, Any] | None = field(default=None, hash=False, compare=True)
 
     def __post_init__(self) -> None:
+        if self.rotor_data is not None:
+            object.__setattr__(self, "_layout", layout_from_dict({"name": self.name, **self.rotor_data}))
+            return
         for f in fields(self):
             part = getattr(self, f.name)
             if hasattr(part, "validate"):
@@ -148,15 +161,28 @@ class Scenario:
                 f"shaft.diameter = {self.shaft.diameter!r} (the journal is a sleeve on the shaft)"
             )
 
+    @property
+    def is_general(self) -> bool:
+        """True for the general format (sections, disks, bearings, actuators)."""
+        return self.rotor_data is not None
+
+    @property
+    def layout(self) -> RotorLayout:
+        """The resolved geometry (the paper's format becomes its one-disk, two-bearing instance)."""
+        return self._layout if self.rotor_data is not None else legacy_layout(self)
+
     def replace(self, **overrides: Any) -> Scenario:
         """Return a copy with dotted-key overrides, e.g. ``replace(**{"bearing.length": 0.0175})``."""
         return apply_overrides(self, [f"{k}={v!r}" for k, v in overrides.items()])
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        """The scenario as its TOML layout (nested dicts)."""
+        if self.rotor_data is not None:
+            return {"name": self.name, **copy.deepcopy(self.rotor_data)}
+        d = dataclasses.asdict(self)
+        del d["rotor_data"]
+        return d
 
-
-_SECTIONS = {f.name: f.type for f in fields(Scenario) if f.name != "name"}
 _PART_CLASSES: dict[str, type] = {
     "shaft": Shaft, "disk": Disk, "journal": Journal, "bearing": Bearing,
     "foundation": Foundation, "control": Control, "mesh": Mesh, "environment": Environment,
@@ -183,7 +209,12 @@ def _coerce(key: str, cls: type, name: str, value: Any) -> Any:
 
 
 def scenario_from_dict(data: dict[str, Any]) -> Scenario:
-    """Build a validated Scenario from a nested dict (the TOML layout)."""
+    """Build a validated Scenario from a nested dict (the TOML layout of either format)."""
+    if "sections" in data:
+        name = data.get("name", "scenario")
+        if not isinstance(name, str):
+            raise ScenarioError(f"name = {name!r} must be a string")
+        return Scenario(name=name, rotor_data={k: copy.deepcopy(v) for k, v in data.items() if k != "name"})
     unknown = set(data) - set(_PART_CLASSES) - {"name"}
     if unknown:
         raise ScenarioError(
@@ -236,6 +267,36 @@ def _parse_value(key: str, text: str) -> Any:
             raise ScenarioError(f"--set {key}={text}: {text!r} is not a number") from None
 
 
+def _set_general(data: dict[str, Any], key: str, value: Any) -> None:
+    """Set a dotted path in the general format's data; list items are numbered from 1."""
+    if key == "control.gamma":  # every actuator's gain, as in the paper's format
+        for act in data.get("actuators", []):
+            act["gamma"] = value
+        return
+    parts = key.split(".")
+    node: Any = data
+    for i, part in enumerate(parts):
+        last = i == len(parts) - 1
+        where = ".".join(parts[: i + 1])
+        if isinstance(node, list):
+            if not part.isdigit() or not 1 <= int(part) <= len(node):
+                raise ScenarioError(f"--set {key}: {where!r} needs an item number in [1, {len(node)}]")
+            if last:
+                raise ScenarioError(f"--set {key}: cannot replace a whole table")
+            node = node[int(part) - 1]
+        elif isinstance(node, dict):
+            if last:
+                if isinstance(node.get(part), dict | list):
+                    raise ScenarioError(f"--set {key}: cannot replace a whole table")
+                node[part] = value  # unknown keys are refused by the validation that follows
+            else:
+                if part not in node:
+                    raise ScenarioError(f"--set {key}: {where!r} does not exist in the scenario")
+                node = node[part]
+        else:
+            raise ScenarioError(f"--set {key}: {'.'.join(parts[:i])!r} is a value, not a table")
+
+
 def apply_overrides(scenario: Scenario, assignments: list[str]) -> Scenario:
     """Apply ``section.key=value`` overrides (values in SI units) and re-validate."""
     data = scenario.to_dict()
@@ -245,6 +306,9 @@ def apply_overrides(scenario: Scenario, assignments: list[str]) -> Scenario:
         key, text = (s.strip() for s in item.split("=", 1))
         if key == "name":
             data["name"] = text
+            continue
+        if scenario.is_general:
+            _set_general(data, key, _parse_value(key, text))
             continue
         section, _, name = key.partition(".")
         if section not in _PART_CLASSES or not name:

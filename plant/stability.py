@@ -50,6 +50,7 @@ class StabilityReport:
             "masses_kg": {
                 "shaft": m.shaft_kg, "disk": m.disk_kg, "journal_each": m.journal_kg,
                 "foundation_each": m.foundation_kg, "rotor_total": m.rotor_kg,
+                "journals": list(m.journals_kg), "foundations": list(m.foundations_kg),
             },
             "n_dof": self.model.n_dof,
         }

@@ -19,9 +19,7 @@ class Transient:
 
     def relative_bearing(self, model: RotorModel, bearing: int = 0) -> np.ndarray:
         """Journal-minus-foundation displacement (y, z) of a bearing over time, shape (2, m)."""
-        n = model.n_dof
-        x = self.w[:n]
-        return x[model.journal_dofs[bearing]] - x[model.foundation_dofs[bearing]]
+        return model.relative(self.w[: model.n_dof])[bearing]
 
 
 def simulate_transient(model: RotorModel, speed_rad_s: float, w0: np.ndarray, t_end: float, *,
@@ -43,8 +41,7 @@ def simulate_transient(model: RotorModel, speed_rad_s: float, w0: np.ndarray, t_
         atol = 1e-4 * np.concatenate([np.full(n, c), np.full(n, c * max(speed_rad_s, 1.0))])
 
     def near_wall(_t: float, w: np.ndarray) -> float:
-        r = w[model.journal_dofs] - w[model.foundation_dofs]
-        return contact_limit - float(np.max(np.hypot(r[:, 0], r[:, 1]))) / c
+        return contact_limit - float(np.max(model.eccentricity(w[:n])))
 
     near_wall.terminal = True  # type: ignore[attr-defined]
     near_wall.direction = -1  # type: ignore[attr-defined]
@@ -64,8 +61,7 @@ def simulate_transient(model: RotorModel, speed_rad_s: float, w0: np.ndarray, t_
     contact = None
     if sol.status == 1 and len(sol.t_events[0]):
         w_end = sol.y_events[0][0]
-        r = w_end[model.journal_dofs] - w_end[model.foundation_dofs]
-        eps = np.hypot(r[:, 0], r[:, 1]) / c
+        eps = model.eccentricity(w_end[:n])
         contact = BearingContact(int(np.argmax(eps)), float(eps.max()))
     elif sol.status < 0:
         raise RuntimeError(f"transient integration failed: {sol.message}")

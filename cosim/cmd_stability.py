@@ -13,7 +13,7 @@ from cosim.cli import add_scenario_arguments, emit_json, scenario_from_args
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_scenario_arguments(p)
     p.add_argument("--json", action="store_true", help="print the results as one JSON object")
-    p.add_argument("--plot", metavar="DIR", help="write campbell.png and stability_map.png to DIR")
+    p.add_argument("--plot", metavar="DIR", help="write campbell.png, stability_map.png and mode_shape.png to DIR")
 
 
 def format_report(d: dict) -> str:
@@ -30,7 +30,7 @@ def format_report(d: dict) -> str:
         )
     lines.append(
         f"sag                      disk {d['disk_sag_um']:.1f} um   foundation "
-        f"{d['foundation_sag_um'][0]:.1f} / {d['foundation_sag_um'][1]:.1f} um"
+        + " / ".join(f"{s:.1f}" for s in d["foundation_sag_um"]) + " um"
     )
     return "\n".join(lines)
 
@@ -42,6 +42,7 @@ def run(args: argparse.Namespace) -> int:
     report = analyze_stability(scenario)
     d = report.to_dict()
     if args.plot:
+        from reports.mode_shape_plot import plot_mode_shape
         from reports.stability_plots import plot_campbell, plot_stability_map
 
         out = Path(args.plot)
@@ -51,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
         d["plots"] = [
             str(plot_campbell(data, w, out / "campbell.png")),
             str(plot_stability_map(data, w, out / "stability_map.png")),
+            str(plot_mode_shape(report.model, report.equilibrium, out / "mode_shape.png")),
         ]
     if args.json:
         emit_json(d)

@@ -32,8 +32,8 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from fmu_export.modal import N_G, N_OUT, N_Y, BasisPoint, basis_point, output_dofs
-from fmu_export.variables import Variable, model_variables
+from fmu_export.modal import BasisPoint, basis_point, n_g, n_out, n_y, output_values
+from fmu_export.variables import Variable, c_header, model_variables
 from plant.linear import instability_speed
 from plant.model import RotorModel, build_model
 from plant.scenario import Scenario
@@ -41,8 +41,11 @@ from plant.scenario import Scenario
 GENERATOR = "rotor-cosim fmu_export 1"
 MODEL_IDENTIFIER = "rotor"
 DATA_MAGIC = b"ROTORFMU"
-DATA_VERSION = 1
-MAX_DOF = 400  # dense modal data grows as n^2 per basis speed
+DATA_VERSION = 2
+MODEL_HEADER = "rotor_fmu_model.h"  # generated from fmu_export.variables into sources/
+# The modal data is dense: V and V^-1 are (2n)^2 doubles per basis speed, 64 MB for 500 DOFs at the
+# six default basis speeds (a 100-element shaft on 4 bearings has 412 DOFs).
+MAX_DOF = 500
 _GUID_NAMESPACE = uuid.UUID("6f1d2c6e-3c38-4c55-9a5e-5b1f3d1e7a42")
 UNITS = {  # name: SI base-unit exponents
     "m": {"m": 1}, "m/s": {"m": 1, "s": -1}, "N": {"kg": 1, "m": 1, "s": -2},
@@ -109,8 +112,8 @@ def plant_data(scenario: Scenario, *, speed_rad_s: float | None = None,
     """Assemble the model and compute the modal data at every basis speed."""
     model = build_model(scenario)
     if model.n_dof > MAX_DOF:
-        raise FMUBuildError(f"{model.n_dof} DOFs: the FMU keeps dense modal data, use at most {MAX_DOF} "
-                            f"(mesh.elements <= {(MAX_DOF - 4) // 4 - 1})")
+        raise FMUBuildError(f"{model.n_dof} DOFs: the FMU keeps dense modal data (2 (2n)^2 doubles per basis "
+                            f"speed), use at most {MAX_DOF} DOFs (4 per shaft node, 2 per foundation mass)")
     omega_w = instability_speed(model).speed_rad_s
     nominal = omega_w if speed_rad_s is None else float(speed_rad_s)
     if not (math.isfinite(nominal) and nominal > 0):
@@ -140,33 +143,37 @@ def pack_data(data: PlantData, guid: str) -> bytes:
     n, ns = m.n_dof, 2 * m.n_dof
     nr = data.basis[0].Rv.shape[0]
     head = DATA_MAGIC + struct.pack("<I", DATA_VERSION)
-    ints = [n, ns, len(data.basis), nr, N_Y, N_G, N_OUT, *m.journal_dofs.ravel(), *m.foundation_dofs.ravel()]
-    head += struct.pack("<15i", *[int(i) for i in ints])
+    ny, ng, no = n_y(m), n_g(m), n_out(m)
+    ints = [n, ns, len(data.basis), nr, ny, ng, no, m.n_bearings, m.n_actuators]
+    head += struct.pack("<9i", *[int(i) for i in ints])
     g = guid.encode("ascii")
     if len(g) > 64:
         raise FMUBuildError("GUID too long")
     head += g + b"\0" * (64 - len(g))
-    assert len(head) == 136
-    parts = [_f8([1.0, m.bearing.clearance, m.bearing.force_scale, data.nominal_speed_rad_s,
-                  data.instability_speed_rad_s, m.gamma]),
+    assert len(head) == 112
+    maps = [*m.journal_dofs.ravel(), *m.foundation_dofs.ravel(), *m.actuator_dofs]  # -1: rigid ground
+    head += struct.pack(f"<{len(maps)}i", *[int(i) for i in maps])
+    parts = [_f8([1.0, data.nominal_speed_rad_s, data.instability_speed_rad_s]), _f8(m.gamma_vector()),
+             _f8(m.clearances), _f8([b.force_scale for b in m.bearings]),
              _f8(m.K.toarray()), _f8(m.f_gravity)]
     for bp in data.basis:
         parts += [
             _f8([bp.speed_rad_s]), _f8(bp.w_eq), _f8(bp.blocks.transpose(1, 2, 0).reshape(-1)),
             _f8(bp.V), _f8(bp.V_inv),
-            _f8(bp.U.T), _f8(bp.C), _f8(bp.y_eq), _f8(bp.O), _f8(bp.w_eq[output_dofs(m)]), _f8(bp.e),
+            _f8(bp.U.T), _f8(bp.C), _f8(bp.y_eq), _f8(bp.O), _f8(output_values(m, bp.w_eq)), _f8(bp.e),
             _f8(bp.J), _f8(bp.Ug.T), _f8(bp.Rv), _f8(bp.mode.real), _f8(bp.mode.imag),
         ]
     body = b"".join(parts)
-    assert len(body) % 8 == 0 and len(body) // 8 == 6 + n * n + n + len(data.basis) * (
-        1 + 3 * ns + 2 * ns * ns + N_G * ns + N_Y * ns + N_Y + N_OUT * ns + N_OUT + ns + N_G * N_Y
-        + 2 * nr * ns + 2 * ns)
+    assert len(body) % 8 == 0 and len(body) // 8 == 3 + m.n_actuators + 2 * m.n_bearings + n * n + n + len(
+        data.basis) * (1 + 3 * ns + 2 * ns * ns + ng * ns + ny * ns + ny + no * ns + no + ns + ng * ny
+                       + 2 * nr * ns + 2 * ns)
     return head + body
 
 
 def model_guid(data: PlantData, source: bytes) -> str:
-    """Deterministic GUID: UUID5 of the packed model data, the C shell and the generator version."""
-    digest = hashlib.sha256(pack_data(data, "") + source + GENERATOR.encode()).hexdigest()
+    """Deterministic GUID: UUID5 of the packed model data, the C sources and the generator version."""
+    digest = hashlib.sha256(pack_data(data, "") + source + c_header(data.model).encode()
+                            + GENERATOR.encode()).hexdigest()
     return "{" + str(uuid.uuid5(_GUID_NAMESPACE, digest)) + "}"
 
 
@@ -277,6 +284,7 @@ def build_fmu(scenario: Scenario, out_path: str | os.PathLike, *, speed_rad_s: f
         (root / "modelDescription.xml").write_text(xml, encoding="utf-8")
         (root / "resources" / "plant.bin").write_bytes(pack_data(data, guid))
         shutil.copy(src, root / "sources" / "rotor_fmu.c")
+        (root / "sources" / MODEL_HEADER).write_text(c_header(data.model), encoding="ascii")
         for h in ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"):
             shutil.copy(headers / h, root / "sources" / h)
         ext = {"linux": ".so", "darwin": ".dylib", "win": ".dll"}[platform_dir().rstrip("0123456789")]

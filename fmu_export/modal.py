@@ -10,9 +10,10 @@ not in A_k is added back exactly:
     z' = Lambda_k z + U_k [g(y) - J_k C_k z] + e_k + (Omega - Omega_k) Ug_k Rv_k z,
     y  = y_k + C_k z,
 
-with y the ten bearing/control coordinates (journal-minus-foundation displacement and velocity at
-both bearings, Eq. 6, and the horizontal foundation displacements), g(y) the six nonlinear forces
-(the short-bearing film forces, Eqs. 5-7, and gamma u_yf^3 + f_c on the foundations, Eq. 10),
+with y the 4 n_b + n_a bearing/control coordinates (journal-minus-foundation displacement and
+velocity at every bearing, Eq. 6, and the horizontal displacement of every actuated foundation),
+g(y) the 2 n_b + n_a nonlinear forces (the short-bearing film forces, Eqs. 5-7, and
+gamma u_yf^3 + f_c at the actuators, Eq. 10),
 J_k the bearing tangent at y_k, and Ug_k Rv_k the gyroscopic term -M^-1 G (Eq. 1) for a speed
 off the basis speed. The vector field is therefore the plant's, for any Omega, gamma and input.
 """
@@ -29,9 +30,24 @@ from plant.equilibrium import solve_equilibrium
 from plant.linear import normalize_mode, state_matrix
 from plant.model import RotorModel
 
-N_Y = 10  # bearing/control coordinates: ry1 rz1 ry2 rz2 vy1 vz1 vy2 vz2 uyf1 uyf2
-N_G = 6  # nonlinear forces: Fy1 Fz1 Fy2 Fz2 (film force on journal b) and F_c1 F_c2 (foundation y)
-N_OUT = 16  # journal y z, foundation y z (b = 1, 2) displacements, then the same velocities
+N_Y = 10  # the paper's rotor: ry1 rz1 ry2 rz2 vy1 vz1 vy2 vz2 uyf1 uyf2 (n_y(model) in general)
+N_G = 6  # the paper's rotor: Fy1 Fz1 Fy2 Fz2 (film force on journal b), F_c1 F_c2 (n_g(model))
+N_OUT = 16  # the paper's rotor: journal y z, foundation y z per bearing, then velocities (n_out(model))
+
+
+def n_y(model: RotorModel) -> int:
+    """Bearing/control coordinates: relative (y, z) per bearing, their velocities, u_yf per actuator."""
+    return 4 * model.n_bearings + model.n_actuators
+
+
+def n_g(model: RotorModel) -> int:
+    """Nonlinear forces: film force (y, z) per bearing, then the control force per actuator."""
+    return 2 * model.n_bearings + model.n_actuators
+
+
+def n_out(model: RotorModel) -> int:
+    """Motion outputs: journal (y, z) and foundation (y, z) per bearing, then the same velocities."""
+    return 8 * model.n_bearings
 
 
 class ModalBasisError(RuntimeError):
@@ -47,12 +63,12 @@ class BasisPoint:
     blocks: np.ndarray  # (n_state // 2, 2, 2): block i couples modal coordinates i and i + n_state // 2
     V: np.ndarray  # (n_state, n_state)
     V_inv: np.ndarray  # (n_state, n_state)
-    U: np.ndarray  # (n_state, N_G) = V^-1 B_n
-    C: np.ndarray  # (N_Y, n_state) = Q V
-    y_eq: np.ndarray  # (N_Y,) y at w_eq
-    O: np.ndarray  # (N_OUT, n_state) output rows of V
+    U: np.ndarray  # (n_state, n_g) = V^-1 B_n
+    C: np.ndarray  # (n_y, n_state) = Q V
+    y_eq: np.ndarray  # (n_y,) y at w_eq
+    O: np.ndarray  # (n_out, n_state) output rows of V (zero rows for a foundation on rigid ground)
     e: np.ndarray  # (n_state,) V^-1 (A_lin(Omega_k) w_k + M^-1 f_g part)
-    J: np.ndarray  # (N_G, N_Y) bearing tangent at y_eq (inside Lambda_k)
+    J: np.ndarray  # (n_g, n_y) bearing tangent at y_eq (inside Lambda_k)
     Ug: np.ndarray  # (n_state, n_rot) V^-1 [0; -M^-1 G[:, rot]]
     Rv: np.ndarray  # (n_rot, n_state) rows of V for the rotational velocities
     mode: np.ndarray  # (n_state,) complex critical mode, plant.linear.critical_mode scaling
@@ -61,39 +77,44 @@ class BasisPoint:
 
 
 def output_dofs(model: RotorModel) -> np.ndarray:
-    """State indices of the 16 outputs: journal (y, z), foundation (y, z) per bearing; x then v."""
+    """State indices of the 8 n_b outputs: journal (y, z) per bearing, foundation (y, z) per bearing; x
+    then v. A foundation on rigid ground has index -1 (its outputs are 0)."""
     n = model.n_dof
-    disp = []
-    for b in range(2):
-        disp += [model.journal_dofs[b, 0], model.journal_dofs[b, 1]]
-    for b in range(2):
-        disp += [model.foundation_dofs[b, 0], model.foundation_dofs[b, 1]]
-    disp = np.array(disp)
-    return np.concatenate([disp, disp + n])
+    disp = np.concatenate([model.journal_dofs.ravel(), model.foundation_dofs.ravel()])
+    return np.concatenate([disp, np.where(disp < 0, -1, disp + n)])
+
+
+def output_matrix(model: RotorModel, V: np.ndarray) -> np.ndarray:
+    """The output rows of V (zero rows for -1 entries of output_dofs)."""
+    idx = output_dofs(model)
+    O = V[np.maximum(idx, 0), :].copy()
+    O[idx < 0] = 0.0
+    return O
+
+
+def output_values(model: RotorModel, w: np.ndarray) -> np.ndarray:
+    """The outputs of a state w (0 for a foundation on rigid ground)."""
+    idx = output_dofs(model)
+    return np.where(idx < 0, 0.0, w[np.maximum(idx, 0)])
 
 
 def coordinate_map(model: RotorModel) -> np.ndarray:
-    """Q (N_Y x n_state): y = Q w (relative displacement/velocity per bearing, foundation y)."""
-    n = model.n_dof
-    Q = np.zeros((N_Y, 2 * n))
-    for b in range(2):
-        for c in range(2):
-            Q[2 * b + c, model.journal_dofs[b, c]] = 1.0
-            Q[2 * b + c, model.foundation_dofs[b, c]] = -1.0
-            Q[4 + 2 * b + c, n + model.journal_dofs[b, c]] = 1.0
-            Q[4 + 2 * b + c, n + model.foundation_dofs[b, c]] = -1.0
-        Q[8 + b, model.foundation_dofs[b, 0]] = 1.0
+    """Q (n_y x n_state): y = Q w (relative displacement/velocity per bearing, actuated foundation y)."""
+    n, nb = model.n_dof, model.n_bearings
+    Q = np.zeros((n_y(model), 2 * n))
+    rel = model.relative_map.toarray()
+    Q[: 2 * nb, :n] = rel
+    Q[2 * nb : 4 * nb, n:] = rel
+    Q[4 * nb + np.arange(model.n_actuators), model.actuator_dofs] = 1.0
     return Q
 
 
 def force_map(model: RotorModel) -> np.ndarray:
-    """P (n_dof x N_G): nodal load of the six nonlinear forces (+f on journal, -f on foundation)."""
-    P = np.zeros((model.n_dof, N_G))
-    for b in range(2):
-        for c in range(2):
-            P[model.journal_dofs[b, c], 2 * b + c] = 1.0
-            P[model.foundation_dofs[b, c], 2 * b + c] = -1.0
-        P[model.foundation_dofs[b, 0], 4 + b] = 1.0
+    """P (n_dof x n_g): nodal load of the nonlinear forces (+f on journal, -f on foundation, f_c on u_yf)."""
+    nb = model.n_bearings
+    P = np.zeros((model.n_dof, n_g(model)))
+    P[:, : 2 * nb] = model.relative_map.toarray().T
+    P[model.actuator_dofs, 2 * nb + np.arange(model.n_actuators)] = 1.0
     return P
 
 
@@ -104,12 +125,14 @@ def rotational_dofs(model: RotorModel) -> np.ndarray:
 
 
 def bearing_tangent_y(model: RotorModel, y: np.ndarray, speed_rad_s: float) -> np.ndarray:
-    """d g / d y (N_G x N_Y) of the film forces at y (the control rows are left zero)."""
-    _, _, jac = film_force_jacobian(model.bearing, y[0:4:2], y[1:4:2], y[4:8:2], y[5:8:2], speed_rad_s)
-    J = np.zeros((N_G, N_Y))
-    for b in range(2):
+    """d g / d y (n_g x n_y) of the film forces at y (the control rows are left zero)."""
+    k = 2 * model.n_bearings
+    _, _, jac = film_force_jacobian(model.film_parameters(), y[0:k:2], y[1:k:2], y[k:2 * k:2], y[k + 1:2 * k:2],
+                                    speed_rad_s)
+    J = np.zeros((n_g(model), n_y(model)))
+    for b in range(model.n_bearings):
         J[2 * b : 2 * b + 2, 2 * b : 2 * b + 2] = jac[:, :2, b]
-        J[2 * b : 2 * b + 2, 4 + 2 * b : 4 + 2 * b + 2] = jac[:, 2:, b]
+        J[2 * b : 2 * b + 2, k + 2 * b : k + 2 * b + 2] = jac[:, 2:, b]
     return J
 
 
@@ -177,7 +200,7 @@ def basis_point(model: RotorModel, speed_rad_s: float, x0: np.ndarray | None = N
 
     Q = coordinate_map(model)
     P = force_map(model)
-    B_n = np.vstack([np.zeros((n, N_G)), model.solve_mass(P)])
+    B_n = np.vstack([np.zeros((n, P.shape[1])), model.solve_mass(P)])
     y_k = Q @ w_k
     J_k = bearing_tangent_y(model, y_k, speed_rad_s)
     const = np.concatenate([np.zeros(n), model.solve_mass(model.f_gravity)])
@@ -193,6 +216,6 @@ def basis_point(model: RotorModel, speed_rad_s: float, x0: np.ndarray | None = N
     mode = normalize_mode(model, vec[:, i_c])
     return BasisPoint(
         speed_rad_s=float(speed_rad_s), w_eq=w_k, blocks=blocks, V=V, V_inv=V_inv,
-        U=V_inv @ B_n, C=Q @ V, y_eq=y_k, O=V[output_dofs(model), :], e=e_k, J=J_k,
+        U=V_inv @ B_n, C=Q @ V, y_eq=y_k, O=output_matrix(model, V), e=e_k, J=J_k,
         Ug=Ug, Rv=Rv, mode=mode, eigenvalues=order, condition=cond,
     )

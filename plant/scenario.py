@@ -22,7 +22,6 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-
 from plant.layout import RotorLayout, layout_from_dict, legacy_layout
 from plant.scenario_check import ScenarioError, check_number
 

@@ -1,14 +1,16 @@
 /*
  * rotor_fmu.c -- FMI 2.0 Co-Simulation shell of the rotor-cosim plant.
  *
- * One fixed, hand-written file: everything model-specific (matrices, modal basis, equilibria,
- * critical mode) is read at instantiation from resources/plant.bin, written by
- * fmu_export.build.  No global state: every instance owns its data, work arrays and logger.
+ * One hand-written file: the model's dimensions (bearings NB, actuators NA) and every value
+ * reference come from rotor_fmu_model.h, generated from fmu_export/variables.py; everything else
+ * model-specific (matrices, modal basis, equilibria, critical mode) is read at instantiation from
+ * resources/plant.bin, written by fmu_export.build.  No global state: every instance owns its data,
+ * work arrays and logger.
  *
  * Model (paper Eqs. 1-10): M x'' + (C + Omega G) x' + K x = f_bearing + f_control + f_gravity,
  * short-bearing film forces (Eqs. 5-7) on the journal-minus-foundation motion (Eq. 6) acting +f
- * on the journal and -f on the foundation mass, and the control force gamma u_yf^3 + F_c on the
- * horizontal foundation DOFs (Eq. 10).
+ * on the journal and -f on the foundation mass (nothing for a bearing on rigid ground), and the
+ * control force gamma_a u_yf^3 + F_c,a on the horizontal DOF of each actuated foundation (Eq. 10).
  *
  * Integration: the state is w = w_k + V_k z, with V_k the real block-modal basis of the
  * linearization at a basis speed Omega_k, so the linear part is block diagonal (2x2 blocks).
@@ -18,9 +20,9 @@
  *
  * Each internal step is one step of the L-stable Rosenbrock-W method ROS34PW2 (Rang & Angermann
  * 2005, order 3, 4 stages, embedded order 2) with W = I/(h gamma) - Lambda - U dJ C, where
- * dJ = dg/dy(y_j) - J_k is the change of the 6x10 bearing/control tangent, taken at y_j = y_n every
+ * dJ = dg/dy(y_j) - J_k is the change of the NG x NY bearing/control tangent, taken at y_j = y_n every
  * tangent_reuse (default 4) full-size steps and at every halved step.  W^-1 is applied with the
- * Woodbury identity: block-diagonal solve plus a 6x6 capacitance system, factored once per tangent.
+ * Woodbury identity: block-diagonal solve plus an NG x NG capacitance system, factored once per tangent.
  * y_j is part of the FMU state, so a rolled-back instance repeats its trajectory bit for bit.
  * The gyroscopic term off a basis speed is left out of W (a W-method keeps its order with any W).
  * Hot kernels are compiled twice (target_clones: x86-64-v3 = AVX2 + FMA, and the baseline) and the
@@ -39,6 +41,7 @@
 #include <string.h>
 
 #include "fmi2Functions.h"
+#include "rotor_fmu_model.h" /* NB, NA, NY, NG, NOUT and the value references */
 
 #if defined(__GNUC__) && defined(__x86_64__) && defined(__linux__) && !defined(ROTOR_NO_CLONES)
 #define HOT __attribute__((target_clones("arch=x86-64-v3", "default")))
@@ -51,9 +54,11 @@
 #define INLINE static inline
 #endif
 
-#define NY 10     /* ry1 rz1 ry2 rz2 vy1 vz1 vy2 vz2 uyf1 uyf2 */
-#define NG 6      /* Fy1 Fz1 Fy2 Fz2 (film force on journal b), Fc1 Fc2 (on foundation b, y) */
-#define NOUT 16   /* journal b y z, foundation b y z (b = 1, 2), then the same velocities */
+#if NA > 0
+#define NA_ NA    /* array length for the actuators (at least 1) */
+#else
+#define NA_ 1
+#endif
 #define NSTAGE 4
 #define TANGENT_REUSE_DEFAULT 4  /* base steps per bearing tangent in W (parameter tangent_reuse) */
 #define TANGENT_REUSE_MAX 64
@@ -61,24 +66,11 @@
 #define PI_ 3.14159265358979323846
 #define DATA_FILE "plant.bin"
 #define DATA_MAGIC "ROTORFMU"
-#define DATA_VERSION 1u
+#define DATA_VERSION 2u
 #define STATE_MAGIC 0x52435354u /* "RCST" */
-#define STATE_VERSION 2u
+#define STATE_VERSION 3u
 #define MSG_LEN 1024
 
-/* value references (mirrored by fmu_export/variables.py) */
-enum {
-    VR_OMEGA = 0, VR_FC1 = 1, VR_FC2 = 2,
-    VR_OUT0 = 10,                      /* 10..25: the NOUT displacements and velocities */
-    VR_EPS1 = 26, VR_EPS2 = 27,
-    VR_FB0 = 28,                       /* 28..31: Fy1 Fz1 Fy2 Fz2 */
-    VR_FCTL1 = 32, VR_FCTL2 = 33,
-    VR_GAMMA = 100, VR_AMP = 101, VR_PHASE = 102, VR_MAXSTEP = 103, VR_TOL = 104, VR_CLIMIT = 105,
-    VR_OMEGA_W = 200, VR_OMEGA_NOM = 201, VR_CLEARANCE = 202,
-    VR_X0 = 10000, VR_V0 = 20000, VR_X = 30000, VR_V = 40000
-};
-enum { VRI_INIT_MODE = 0, VRI_SUBSTEPS = 1, VRI_BASIS = 2, VRI_TANGENT_REUSE = 3 };
-enum { VRB_CONTACT = 0, VRB_ADAPTIVE = 1 };
 enum { LOG_EVENTS = 1, LOG_WARNING = 2, LOG_ERROR = 4, LOG_ALL = 8 };
 enum { PH_INSTANTIATED, PH_INIT, PH_STEP, PH_TERMINATED, PH_ERROR };
 
@@ -93,8 +85,9 @@ typedef struct {
 
 typedef struct {
     int n_dof, ns, n_basis, n_rot;
-    int jdof[2][2], fdof[2][2];
-    double clearance, force_scale, omega_nominal, omega_w, gamma0;
+    int jdof[NB][2], fdof[NB][2], adof[NA_]; /* fdof -1: rigid ground; adof: foundation y of actuator a */
+    double clearance; /* bearing 1's c_r (the reported clearance and the error scale) */
+    double clear[NB], force_scale[NB], omega_nominal, omega_w, gamma0[NA_];
     const double *K, *fg;
     Basis *basis;
     double *buf;
@@ -102,8 +95,8 @@ typedef struct {
 } ModelData;
 
 typedef struct {
-    double time, t_start, omega, fc[2];
-    double gamma, amp, phase, max_step, tol, climit;
+    double time, t_start, omega, fc[NA_], gamma[NA_];
+    double amp, phase, max_step, tol, climit;
     int init_mode, adaptive, k, level, contact, substeps, phase_state, initialized, init_dirty;
     int reuse, jage;  /* tangent_reuse; step attempts since the bearing tangent was taken at yj */
     double yj[NY];    /* the bearing coordinates at which the tangent in W was taken */
@@ -138,10 +131,10 @@ typedef struct {
     double cu[NSTAGE][NY];
     int out_valid;
     /* Kc^-1 dJ of the tangent at s.yj for level m6_L at (m6_om, m6_gam): a cache, rebuilt from the state */
-    double m6[NG * NY], m6_om, m6_gam;
+    double m6[NG * NY], m6_om, m6_gam[NA_];
     const Level *m6_L;
     int m6_valid;
-    double out[NOUT], yout[NY], eps[2], fb[4], fctl[2];
+    double out[NOUT], yout[NY], eps[NB], fb[2 * NB], fctl[NA_];
 } Instance;
 
 /* ---------------------------------------------------------------------------------------- */
@@ -219,8 +212,8 @@ static int load_data(Instance *in, const char *resource_uri, const char *guid)
     char *dir = uri_to_path(resource_uri ? resource_uri : "");
     char *path;
     FILE *fp;
-    unsigned char head[136];
-    int32_t iv[15];
+    unsigned char head[112];
+    int32_t iv[9], maps[4 * NB + NA_];
     uint32_t version;
     size_t nd, got;
     long size;
@@ -244,9 +237,9 @@ static int load_data(Instance *in, const char *resource_uri, const char *guid)
     }
     memcpy(&version, head + 8, 4);
     memcpy(iv, head + 12, sizeof iv);
-    memcpy(md->guid, head + 72, 64);
+    memcpy(md->guid, head + 48, 64);
     md->guid[64] = '\0';
-    if (version != DATA_VERSION || iv[4] != NY || iv[5] != NG || iv[6] != NOUT) {
+    if (version != DATA_VERSION || iv[4] != NY || iv[5] != NG || iv[6] != NOUT || iv[7] != NB || iv[8] != NA) {
         logmsg(in, fmi2Error, LOG_ERROR, "%s: unsupported data layout (version %u)", path, (unsigned)version);
         fclose(fp); free(path);
         return 0;
@@ -261,24 +254,42 @@ static int load_data(Instance *in, const char *resource_uri, const char *guid)
     md->ns = ns = iv[1];
     md->n_basis = iv[2];
     md->n_rot = nr = iv[3];
-    for (b = 0; b < 4; b++) {
-        md->jdof[b / 2][b % 2] = iv[7 + b];
-        md->fdof[b / 2][b % 2] = iv[11 + b];
+    if (fread(maps, sizeof(int32_t), 4 * NB + NA, fp) != (size_t)(4 * NB + NA)) {
+        logmsg(in, fmi2Error, LOG_ERROR, "%s: truncated DOF maps", path);
+        fclose(fp); free(path);
+        return 0;
     }
     if (n <= 0 || ns != 2 * n || md->n_basis <= 0 || nr < 0 || nr > n) {
         logmsg(in, fmi2Error, LOG_ERROR, "%s: inconsistent dimensions", path);
         fclose(fp); free(path);
         return 0;
     }
-    nd = 6 + (size_t)n * n + n + (size_t)md->n_basis * basis_doubles(ns, nr);
+    for (b = 0; b < 2 * NB; b++) {
+        md->jdof[b / 2][b % 2] = maps[b];
+        md->fdof[b / 2][b % 2] = maps[2 * NB + b];
+        if (maps[b] < 0 || maps[b] >= n || maps[2 * NB + b] < -1 || maps[2 * NB + b] >= n) {
+            logmsg(in, fmi2Error, LOG_ERROR, "%s: DOF map out of range", path);
+            fclose(fp); free(path);
+            return 0;
+        }
+    }
+    for (b = 0; b < NA; b++) {
+        md->adof[b] = maps[4 * NB + b];
+        if (maps[4 * NB + b] < 0 || maps[4 * NB + b] >= n) {
+            logmsg(in, fmi2Error, LOG_ERROR, "%s: actuator DOF out of range", path);
+            fclose(fp); free(path);
+            return 0;
+        }
+    }
+    nd = 3 + NA + 2 * NB + (size_t)n * n + n + (size_t)md->n_basis * basis_doubles(ns, nr);
     fseek(fp, 0, SEEK_END);
     size = ftell(fp);
-    if (size < 0 || (size_t)size != sizeof head + nd * sizeof(double)) {
+    if (size < 0 || (size_t)size != sizeof head + sizeof(int32_t) * (4 * NB + NA) + nd * sizeof(double)) {
         logmsg(in, fmi2Error, LOG_ERROR, "%s: truncated or oversized (%ld bytes)", path, size);
         fclose(fp); free(path);
         return 0;
     }
-    fseek(fp, (long)sizeof head, SEEK_SET);
+    fseek(fp, (long)(sizeof head + sizeof(int32_t) * (4 * NB + NA)), SEEK_SET);
     md->buf = (double *)malloc(nd * sizeof(double));
     md->basis = (Basis *)calloc((size_t)md->n_basis, sizeof(Basis));
     if (!md->buf || !md->basis) {
@@ -294,11 +305,12 @@ static int load_data(Instance *in, const char *resource_uri, const char *guid)
     }
     free(path);
     p = md->buf + 1;
-    md->clearance = *p++;
-    md->force_scale = *p++;
     md->omega_nominal = *p++;
     md->omega_w = *p++;
-    md->gamma0 = *p++;
+    for (b = 0; b < NA; b++) md->gamma0[b] = *p++;
+    for (b = 0; b < NB; b++) md->clear[b] = *p++;
+    for (b = 0; b < NB; b++) md->force_scale[b] = *p++;
+    md->clearance = md->clear[0];
     md->K = p; p += (size_t)n * n;
     md->fg = p; p += n;
     for (b = 0; b < md->n_basis; b++) {
@@ -574,50 +586,56 @@ static int film_force_tangent(double c, double scale, double y0, double z0, doub
     return 1;
 }
 
-/* the six nonlinear forces g(y); returns 0 (and the bearing in *bad) when a journal left the clearance */
-INLINE int forces(const ModelData *md, const double *y, double om, double gam, const double *fc,
+/* the NG nonlinear forces g(y); returns 0 (and the bearing in *bad) when a journal left the clearance */
+INLINE int forces(const ModelData *md, const double *y, double om, const double *gam, const double *fc,
                   double *g, int *bad)
 {
     int b;
-    for (b = 0; b < 2; b++) {
-        if (!film_force(md->clearance, md->force_scale, y[2 * b], y[2 * b + 1], y[4 + 2 * b], y[5 + 2 * b],
-                        om, &g[2 * b], &g[2 * b + 1])) {
+    for (b = 0; b < NB; b++) {
+        if (!film_force(md->clear[b], md->force_scale[b], y[2 * b], y[2 * b + 1], y[2 * NB + 2 * b],
+                        y[2 * NB + 2 * b + 1], om, &g[2 * b], &g[2 * b + 1])) {
             *bad = b;
             return 0;
         }
-        g[4 + b] = gam * (y[8 + b] * y[8 + b] * y[8 + b]) + fc[b];
+    }
+    for (b = 0; b < NA; b++) {
+        const double u = y[4 * NB + b];
+        g[2 * NB + b] = gam[b] * (u * u * u) + fc[b];
     }
     return 1;
 }
 
 /* g(y) and dg/dy (NG x NY, row-major) */
-static int forces_tangent(const ModelData *md, const double *y, double om, double gam, const double *fc,
+static int forces_tangent(const ModelData *md, const double *y, double om, const double *gam, const double *fc,
                           double *g, double *dg, int *bad)
 {
     int b, i;
     double jac[2][4];
     memset(dg, 0, sizeof(double) * NG * NY);
-    for (b = 0; b < 2; b++) {
-        if (!film_force_tangent(md->clearance, md->force_scale, y[2 * b], y[2 * b + 1], y[4 + 2 * b],
-                                y[5 + 2 * b], om, &g[2 * b], &g[2 * b + 1], jac)) {
+    for (b = 0; b < NB; b++) {
+        if (!film_force_tangent(md->clear[b], md->force_scale[b], y[2 * b], y[2 * b + 1], y[2 * NB + 2 * b],
+                                y[2 * NB + 2 * b + 1], om, &g[2 * b], &g[2 * b + 1], jac)) {
             *bad = b;
             return 0;
         }
         for (i = 0; i < 2; i++) {
             dg[(2 * b + i) * NY + 2 * b] = jac[i][0];
             dg[(2 * b + i) * NY + 2 * b + 1] = jac[i][1];
-            dg[(2 * b + i) * NY + 4 + 2 * b] = jac[i][2];
-            dg[(2 * b + i) * NY + 5 + 2 * b] = jac[i][3];
+            dg[(2 * b + i) * NY + 2 * NB + 2 * b] = jac[i][2];
+            dg[(2 * b + i) * NY + 2 * NB + 2 * b + 1] = jac[i][3];
         }
-        g[4 + b] = gam * (y[8 + b] * y[8 + b] * y[8 + b]) + fc[b];
-        dg[(4 + b) * NY + 8 + b] = 3.0 * gam * y[8 + b] * y[8 + b];
+    }
+    for (b = 0; b < NA; b++) {
+        const double u = y[4 * NB + b];
+        g[2 * NB + b] = gam[b] * (u * u * u) + fc[b];
+        dg[(2 * NB + b) * NY + 4 * NB + b] = 3.0 * gam[b] * u * u;
     }
     return 1;
 }
 
 INLINE double ecc(const ModelData *md, const double *y, int b)
 {
-    return sqrt(y[2 * b] * y[2 * b] + y[2 * b + 1] * y[2 * b + 1]) / md->clearance;
+    return sqrt(y[2 * b] * y[2 * b] + y[2 * b + 1] * y[2 * b + 1]) / md->clear[b];
 }
 
 /* ---------------------------------------------------------------------------------------- */
@@ -716,7 +734,7 @@ HOT static int ros_step(Instance *in, const Basis *B, const Level *L, double *y_
 {
     const ModelData *md = &in->md;
     const int ns = md->ns, nr = md->n_rot, nb = ns / 2;
-    const double h = L->h, om = in->s.omega, gam = in->s.gamma, dom = om - B->speed;
+    const double h = L->h, om = in->s.omega, *gam = in->s.gamma, dom = om - B->speed;
     const double *z = in->s.z;
     double y0[NY], ys[NY], g[NG], gq[NG], dJ[NG * NY], Kc[NG * NG], Ki[NG * NG], M6[NG * NY], t[NY], q[NG], e[NY];
     int i, j, k, st, fresh;
@@ -731,7 +749,7 @@ HOT static int ros_step(Instance *in, const Basis *B, const Level *L, double *y_
         in->s.jage = 0;
         in->m6_valid = 0;
     }
-    if (!(in->m6_valid && in->m6_L == L && in->m6_om == om && in->m6_gam == gam)) {
+    if (!(in->m6_valid && in->m6_L == L && in->m6_om == om && memcmp(in->m6_gam, gam, sizeof in->m6_gam) == 0)) {
         if (!forces_tangent(md, in->s.yj, om, gam, in->s.fc, g, dJ, bad)) return 0;
         for (k = 0; k < NG * NY; k++) dJ[k] -= B->J[k];
         /* Woodbury capacitance Kc = I - dJ E, and M6 = Kc^-1 dJ (so q = M6 t below) */
@@ -751,7 +769,7 @@ HOT static int ros_step(Instance *in, const Basis *B, const Level *L, double *y_
         memcpy(in->m6, M6, sizeof M6);
         in->m6_L = L;
         in->m6_om = om;
-        in->m6_gam = gam;
+        memcpy(in->m6_gam, gam, sizeof in->m6_gam);
         in->m6_valid = 1;
     } else {
         memcpy(M6, in->m6, sizeof M6);
@@ -831,8 +849,8 @@ HOT static int ros_step(Instance *in, const Basis *B, const Level *L, double *y_
     }
     /* local error of the relative journal and the foundation y displacements, per c_r */
     *err = 0.0;
-    for (k = 0; k < 4; k++) if (fabs(e[k]) > *err) *err = fabs(e[k]);
-    for (k = 8; k < NY; k++) if (fabs(e[k]) > *err) *err = fabs(e[k]);
+    for (k = 0; k < 2 * NB; k++) if (fabs(e[k]) > *err) *err = fabs(e[k]);
+    for (k = 4 * NB; k < NY; k++) if (fabs(e[k]) > *err) *err = fabs(e[k]);
     *err /= md->clearance;
     if (!isfinite(*err)) { *bad = -1; return 0; }
     for (k = 0; k < NY; k++)
@@ -880,15 +898,16 @@ HOT static void update_outputs(Instance *in)
     gemv_rows(B->C, in->s.z, in->yout, NY, md->ns);
     for (k = 0; k < NOUT; k++) in->out[k] += B->o_eq[k];
     for (k = 0; k < NY; k++) in->yout[k] += B->y_eq[k];
-    for (b = 0; b < 2; b++) in->eps[b] = ecc(md, in->yout, b);
+    for (b = 0; b < NB; b++) in->eps[b] = ecc(md, in->yout, b);
     if (forces(md, in->yout, in->s.omega, in->s.gamma, in->s.fc, g, &bad)) {
-        for (k = 0; k < 4; k++) in->fb[k] = g[k];
-        in->fctl[0] = g[4];
-        in->fctl[1] = g[5];
+        for (k = 0; k < 2 * NB; k++) in->fb[k] = g[k];
+        for (b = 0; b < NA; b++) in->fctl[b] = g[2 * NB + b];
     } else { /* only reachable at contact: report no film force rather than NaN */
-        for (k = 0; k < 4; k++) in->fb[k] = 0.0;
-        for (b = 0; b < 2; b++)
-            in->fctl[b] = in->s.gamma * in->yout[8 + b] * in->yout[8 + b] * in->yout[8 + b] + in->s.fc[b];
+        for (k = 0; k < 2 * NB; k++) in->fb[k] = 0.0;
+        for (b = 0; b < NA; b++) {
+            const double u = in->yout[4 * NB + b];
+            in->fctl[b] = in->s.gamma[b] * u * u * u + in->s.fc[b];
+        }
     }
     in->out_valid = 1;
 }
@@ -904,25 +923,29 @@ static int solve_equilibrium(Instance *in, double om, double *x)
     /* (dof, sign) lists of the force map P (column gi) and of the displacement part of Q (row k) */
     int pd[NG][2], qd[NY][2];
     double ps[NG][2], qs[NY][2];
-    const int ycols[6] = {0, 1, 2, 3, 8, 9};
-    for (b = 0; b < 2; b++)
+    int ycols[2 * NB + NA_]; /* the displacement coordinates of y */
+    for (b = 0; b < NY; b++) { qd[b][0] = qd[b][1] = -1; qs[b][0] = qs[b][1] = 0.0; }
+    for (b = 0; b < NB; b++)
         for (c = 0; c < 2; c++) {
             pd[2 * b + c][0] = md->jdof[b][c]; ps[2 * b + c][0] = 1.0;
             pd[2 * b + c][1] = md->fdof[b][c]; ps[2 * b + c][1] = -1.0;
             qd[2 * b + c][0] = md->jdof[b][c]; qs[2 * b + c][0] = 1.0;
             qd[2 * b + c][1] = md->fdof[b][c]; qs[2 * b + c][1] = -1.0;
+            ycols[2 * b + c] = 2 * b + c;
         }
-    for (b = 0; b < 2; b++) {
-        pd[4 + b][0] = md->fdof[b][0]; ps[4 + b][0] = 1.0; pd[4 + b][1] = -1; ps[4 + b][1] = 0.0;
-        qd[8 + b][0] = md->fdof[b][0]; qs[8 + b][0] = 1.0; qd[8 + b][1] = -1; qs[8 + b][1] = 0.0;
+    for (b = 0; b < NA; b++) {
+        pd[2 * NB + b][0] = md->adof[b]; ps[2 * NB + b][0] = 1.0; pd[2 * NB + b][1] = -1; ps[2 * NB + b][1] = 0.0;
+        qd[4 * NB + b][0] = md->adof[b]; qs[4 * NB + b][0] = 1.0; qd[4 * NB + b][1] = -1; qs[4 * NB + b][1] = 0.0;
+        ycols[2 * NB + b] = 4 * NB + b;
     }
     for (i = 0; i < n; i++) scale += fabs(md->fg[i]);
 #define YOFX(xx)                                                                                   \
     do {                                                                                           \
         memset(y, 0, sizeof y);                                                                    \
-        for (b = 0; b < 2; b++)                                                                    \
-            for (c = 0; c < 2; c++) y[2 * b + c] = (xx)[md->jdof[b][c]] - (xx)[md->fdof[b][c]];    \
-        for (b = 0; b < 2; b++) y[8 + b] = (xx)[md->fdof[b][0]];                                   \
+        for (b = 0; b < NB; b++)                                                                   \
+            for (c = 0; c < 2; c++)                                                                \
+                y[2 * b + c] = (xx)[md->jdof[b][c]] - (md->fdof[b][c] < 0 ? 0.0 : (xx)[md->fdof[b][c]]); \
+        for (b = 0; b < NA; b++) y[4 * NB + b] = (xx)[md->adof[b]];                                \
     } while (0)
 #define RESIDUAL(xx, rr, ok)                                                                       \
     do {                                                                                           \
@@ -947,7 +970,7 @@ static int solve_equilibrium(Instance *in, double om, double *x)
         if (!forces_tangent(md, y, om, in->s.gamma, in->s.fc, g, dg, &bad)) return 0;
         memcpy(A, md->K, sizeof(double) * n * n);
         for (i = 0; i < NG; i++)
-            for (j = 0; j < 6; j++) {
+            for (j = 0; j < 2 * NB + NA; j++) {
                 int k = ycols[j], a, e;
                 double d = dg[i * NY + k];
                 if (d == 0.0) continue;
@@ -1005,7 +1028,7 @@ static fmi2Status initialize_state(Instance *in)
         it = solve_equilibrium(in, in->s.omega, w);
         if (!it)
             return FAIL(in, "no static equilibrium found at Omega = %g rad/s, gamma = %g N/m^3 "
-                        "(Newton from the equilibrium at %g rad/s failed)", in->s.omega, in->s.gamma, B->speed);
+                        "(Newton from the equilibrium at %g rad/s failed)", in->s.omega, in->s.gamma[0], B->speed);
         logmsg(in, fmi2OK, LOG_EVENTS, "equilibrium at %.9g rad/s in %d Newton iterations", in->s.omega, it);
         for (i = 0; i < n; i++) w[n + i] = 0.0;
         if (in->s.init_mode == 1) {
@@ -1013,9 +1036,9 @@ static fmi2Status initialize_state(Instance *in)
             for (i = 0; i < ns; i++) w[i] += 2.0 * in->s.amp * (B->mode_re[i] * cs - B->mode_im[i] * sn);
         }
     }
-    for (b = 0; b < 2; b++)
-        for (i = 0; i < 2; i++) y[2 * b + i] = w[md->jdof[b][i]] - w[md->fdof[b][i]];
-    for (b = 0; b < 2; b++) {
+    for (b = 0; b < NB; b++)
+        for (i = 0; i < 2; i++) y[2 * b + i] = w[md->jdof[b][i]] - (md->fdof[b][i] < 0 ? 0.0 : w[md->fdof[b][i]]);
+    for (b = 0; b < NB; b++) {
         double e = ecc(md, y, b);
         if (!(e < in->s.climit))
             return FAIL(in, "the initial state puts journal %d at eccentricity ratio %.6g >= contact_limit %.6g",
@@ -1043,8 +1066,10 @@ static void set_defaults(Instance *in)
     int i;
     in->s.time = in->s.t_start = 0.0;
     in->s.omega = md->omega_nominal;
-    in->s.fc[0] = in->s.fc[1] = 0.0;
-    in->s.gamma = md->gamma0;
+    for (i = 0; i < NA_; i++) {
+        in->s.fc[i] = 0.0;
+        in->s.gamma[i] = i < NA ? md->gamma0[i] : 0.0;
+    }
     in->s.amp = 0.0;
     in->s.phase = 0.0;
     in->s.max_step = 1e-4;
@@ -1278,15 +1303,16 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
             value[i] = r >= VR_V ? w[md->n_dof + (r - VR_V)] : w[r - VR_X];
         }
         else if (r == VR_OMEGA) value[i] = in->s.omega;
-        else if (r == VR_FC1 || r == VR_FC2) value[i] = in->s.fc[r - VR_FC1];
-        else if (r >= VR_OUT0 && r <= VR_FCTL2) {
+        else if (r >= VR_FC0 && r < VR_FC0 + NA) value[i] = in->s.fc[r - VR_FC0];
+        else if (r >= VR_OUT0 && r < VR_OUT0 + NOUT + 3 * NB + NA) {
             if (!ensure_outputs(in)) return FAIL(in, "fmi2GetReal: outputs are not available before initialization");
             if (r < VR_OUT0 + NOUT) value[i] = in->out[r - VR_OUT0];
-            else if (r == VR_EPS1 || r == VR_EPS2) value[i] = in->eps[r - VR_EPS1];
-            else if (r >= VR_FB0 && r < VR_FB0 + 4) value[i] = in->fb[r - VR_FB0];
-            else value[i] = in->fctl[r - VR_FCTL1];
+            else if (r >= VR_EPS0 && r < VR_EPS0 + NB) value[i] = in->eps[r - VR_EPS0];
+            else if (r >= VR_FB0 && r < VR_FB0 + 2 * NB) value[i] = in->fb[r - VR_FB0];
+            else value[i] = in->fctl[r - VR_FCTL0];
         }
-        else if (r == VR_GAMMA) value[i] = in->s.gamma;
+        else if (r == VR_GAMMA) value[i] = in->s.gamma[0];
+        else if (r >= VR_GAMMA_EACH0 && r < VR_GAMMA_EACH0 + NA) value[i] = in->s.gamma[r - VR_GAMMA_EACH0];
         else if (r == VR_AMP) value[i] = in->s.amp;
         else if (r == VR_PHASE) value[i] = in->s.phase;
         else if (r == VR_MAXSTEP) value[i] = in->s.max_step;
@@ -1365,11 +1391,15 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
             if (v < 0.0) return FAIL(in, "Omega = %g rad/s must be >= 0", v);
             if (v != in->s.omega) in->out_valid = 0;
             in->s.omega = v;
-        } else if (r == VR_FC1 || r == VR_FC2) {
-            in->s.fc[r - VR_FC1] = v;
+        } else if (r >= VR_FC0 && r < VR_FC0 + NA) {
+            in->s.fc[r - VR_FC0] = v;
             in->out_valid = 0;
         } else if (r == VR_GAMMA) {
-            in->s.gamma = v;
+            int a;
+            for (a = 0; a < NA; a++) in->s.gamma[a] = v;
+            in->out_valid = 0;
+        } else if (r >= VR_GAMMA_EACH0 && r < VR_GAMMA_EACH0 + NA) {
+            in->s.gamma[r - VR_GAMMA_EACH0] = v;
             in->out_valid = 0;
         } else if (r == VR_TOL) {
             if (!(v > 0.0 && v < 1.0)) return FAIL(in, "tolerance = %g must be in (0, 1)", v);
@@ -1450,7 +1480,7 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 /* ---------------------------------------------------------------------------------------- */
 /* FMU state                                                                                */
 /* ---------------------------------------------------------------------------------------- */
-#define N_SCALARS 11
+#define N_SCALARS (9 + 2 * NA_)
 #define N_INTS 11
 
 static size_t state_bytes(const ModelData *md)
@@ -1463,8 +1493,9 @@ static void pack_state(const Instance *in, unsigned char *p)
 {
     const State *s = &in->s;
     uint32_t head[4] = {STATE_MAGIC, STATE_VERSION, (uint32_t)in->md.ns, (uint32_t)in->md.n_dof};
-    double sc[N_SCALARS] = {s->time, s->t_start, s->omega, s->fc[0], s->fc[1], s->gamma, s->amp, s->phase,
-                            s->max_step, s->tol, s->climit};
+    double sc[N_SCALARS] = {s->time, s->t_start, s->omega, s->amp, s->phase, s->max_step, s->tol, s->climit, 0.0};
+    memcpy(sc + 9, s->fc, sizeof s->fc);
+    memcpy(sc + 9 + NA_, s->gamma, sizeof s->gamma);
     int32_t iv[N_INTS] = {s->init_mode, s->adaptive, s->k, s->level, s->contact, s->substeps, s->phase_state,
                           s->initialized, s->init_dirty, s->reuse, s->jage};
     memcpy(p, head, sizeof head); p += sizeof head;
@@ -1491,8 +1522,10 @@ static int unpack_state(Instance *in, const unsigned char *p, size_t size)
     memcpy(iv, p, sizeof iv); p += sizeof iv;
     if (iv[2] < 0 || iv[2] >= in->md.n_basis || iv[3] < 0 || iv[3] > JMAX || iv[9] < 1 || iv[9] > TANGENT_REUSE_MAX)
         return 0;
-    s->time = sc[0]; s->t_start = sc[1]; s->omega = sc[2]; s->fc[0] = sc[3]; s->fc[1] = sc[4];
-    s->gamma = sc[5]; s->amp = sc[6]; s->phase = sc[7]; s->max_step = sc[8]; s->tol = sc[9]; s->climit = sc[10];
+    s->time = sc[0]; s->t_start = sc[1]; s->omega = sc[2]; s->amp = sc[3]; s->phase = sc[4];
+    s->max_step = sc[5]; s->tol = sc[6]; s->climit = sc[7];
+    memcpy(s->fc, sc + 9, sizeof s->fc);
+    memcpy(s->gamma, sc + 9 + NA_, sizeof s->gamma);
     s->init_mode = iv[0]; s->adaptive = iv[1]; s->k = iv[2]; s->level = iv[3]; s->contact = iv[4];
     s->substeps = iv[5]; s->phase_state = iv[6]; s->initialized = iv[7]; s->init_dirty = iv[8];
     s->reuse = iv[9]; s->jage = iv[10];
@@ -1686,7 +1719,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
             done += 1L << (JMAX - j);
             in->s.substeps++;
             in->s.time = t0 + (ib + (double)done / units) * hb;
-            for (b = 0; b < 2; b++) {
+            for (b = 0; b < NB; b++) {
                 double e = ecc(md, ynew, b);
                 if (e >= in->s.climit) return contact_error(in, b, e, in->s.time, "contact_limit reached");
             }

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from plant.fem import DOF_PER_NODE
 from plant.model import RotorModel
 
@@ -59,6 +61,27 @@ class ValueReferences:
     def fctl(self) -> tuple[int, ...]:
         b = self._out0 + 11 * self.n_bearings
         return tuple(range(b, b + self.n_actuators))
+
+    @property
+    def sample_outputs(self) -> tuple[int, ...]:
+        """Every real output for one getReal per step: motions, eccentricities, film and control forces."""
+        return (*self.outputs, *self.eps, *self.fb, *self.fctl)
+
+    def sample_slices(self) -> dict[str, slice]:
+        """Where each group sits in ``sample_outputs`` (journal, foundation, their velocities, eps, ...)."""
+        nb, na = self.n_bearings, self.n_actuators
+        edges = np.cumsum([0, 2 * nb, 2 * nb, 2 * nb, 2 * nb, nb, 2 * nb, na])
+        names = ("journal", "foundation", "journal_velocity", "foundation_velocity", "eccentricity",
+                 "bearing_force", "control_force")
+        return {k: slice(int(a), int(b)) for k, a, b in zip(names, edges[:-1], edges[1:], strict=True)}
+
+    @classmethod
+    def of_model_description(cls, md) -> ValueReferences:
+        """The layout of a built FMU, from its modelDescription (fmpy's ModelDescription)."""
+        names = {v.name for v in md.modelVariables}
+        nb = sum(1 for n in names if n.startswith("bearing") and n.endswith(".eps"))
+        na = sum(1 for v in md.modelVariables if v.causality == "input" and v.name.startswith("Fc"))
+        return cls(nb, na)
 
     @property
     def gamma_each(self) -> tuple[int, ...]:

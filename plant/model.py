@@ -127,6 +127,7 @@ class RotorModel:
             k += 0 if g else 2
         self.foundation_dofs = np.array(fdofs, dtype=int).reshape(nb, 2)
         self.grounded = np.array(grounded)
+        self._any_ground = bool(self.grounded.any())
         rel = np.zeros((2 * nb, self.n_dof))  # row 2b+c: journal (b, c) minus its foundation
         for b in range(nb):
             for c in range(2):
@@ -206,6 +207,7 @@ class RotorModel:
         self.bearing = self.bearings[0]
         self.clearances = np.array([b.clearance for b in self.bearings])
         self._film = FilmArrays(self.clearances, np.array([b.force_scale for b in self.bearings]))
+        self._film_by_ndim: dict[int, FilmArrays] = {}
         self.actuator_bearings = tuple(a.bearing for a in lay.actuators)
         self.n_actuators = na = len(lay.actuators)
         self.actuator_dofs = np.array([self.foundation_dofs[b, 0] for b in self.actuator_bearings], dtype=int)
@@ -236,8 +238,12 @@ class RotorModel:
 
     def film_parameters(self, batch_ndim: int = 0) -> FilmArrays:
         """All bearings' film parameters as arrays of shape (n_bearings, 1, ...) broadcasting over a batch."""
-        shape = (self.n_bearings,) + (1,) * batch_ndim
-        return FilmArrays(self._film.clearance.reshape(shape), self._film.force_scale.reshape(shape))
+        film = self._film_by_ndim.get(batch_ndim)
+        if film is None:
+            shape = (self.n_bearings,) + (1,) * batch_ndim
+            film = FilmArrays(self._film.clearance.reshape(shape), self._film.force_scale.reshape(shape))
+            self._film_by_ndim[batch_ndim] = film
+        return film
 
     # ----------------------------------------------------------------------------------------
     @property
@@ -258,7 +264,7 @@ class RotorModel:
         """Journal-minus-foundation (y, z) at each bearing of a displacement (or velocity) vector,
         shape (n_bearings, 2[, batch]); a bearing on rigid ground gives the journal's own motion."""
         j, f = self.journal_dofs, self.foundation_dofs
-        if not self.grounded.any():
+        if not self._any_ground:
             return x[j] - x[f]
         r = np.array(x[j])
         live = ~self.grounded
@@ -332,9 +338,10 @@ class RotorModel:
         acc = op @ w if isinstance(op, np.ndarray) else op(w)
         fb = self.bearing_forces(x, v, speed_rad_s)  # (n_bearings, 2 [y, z][, m])
         acc = acc + self._acc_bearing @ fb.reshape(2 * self.n_bearings, *x.shape[1:])
-        if np.any(g != 0.0) or control_force is not None:
+        cubic = bool(g.any())
+        if cubic or control_force is not None:
             fc = np.zeros((na, *x.shape[1:]))
-            if np.any(g != 0.0):
+            if cubic:
                 fc = fc + g * x[self.actuator_dofs] ** 3
             if control_force is not None:
                 fc = fc + np.asarray(control_force, dtype=float).reshape(na, *x.shape[1:])

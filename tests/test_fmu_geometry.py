@@ -46,6 +46,9 @@ def test_paper_value_references_are_todays():
     big = V.ValueReferences(8, 8)  # does not fit below the parameters: moved, and still disjoint
     refs = [*big.fc, *big.outputs, *big.eps, *big.fb, *big.fctl]
     assert len(set(refs)) == len(refs) and not set(refs) & set(range(100, 300))
+    paper = V.ValueReferences(2, 2)  # cosim.plant_fmu reads its samples in this order
+    assert paper.sample_outputs == (*V.VR_OUTPUTS, *V.VR_EPS, *V.VR_FB, *V.VR_FCTL)
+    assert paper.sample_slices()["eccentricity"] == slice(16, 18)
 
 
 def test_header_in_sources_and_variables_match(fmu_path, model):
@@ -63,6 +66,9 @@ def test_header_in_sources_and_variables_match(fmu_path, model):
     assert [by_name[f"bearing{b}.eps"] for b in (1, 2, 3)] == list(vr.eps)
     assert [by_name["control1.F"], by_name["control3.F"]] == list(vr.fctl)
     assert sum(v.name.startswith("x0[") for v in md.modelVariables) == model.n_dof
+    assert V.ValueReferences.of_model_description(md) == vr
+    sl = vr.sample_slices()
+    assert [len(vr.sample_outputs[sl[k]]) for k in ("journal", "eccentricity", "control_force")] == [6, 3, 2]
 
 
 def test_trajectory_of_three_bearing_rotor_matches_python_model(fmu_path, model):

@@ -73,7 +73,7 @@ def test_header_in_sources_and_variables_match(fmu_path, model):
 
 def test_trajectory_of_three_bearing_rotor_matches_python_model(fmu_path, model):
     """Oracle: scipy Radau (rtol 1e-7, exact Jacobian) on plant.model.rhs: a 0.1 c_r whirl with control
-    force steps on both actuated foundations, 0.03 s; every bearing's eccentricity and film force."""
+    force steps on both actuated foundations, 0.03 s; every bearing's motion, eccentricity and film force."""
     md = read_model_description(str(fmu_path))
     omega_w = next(float(v.start) for v in md.modelVariables if v.name == "omega_w")
     vr = V.value_references(model)
@@ -118,7 +118,9 @@ def test_trajectory_of_three_bearing_rotor_matches_python_model(fmu_path, model)
     assert np.all(got[:, [8, 9, 20, 21]] == 0.0)  # bearing 2's foundation: rigid ground
     assert np.abs(got[:, :12] - ref_out[:, :12]).max() / c < 3e-5
     assert np.abs(got[:, 24:27] - ref_eps).max() < 3e-5
-    assert np.abs(got[1:, 27:33] - ref_fb[1:]).max() < 3e-3 * np.abs(ref_fb).max()
+    # film forces depend on the velocities: the force steps excite bending modes above the 10 kHz
+    # sampling, damped numerically by the L-stable integrator, so they are compared after 10 ms
+    assert np.abs(got[100:, 27:33] - ref_fb[100:]).max() < 2e-3 * np.abs(ref_fb).max()
 
 
 def test_a_100_element_shaft_on_4_bearings_fits_the_fmu():

@@ -23,7 +23,7 @@ from plant.linear import critical_mode
 from plant.model import BearingContact, build_model
 from plant.scenario import load_scenario, scenario_from_dict
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "two_disk_three_bearings.toml"
+EXAMPLE = Path(__file__).resolve().parent / "data" / "three_bearings_rigid_middle.toml"
 H = 1e-4
 
 

@@ -18,10 +18,11 @@ from plant.model import build_model
 from plant.scenario import ScenarioError, apply_overrides, load_scenario, scenario_from_dict
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+RIGID_MIDDLE = Path(__file__).resolve().parent / "data" / "three_bearings_rigid_middle.toml"
 STEEL = dict(youngs_modulus=210e9, poisson_ratio=0.3, density=7800.0)
 
 
-def general(path: str) -> dict:
+def general(path: str | Path) -> dict:
     with open(EXAMPLES / path, "rb") as fh:
         return tomllib.load(fh)
 
@@ -92,7 +93,7 @@ def test_bad_general_scenarios_name_the_key(edit, message):
 
 def test_rigid_ground_refuses_an_actuator():
     """Oracle: the format's rule: an actuator needs a foundation mass."""
-    d = general("two_disk_three_bearings.toml")
+    d = general(RIGID_MIDDLE)
     d["actuators"][0]["bearing"] = 2
     with pytest.raises(ScenarioError, match="sits on rigid ground"):
         scenario_from_dict(d)
@@ -116,7 +117,7 @@ def test_general_overrides_and_round_trip(paper_general):
 
 def test_layout_features_become_nodes():
     """Oracle: the layout: disks and bearings off the section grid get their own node; DOF counts."""
-    m = build_model(load_scenario(EXAMPLES / "two_disk_three_bearings.toml"))
+    m = build_model(load_scenario(RIGID_MIDDLE))
     assert m.n_bearings == 3 and list(m.grounded) == [False, True, False]
     assert m.n_dof == 4 * m.n_nodes + 4  # two foundation masses, the middle bearing on rigid ground
     for x, node in [(0.15, m.disk_nodes[0]), (0.75, m.disk_nodes[1]), (0.45, m.bearing_nodes[1])]:

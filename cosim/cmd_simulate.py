@@ -55,7 +55,8 @@ def run(args: argparse.Namespace) -> int:
         from reports.transient_plots import plot_transient
 
         plot_dir.mkdir(parents=True, exist_ok=True)
-        d["plots"] = [str(plot_transient(model, tr, eq, plot_dir / "transient.png"))]
+        d["plots"] = [str(plot_transient(model, tr, eq, plot_dir / "transient.png", gamma=gamma,
+                                         omega_w_rad_s=op.omega_w_rad_s))]
     if args.json:
         emit_json(d)
     else:

@@ -119,8 +119,9 @@ def _busy_poll(cfg: RunConfig) -> tuple[dict, dict[str, str] | None]:
     sleeping process on a VM takes tens of microseconds to wake. A busy-poll set in the python-can config
     (``busy_poll_us``) or ``$ROTORBUS_BUSY_POLL_US`` takes precedence.
     """
+    from buscontract.affinity import busy_poll_budget_us
     from buscontract.busconfig import resolve_bus_config
-    from buscontract.hubbus import ENV_BUSY_POLL
+    from buscontract.rotorbus import ENV_BUSY_POLL
 
     try:
         config = resolve_bus_config(cfg.bus_interface, cfg.bus_channel)
@@ -129,9 +130,10 @@ def _busy_poll(cfg: RunConfig) -> tuple[dict, dict[str, str] | None]:
     if cfg.mode != "lockstep" or config.get("interface") != "rotorbus" or "busy_poll_us" in config \
             or ENV_BUSY_POLL in os.environ:
         return {}, None
+    us = busy_poll_budget_us(cfg.busy_poll_us, spinners=2)  # master and controller: 0 unless each has a CPU
     env = dict(os.environ)
-    env[ENV_BUSY_POLL] = repr(cfg.busy_poll_us)
-    return {"busy_poll_us": cfg.busy_poll_us}, env
+    env[ENV_BUSY_POLL] = repr(us)
+    return {"busy_poll_us": us}, env
 
 
 def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None = None,
@@ -202,7 +204,11 @@ def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None
             frames = attach_log(log, tap, ref, f"speed_rad_s={speed!r} mode={cfg.mode} start={plan.start_description}")
             controller.start()
             try:
-                wait_for_controller(link, controller, cfg.controller_start_timeout_s)
+                try:
+                    wait_for_controller(link, controller, cfg.controller_start_timeout_s)
+                except KeyboardInterrupt:  # Ctrl-C before the loop (which handles it itself) still says so
+                    log.write("/events", 0.0, 0.0, "interrupted", "SIGINT while waiting for the controller")
+                    raise
                 opts = LoopOptions(sample_rate_hz=cfg.sample_rate_hz, mode=cfg.mode,
                                    command_timeout_s=cfg.command_timeout_s,
                                    on_controller_failure=cfg.on_controller_failure, faults=cfg.faults)
@@ -223,9 +229,12 @@ def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None
     summary["warnings"] = warnings + summary.get("warnings", [])
     files = [str(log_path)]
     if cfg.plots:
+        from reports.case import case_label
         from reports.run_plots import plot_run
 
-        summary["plots"] = plot_run(rec.trimmed(), ref, model.bearing.clearance, log_path.with_suffix(""))
+        case = case_label(bearing_length_m=model.bearing.length, speed_rad_s=speed, omega_w_rad_s=op.omega_w_rad_s,
+                          gamma=cfg.gamma)
+        summary["plots"] = plot_run(rec.trimmed(), ref, model.bearing.clearance, log_path.with_suffix(""), case=case)
         files += summary["plots"]
     json_path = log_path.with_suffix(".json")
     summary["files"] = [*files, str(json_path)]

@@ -67,9 +67,8 @@ class OperatingPoint:
 
     @property
     def relative_offset_m(self) -> np.ndarray:
-        """Equilibrium journal-minus-foundation displacement (y, z) of each bearing, shape (2, 2), m."""
-        m, x = self.model, self.equilibrium.x
-        return x[m.journal_dofs] - x[m.foundation_dofs]
+        """Equilibrium journal-minus-foundation displacement (y, z) of each bearing, shape (n_bearings, 2), m."""
+        return self.model.relative(self.equilibrium.x)
 
     def reduction(self, gamma: float | None = None, order: int = 11):
         """The CMR at this speed for ``gamma`` (None: the scenario's control.gamma), memoized."""

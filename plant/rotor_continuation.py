@@ -129,11 +129,9 @@ def continue_rotor_cycles(model: RotorModel, *, gamma: float | None = None, omeg
         raise ContinuationError(f"the CMR predicts no valid cycle at {candidates} rpm to seed the continuation from")
     n = model.n_dof
     c = model.bearing.clearance
-    jd, fd = model.journal_dofs, model.foundation_dofs
 
     def eps_max(orbit_states: np.ndarray) -> float:
-        r = orbit_states[jd] - orbit_states[fd]
-        return float(np.max(np.hypot(r[:, 0], r[:, 1])) / c)
+        return float(np.max(model.eccentricity(orbit_states[:n])))
 
     def near_wall(point) -> bool:
         X = sr.unscale(point.orbit.sample(64)[1])
@@ -165,7 +163,7 @@ def continue_rotor_cycles(model: RotorModel, *, gamma: float | None = None, omeg
         x_eq = eq.x
         _, Yk = pt.orbit.sample(256)
         X = sr.unscale(Yk)
-        r = X[jd[0]] - X[fd[0]]
+        r = model.relative(X[:n])[0]
         r_e = np.array(eq.bearings[0].journal_displacement_m)
         d = r - r_e[:, None]
         points.append({
@@ -175,7 +173,6 @@ def continue_rotor_cycles(model: RotorModel, *, gamma: float | None = None, omeg
             "period_s": float(branch.period[k]), "frequency_hz": float(1.0 / branch.period[k]),
             "stable": bool(branch.stable[k]), "floquet_max_abs": float(branch.max_multiplier[k]),
         })
-    _ = n
     special = []  # of the cycles; the Hopf point comes from continue_rotor_equilibria
     names = {"LP": "fold", "PD": "period_doubling", "NS": "neimark_sacker"}
     for sp in branch.special:
@@ -184,7 +181,7 @@ def continue_rotor_cycles(model: RotorModel, *, gamma: float | None = None, omeg
             continue
         X = sr.unscale(sp.orbit.sample(256)[1])
         eq = solve_equilibrium(model, sr.speed(float(sp.p)))
-        r = X[jd[0]] - X[fd[0]]
+        r = model.relative(X[:n])[0]
         d = r - np.array(eq.bearings[0].journal_displacement_m)[:, None]
         mu = fl.split_trivial(sp.multipliers)[1]
         crit = complex(mu[np.argmin(np.abs(np.abs(mu) - 1.0))]) if mu.size else complex(np.nan)

@@ -118,23 +118,25 @@ def _version() -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
-    run: Callable[[argparse.Namespace], int] | None = getattr(args, "_run", None)
-    if run is None:
-        parser.print_help()
-        return 2
+    command = "COMMAND"
     try:
+        args = parser.parse_args(argv)
+        command = args.command or command
+        run: Callable[[argparse.Namespace], int] | None = getattr(args, "_run", None)
+        if run is None:
+            parser.print_help()
+            return 2
         return int(run(args) or 0)
     except BrokenPipeError:  # e.g. `rotor-cosim cmr | head`: the reader went away
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     except KeyboardInterrupt:
-        print(f"rotor-cosim {args.command}: interrupted", file=sys.stderr)
+        print(f"rotor-cosim {command}: interrupted", file=sys.stderr)
         return 130
     except Exception as exc:
         if not isinstance(exc, CliError):  # isinstance honours the registered ScenarioError
             raise
-        print(f"rotor-cosim {args.command}: error: {exc}", file=sys.stderr)
+        print(f"rotor-cosim {command}: error: {exc}", file=sys.stderr)
         return getattr(exc, "exit_code", CliError.exit_code)
 
 

@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test test-all lint bench clean
+.PHONY: run test test-all test-vcan lint bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -21,6 +21,10 @@ test: $(STAMP)
 
 test-all: $(STAMP)
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q
+
+# real SocketCAN: boots this machine's kernel with vcan under qemu (installs what it needs as root)
+test-vcan: $(STAMP)
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python tools/vcan/run_vcan.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -125,7 +125,8 @@ class Codec:
         return e2e.apply_profile5(payload, spec.data_id)
 
     # ---------------------------------------------------------------- encoders
-    def encode_measurement(self, m: Measurement, counter: int) -> bytearray:
+    def encode_measurement(self, m: Measurement, counter: int,
+                           session: int | None = None) -> bytearray:
         """Payload of a PlantMeasurement frame."""
         f = MEASUREMENT
         values = {
@@ -133,10 +134,12 @@ class Codec:
             "UyfBearing1": self._check(f, "UyfBearing1", m.u_yf[0]),
             "UyfBearing2": self._check(f, "UyfBearing2", m.u_yf[1]),
             "ShaftSpeed": self._check(f, "ShaftSpeed", m.shaft_speed),
+            "MeasSession": self._check_index(f, "MeasSession", m.session if session is None else session),
         }
         return self._finish(self.measurement, values, counter)
 
-    def encode_command(self, c: Command, counter: int) -> bytearray:
+    def encode_command(self, c: Command, counter: int,
+                       session: int | None = None) -> bytearray:
         """Payload of an ActuatorCommand frame."""
         f = COMMAND
         values = {
@@ -146,20 +149,27 @@ class Codec:
             "SaturatedActuator1": 1 if c.saturated[0] else 0,
             "SaturatedActuator2": 1 if c.saturated[1] else 0,
             "Failsafe": 1 if c.failsafe else 0,
+            "CmdSession": self._check_index(f, "CmdSession", c.session if session is None else session),
         }
         return self._finish(self.command, values, counter)
 
-    def encode_plant_status(self, s: PlantStatus, counter: int) -> bytearray:
+    def encode_plant_status(self, s: PlantStatus, counter: int,
+                            session: int | None = None) -> bytearray:
         """Payload of a PlantStatus frame."""
         f = PLANT_STATUS
         values = {
             "PlantState": int(PlantState(s.state)),
             "PlantSampleRate": self._check(f, "PlantSampleRate", s.sample_rate),
             "PlantSampleIndex": self._check_index(f, "PlantSampleIndex", s.sample_index),
+            "PlantSession": self._check_index(f, "PlantSession", s.session if session is None else session),
+            "PlantContractVersion": self._check_index(f, "PlantContractVersion",
+                                                      s.contract_version),
+            "PairRequest": 1 if s.pair_request else 0,
         }
         return self._finish(self.plant_status, values, counter)
 
-    def encode_controller_status(self, s: ControllerStatus, counter: int) -> bytearray:
+    def encode_controller_status(self, s: ControllerStatus, counter: int,
+                                 session: int | None = None) -> bytearray:
         """Payload of a ControllerStatus frame; counts are sent modulo 2**32."""
         f = CONTROLLER_STATUS
         values = {
@@ -180,19 +190,23 @@ class Codec:
             "SaturationDuty2": self._check(f, "SaturationDuty2", s.saturation_duty[1]),
             "FramesIgnored": s.frames_ignored & _U32,
             "ControlSamples": s.control_samples & _U32,
+            "CtrlSession": self._check_index(f, "CtrlSession", s.session if session is None else session),
+            "CtrlContractVersion": self._check_index(f, "CtrlContractVersion",
+                                                     s.contract_version),
         }
         return self._finish(self.controller_status, values, counter)
 
-    def encode(self, payload: Payload, counter: int) -> tuple[FrameSpec, bytearray]:
-        """Encode any payload dataclass; returns its frame spec and the bytes."""
+    def encode(self, payload: Payload, counter: int,
+               session: int | None = None) -> tuple[FrameSpec, bytearray]:
+        """Encode any payload dataclass (``session`` overrides its own); returns spec and bytes."""
         if isinstance(payload, Measurement):
-            return self.measurement, self.encode_measurement(payload, counter)
+            return self.measurement, self.encode_measurement(payload, counter, session)
         if isinstance(payload, Command):
-            return self.command, self.encode_command(payload, counter)
+            return self.command, self.encode_command(payload, counter, session)
         if isinstance(payload, PlantStatus):
-            return self.plant_status, self.encode_plant_status(payload, counter)
+            return self.plant_status, self.encode_plant_status(payload, counter, session)
         if isinstance(payload, ControllerStatus):
-            return self.controller_status, self.encode_controller_status(payload, counter)
+            return self.controller_status, self.encode_controller_status(payload, counter, session)
         raise TypeError(f"not a bus contract payload: {type(payload).__name__}")
 
     @staticmethod
@@ -229,6 +243,30 @@ class Codec:
             raise FrameRejected(RejectReason.CRC, f"{spec.name}: E2E CRC mismatch")
         return spec
 
+    def status_mismatch(self, msg: can.Message) -> str | None:
+        """Why a status frame with a valid E2E CRC speaks another contract version (else None).
+
+        A PlantStatus or ControllerStatus frame whose CRC is right for its data id but whose
+        length or ``...ContractVersion`` differs from this DBC's comes from a node built on
+        another contract version; the start-up checks report it in one line.
+        """
+        spec = None if msg.is_extended_id else self._by_id.get(msg.arbitration_id)
+        if spec is None or spec.name not in (PLANT_STATUS, CONTROLLER_STATUS):
+            return None
+        data = msg.data
+        if len(data) < 4 or not e2e.check_profile5(data, spec.data_id):
+            return None
+        ours = self.contract.version
+        if len(data) != spec.length:
+            return (f"{spec.name} frame of {len(data)} bytes: the sender speaks another bus "
+                    f"contract version (this side: version {ours}, {spec.length} bytes)")
+        field = "PlantContractVersion" if spec.name == PLANT_STATUS else "CtrlContractVersion"
+        theirs = int(self._layouts[spec.name].unpack(data)[field])
+        if theirs != ours:
+            shown = f"version {theirs}" if theirs else "version 1 (unversioned)"
+            return f"the sender of {spec.name} speaks bus contract {shown}, this side version {ours}"
+        return None
+
     def decode(self, spec: FrameSpec, data: bytes | bytearray) -> Payload:
         """Decode a validated payload into its dataclass."""
         v = self._layouts[spec.name].unpack(data)  # = spec.message.decode(data, decode_choices=False)
@@ -238,6 +276,7 @@ class Codec:
                 sample_index=int(v["SampleIndex"]),
                 u_yf=(float(v["UyfBearing1"]), float(v["UyfBearing2"])),
                 shaft_speed=float(v["ShaftSpeed"]),
+                session=int(v["MeasSession"]),
             )
         if name == COMMAND:
             return Command(
@@ -245,12 +284,16 @@ class Codec:
                 force=(float(v["ForceActuator1"]), float(v["ForceActuator2"])),
                 saturated=(bool(v["SaturatedActuator1"]), bool(v["SaturatedActuator2"])),
                 failsafe=bool(v["Failsafe"]),
+                session=int(v["CmdSession"]),
             )
         if name == PLANT_STATUS:
             return PlantStatus(
                 state=_enum(PlantState, v["PlantState"], name),
                 sample_rate=float(v["PlantSampleRate"]),
                 sample_index=int(v["PlantSampleIndex"]),
+                session=int(v["PlantSession"]),
+                contract_version=int(v["PlantContractVersion"]),
+                pair_request=bool(v["PairRequest"]),
             )
         return ControllerStatus(
             state=_enum(ControllerState, v["CtrlState"], name),
@@ -269,6 +312,8 @@ class Codec:
             saturation_duty=(float(v["SaturationDuty1"]), float(v["SaturationDuty2"])),
             frames_ignored=int(v["FramesIgnored"]),
             control_samples=int(v["ControlSamples"]),
+            session=int(v["CtrlSession"]),
+            contract_version=int(v["CtrlContractVersion"]),
         )
 
 

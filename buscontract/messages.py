@@ -1,4 +1,9 @@
-"""Typed payloads of the bus contract frames (SI units)."""
+"""Typed payloads of the bus contract frames (SI units).
+
+Every frame carries the ``session`` of its master-controller pair (1..65535, chosen by the
+master; 0 in a ControllerStatus means "unbound, free to pair"). Receivers drop frames of
+another session as foreign (:mod:`buscontract.endpoint`).
+"""
 
 from __future__ import annotations
 
@@ -38,6 +43,7 @@ class Measurement:
     sample_index: int
     u_yf: tuple[float, float]
     shaft_speed: float = 0.0
+    session: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -48,15 +54,23 @@ class Command:
     force: tuple[float, float]
     saturated: tuple[bool, bool] = (False, False)
     failsafe: bool = False
+    session: int = 0
 
 
 @dataclass(frozen=True, slots=True)
 class PlantStatus:
-    """Master heartbeat: state, plant sample rate [Hz], latest sample index."""
+    """Master heartbeat: state, plant sample rate [Hz], latest sample index, pairing fields.
+
+    ``pair_request``: an unbound controller may bind to ``session`` (the master waits for an
+    external controller). ``contract_version``: the master's bus contract version.
+    """
 
     state: PlantState
     sample_rate: float
     sample_index: int
+    session: int = 0
+    contract_version: int = 0
+    pair_request: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -79,6 +93,8 @@ class ControllerStatus:
     saturation_duty: tuple[float, float] = (0.0, 0.0)
     frames_ignored: int = 0
     control_samples: int = 0
+    session: int = 0
+    contract_version: int = 0
 
 
 Payload = Measurement | Command | PlantStatus | ControllerStatus

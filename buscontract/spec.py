@@ -15,6 +15,9 @@ PLANT_STATUS = "PlantStatus"
 COMMAND = "ActuatorCommand"
 CONTROLLER_STATUS = "ControllerStatus"
 
+#: DBC database attribute holding the bus contract version (both sides check it at start-up).
+VERSION_ATTRIBUTE = "BusContractVersion"
+
 #: Nodes in the DBC.
 PLANT_NODE = "PLANT"
 CONTROLLER_NODE = "CTRL"
@@ -55,6 +58,7 @@ class FrameSpec:
     data_id: int
     counter_signal: str
     crc_signal: str
+    session_signal: str
     cycle_time: float
     signals: tuple[SignalSpec, ...]
     message: DbcMessage
@@ -97,6 +101,9 @@ def _frame_spec(msg: DbcMessage) -> FrameSpec:
     )
     crc = next(s.name for s in signals if s.name.endswith("Crc"))
     counter = next(s.name for s in signals if s.name.endswith("Counter"))
+    session = next((s.name for s in signals if s.name.endswith("Session")), None)
+    if session is None:
+        raise ValueError(f"frame {msg.name}: every contract frame needs a ...Session signal")
     by_name = {s.name: s for s in signals}
     if (by_name[crc].start, by_name[crc].length) != (0, 16) or (
         by_name[counter].start,
@@ -118,6 +125,7 @@ def _frame_spec(msg: DbcMessage) -> FrameSpec:
         data_id=int(_attr(msg, "E2EDataId", 0)),  # type: ignore[arg-type]
         counter_signal=counter,
         crc_signal=crc,
+        session_signal=session,
         cycle_time=float(_attr(msg, "GenMsgCycleTime", 0)) / 1000.0,  # type: ignore[arg-type]
         signals=signals,
         message=msg,
@@ -126,10 +134,11 @@ def _frame_spec(msg: DbcMessage) -> FrameSpec:
 
 @dataclass(frozen=True)
 class Contract:
-    """All frames of the bus contract, by name and by arbitration id."""
+    """All frames of the bus contract, by name and by arbitration id, and its version."""
 
     database: Database
     frames: dict[str, FrameSpec]
+    version: int
 
     @classmethod
     def load(cls) -> Contract:
@@ -139,7 +148,10 @@ class Contract:
         for name in (MEASUREMENT, PLANT_STATUS, COMMAND, CONTROLLER_STATUS):
             if name not in frames:
                 raise ValueError(f"rotor.dbc lacks frame {name}")
-        return cls(database=db, frames=frames)
+        attrs = db.dbc.attributes if db.dbc is not None else {}
+        if VERSION_ATTRIBUTE not in attrs:
+            raise ValueError(f"rotor.dbc lacks the database attribute {VERSION_ATTRIBUTE}")
+        return cls(database=db, frames=frames, version=int(attrs[VERSION_ATTRIBUTE].value))
 
     def by_id(self, frame_id: int) -> FrameSpec | None:
         """Frame spec for a (standard) arbitration id, or None."""

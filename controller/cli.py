@@ -3,12 +3,14 @@
 Mount in another CLI with ``build_parser(subparser)`` and ``subparser.set_defaults(
 func=run)``, or call ``main(argv)`` directly (also ``python -m controller``).
 Exit codes: 0 clean shutdown (SIGINT, SIGTERM or PlantStatus STOP), 1 runtime failure
-(bus cannot be opened or went away), 2 invalid command line.
+(bus cannot be opened or went away, master heartbeat lost, master on another bus contract
+version, the parent process given by ``--parent-pid`` ended), 2 invalid command line.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -22,7 +24,8 @@ import can
 from buscontract.busconfig import BusUnavailableError, open_bus
 from controller.core import SAMPLE_RATE_MAX, WATCHDOG_MAX, CoreConfig, Mode
 from controller.law import DELAY_MAX, FORCE_LIMIT_MAX, GAMMA_MIN, LawParams
-from controller.process import ControllerLoop, LoopConfig, StopFlag
+from controller.lifecycle import exit_with_parent, parent_alive
+from controller.process import HEARTBEAT_TIMEOUT, ControllerLoop, LoopConfig, StopFlag
 
 PROG = "rotor-cosim controller"
 
@@ -90,9 +93,42 @@ def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         help="ControllerStatus period in s (0: only at start and exit)")
     timing.add_argument("--cpu", metavar="K", default=None, type=int,
                         help="pin this process to CPU K (lock-step hand-offs are cheaper)")
+    pairing = parser.add_argument_group("pairing and lifetime (docs/bus.md, Sessions)")
+    pairing.add_argument("--session", metavar="ID", default=None,
+                         type=_number("--session", 1, 65535, "", integer=True),
+                         help="serve only the master of this session id (1..65535; the master "
+                              "passes it to the controller it starts); default: pair with the "
+                              "first master that asks for a free controller")
+    pairing.add_argument("--heartbeat-timeout", metavar="S", default=HEARTBEAT_TIMEOUT,
+                         type=_number("--heartbeat-timeout", 0.0, 3600.0, "s", lo_open=True),
+                         help="once paired, exit (code 1) after S s without a PlantStatus of "
+                              f"the master (default {HEARTBEAT_TIMEOUT:g})")
+    pairing.add_argument("--parent-pid", metavar="PID", default=None, type=int,
+                         help="exit when process PID (the master that started this "
+                              "controller) ends, by any signal (Linux parent-death signal)")
     parser.add_argument("--stats-json", metavar="PATH", type=Path,
                         help="also write the exit statistics to PATH")
+    parser.add_argument("--json", action="store_true",
+                        help="print the exit statistics as one JSON line (default: a table)")
+    _reject_extra_arguments(parser)
     return parser
+
+
+def _reject_extra_arguments(parser: argparse.ArgumentParser) -> None:
+    """Unknown arguments are reported with this command's usage, not the top-level one.
+
+    argparse hands a subcommand's leftovers up to the top-level parser, whose error shows
+    the top-level usage; failing here keeps the message next to the options that exist.
+    """
+    parse = parser.parse_known_args
+
+    def parse_known_args(args=None, namespace=None):  # type: ignore[no-untyped-def]
+        ns, extra = parse(args, namespace)
+        if extra:
+            parser.error(f"unrecognized arguments: {' '.join(extra)}")
+        return ns, extra
+
+    parser.parse_known_args = parse_known_args  # type: ignore[method-assign]
 
 
 def _error(msg: str) -> int:
@@ -116,8 +152,43 @@ def _bus_args(args: argparse.Namespace) -> tuple[str | None, str | None] | str:
     return interface, channel
 
 
+def _say(text: str, stream=None) -> None:  # type: ignore[no-untyped-def]
+    """Print a line; a reader that went away (dead master) is not an error."""
+    with contextlib.suppress(BrokenPipeError, OSError, ValueError):
+        print(text, file=stream or sys.stdout, flush=True)
+
+
+def format_stats(result: dict) -> str:
+    """The exit statistics as a short human-readable table."""
+    rej = result["rejected"]
+    lines = [
+        f"stopped            {result['stop_reason']}",
+        f"session            {result['session']}",
+        f"frames             {result['frames_received']} received, {result['frames_accepted']} "
+        f"accepted, {result['frames_sent']} sent ({result['commands_sent']} commands, "
+        f"{result['status_sent']} status)",
+        f"not for us         {result['frames_foreign']} foreign (other sessions), "
+        f"{result['frames_ignored']} own kind",
+        f"rejected           {result['rejected_total']} ("
+        + ", ".join(f"{k} {v}" for k, v in sorted(rej.items())) + f"), lost {result['lost_frames']}",
+        f"control            {result['control_samples']} law samples, saturation duty "
+        f"{result['saturation_duty'][0] * 100:.1f} % / {result['saturation_duty'][1] * 100:.1f} %, "
+        f"{result['failsafe_commands']} failsafe commands",
+        f"timing             {result['deadline_misses']} deadline misses, "
+        f"{result['watchdog_trips']} watchdog trips, {result['watchdog_recoveries']} recoveries",
+    ]
+    return "\n".join(lines)
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the controller with parsed ``args``; returns the exit code."""
+    if args.parent_pid is not None:
+        try:
+            if not exit_with_parent(args.parent_pid):
+                _say(f"{PROG}: the parent process {args.parent_pid} has already ended", sys.stderr)
+                return 1
+        except OSError as exc:
+            return _error(f"--parent-pid needs Linux prctl: {exc}")
     bus_sel = _bus_args(args)
     if isinstance(bus_sel, str):
         return _error(bus_sel)
@@ -131,35 +202,46 @@ def run(args: argparse.Namespace) -> int:
     try:
         core = CoreConfig(LawParams(args.gamma, args.force_limit, args.delay_samples),
                           Mode(args.mode), args.sample_rate, args.watchdog_timeout)
-        config = LoopConfig(core, args.status_period)
+        config = LoopConfig(core, args.status_period, args.session, args.heartbeat_timeout)
     except ValueError as exc:
         return _error(str(exc))
     stop = StopFlag()
     stop.install()
+    if args.parent_pid is not None and not parent_alive(args.parent_pid):
+        return 1  # the parent ended before the signal handler was in place
     interface, channel = bus_sel
     try:
         bus = open_bus(interface, channel, context=args.bus_context)
     except BusUnavailableError as exc:
-        print(f"{PROG}: {exc}", file=sys.stderr)
+        _say(f"{PROG}: {exc}", sys.stderr)
         return 1
     except (can.CanInterfaceNotImplementedError, ValueError) as exc:
         return _error(f"bus configuration: {exc}")
-    print(f"{PROG}: {config.core.mode.value} on {bus.channel_info}, gamma={args.gamma:g} N/m^3, "
-          f"F_max={args.force_limit:g} N, N={args.delay_samples}, {args.sample_rate:g} Hz, "
-          f"watchdog {config.core.timeout:g} s", file=sys.stderr)
+    pairing = f"session 0x{args.session:04X}" if args.session else "unbound (pairs on request)"
+    _say(f"{PROG}: {config.core.mode.value} on {bus.channel_info}, gamma={args.gamma:g} N/m^3, "
+         f"F_max={args.force_limit:g} N, N={args.delay_samples}, {args.sample_rate:g} Hz, "
+         f"watchdog {config.core.timeout:g} s, {pairing}", sys.stderr)
     loop = ControllerLoop(bus, config, stop)
     code = 0
     try:
         loop.run()
     except can.CanOperationError as exc:
-        print(f"{PROG}: bus failure: {exc}", file=sys.stderr)
+        _say(f"{PROG}: bus failure: {exc}", sys.stderr)
         code = 1
     finally:
-        bus.shutdown()
+        with contextlib.suppress(can.CanError, OSError):
+            bus.shutdown()
+    if args.parent_pid is not None and not parent_alive(args.parent_pid):
+        stop.set(f"the parent process {args.parent_pid} ended", failure=True)
+        stop.reason = f"the parent process {args.parent_pid} ended"
+    if stop.failure:
+        _say(f"{PROG}: {stop.reason}", sys.stderr)
+        code = 1
     result = loop.stats.to_dict()
     result["stop_reason"] = stop.reason or "bus failure"
+    result["session"] = f"0x{loop.session:04X}" if loop.session else "unbound"
     text = json.dumps(result, sort_keys=True)
-    print(text, flush=True)
+    _say(text if args.json else format_stats(result))
     if args.stats_json is not None:
         args.stats_json.write_text(text + "\n", encoding="utf-8")
     return code

@@ -137,7 +137,9 @@ class ControllerCore:
             return self._law_command(self.latest)
         return self._failsafe_command()
 
-    def status(self, state: ControllerState | None = None) -> ControllerStatus:
+    def status(self, state: ControllerState | None = None,
+               contract_version: int = 0) -> ControllerStatus:
         """ControllerStatus payload (``state`` overrides, e.g. SHUTDOWN)."""
         mode = ControllerMode.LOCKSTEP if self._lockstep else ControllerMode.REALTIME
-        return self.stats.to_status(self.state if state is None else state, mode)
+        return self.stats.to_status(self.state if state is None else state, mode,
+                                    contract_version)

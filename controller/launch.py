@@ -7,7 +7,7 @@ import os
 import signal
 import subprocess
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -29,14 +29,20 @@ class ControllerOptions:
     bus_context: str | None = None
     stats_json: Path | None = None
     cpu: int | None = None
+    session: int | None = None  # the master's session id; None: pair on request
+    heartbeat_timeout: float | None = None
+    parent_pid: int | None = None  # exit when this process ends (ControllerProcess sets it)
 
     def argv(self) -> list[str]:
         """The command-line arguments (without the program)."""
         out = ["--gamma", repr(self.gamma), "--force-limit", repr(self.force_limit),
                "--sample-rate", repr(self.sample_rate), "--delay-samples",
                str(self.delay_samples), "--mode", self.mode,
-               "--status-period", repr(self.status_period)]
+               "--status-period", repr(self.status_period), "--json"]
         optional = {
+            "--session": self.session,
+            "--heartbeat-timeout": self.heartbeat_timeout,
+            "--parent-pid": self.parent_pid,
             "--watchdog-timeout": self.watchdog_timeout,
             "--bus-interface": self.bus_interface,
             "--bus-channel": self.bus_channel,
@@ -55,7 +61,10 @@ class ControllerProcess:
 
     The child inherits the environment (python-can config, ``ROTORBUS_DIR``) and CPU
     affinity of the caller. Open your own bus *before* starting it, then wait for its
-    first ControllerStatus frame (``PlantLink.wait_for_controller``).
+    first ControllerStatus frame (``PlantLink.wait_for_controller``). Unless the options
+    name another ``parent_pid``, the child is tied to this process: it ends when this
+    process ends, by any signal (the kernel's parent-death signal fires when the *thread*
+    that started it ends, so start it from a thread that outlives it, e.g. the main one).
     """
 
     def __init__(self, options: ControllerOptions, env: dict[str, str] | None = None) -> None:
@@ -71,10 +80,22 @@ class ControllerProcess:
         root = str(Path(__file__).resolve().parent.parent)
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH")
                                     else "")
+        options = self.options
+        if options.parent_pid is None:
+            options = replace(options, parent_pid=os.getpid())
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "controller", *self.options.argv()],
+            [sys.executable, "-m", "controller", *options.argv()],
             stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
         return self
+
+    @property
+    def pid(self) -> int | None:
+        """The child's process id once started."""
+        return None if self.proc is None else self.proc.pid
+
+    def alive(self) -> bool:
+        """True while the child runs."""
+        return self.proc is not None and self.proc.poll() is None
 
     def stop(self, sig: int = signal.SIGTERM, timeout: float = 10.0) -> dict[str, Any]:
         """Send ``sig``, wait for exit, parse and return the JSON statistics."""

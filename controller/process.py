@@ -1,7 +1,15 @@
-"""The controller's I/O loop: bus in, ControllerCore, bus out; signals and status frames."""
+"""The controller's I/O loop: bus in, ControllerCore, bus out; signals, status frames, pairing.
+
+A controller is bound to one master session (``session``, given by the master that starts
+it) or starts unbound and binds to the first master heartbeat that asks for a free
+controller (PlantStatus with PairRequest = 1). Once bound it ends when its master sends
+PlantStatus STOP or falls silent for ``heartbeat_timeout`` s (no PlantStatus of its session).
+A master on another bus contract version ends it with a one-line reason.
+"""
 
 from __future__ import annotations
 
+import contextlib
 import math
 import signal
 import sys
@@ -13,8 +21,8 @@ from types import FrameType
 import can
 
 from buscontract.codec import Codec
-from buscontract.endpoint import Endpoint
-from buscontract.messages import ControllerState, Measurement, PlantState, PlantStatus
+from buscontract.endpoint import SESSION_MAX, Endpoint
+from buscontract.messages import ControllerState, Measurement, Payload, PlantState, PlantStatus
 from buscontract.spec import CONTROLLER_NODE
 from controller.core import ControllerCore, CoreConfig, Mode
 from controller.stats import ControllerStats
@@ -23,18 +31,26 @@ from controller.watchdog import TickScheduler
 MAX_WAIT = 0.05  # longest blocking receive, bounds the reaction time to signals [s]
 
 
+HEARTBEAT_TIMEOUT = 3.0  # default: a bound controller ends after this long without PlantStatus [s]
+
+
 class StopFlag:
-    """Set by SIGINT/SIGTERM (or a PlantStatus STOP frame) to end the loop cleanly."""
+    """Set by SIGINT/SIGTERM (or a PlantStatus STOP frame) to end the loop cleanly.
+
+    ``failure`` marks a stop that is an error (lost master, contract mismatch): exit code 1.
+    """
 
     def __init__(self) -> None:
         self.requested = False
         self.reason = ""
+        self.failure = False
 
-    def set(self, reason: str) -> None:
+    def set(self, reason: str, failure: bool = False) -> None:
         """Request the loop to stop."""
         if not self.requested:
             self.requested = True
             self.reason = reason
+            self.failure = failure
 
     def handler(self, signum: int, _frame: FrameType | None) -> None:
         """Signal handler."""
@@ -52,36 +68,91 @@ class LoopConfig:
 
     core: CoreConfig
     status_period: float = 0.1
+    session: int | None = None  # None: unbound, pair with the first master asking for one
+    heartbeat_timeout: float = HEARTBEAT_TIMEOUT
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.status_period) and 0 <= self.status_period <= 3600):
             raise ValueError(f"status_period must be in [0, 3600] s, got {self.status_period}")
+        if self.session is not None and not 1 <= self.session <= SESSION_MAX:
+            raise ValueError(f"session must be in [1, {SESSION_MAX}], got {self.session}")
+        if not (math.isfinite(self.heartbeat_timeout) and 0 < self.heartbeat_timeout <= 3600):
+            raise ValueError(f"heartbeat_timeout must be in (0, 3600] s, got {self.heartbeat_timeout}")
 
 
 class ControllerLoop:
     """Runs a ControllerCore on a python-can bus until stopped; returns its statistics."""
 
     def __init__(self, bus: can.BusABC, config: LoopConfig, stop: StopFlag | None = None,
-                 clock: Callable[[], float] = time.monotonic, codec: Codec | None = None) -> None:
+                 clock: Callable[[], float] = time.monotonic, codec: Codec | None = None,
+                 log: Callable[[str], None] | None = None) -> None:
         self.bus = bus
         self.config = config
         self.stop = stop if stop is not None else StopFlag()
         self.clock = clock
+        self.log = log if log is not None else _stderr
         self.stats = ControllerStats()
         self.core = ControllerCore(config.core, self.stats)
-        self.endpoint = Endpoint(bus, CONTROLLER_NODE, codec, rx=self.stats.rx)
+        self.endpoint = Endpoint(bus, CONTROLLER_NODE, codec, rx=self.stats.rx,
+                                 session=config.session or 0)
+        self.endpoint.on_foreign = self._on_foreign
+        self.version = self.endpoint.codec.contract.version
         self.plant_rate: float | None = None
         self._next_status = math.inf
+        self._heartbeat_expires = math.inf  # armed while bound
+        self._foreign_logged: set[int] = set()
+        self._mismatch_logged: set[str] = set()
+        self._bind_to: int | None = None
+
+    @property
+    def session(self) -> int:
+        """The session this controller is bound to (0: unbound)."""
+        return self.endpoint.session
 
     # ------------------------------------------------------------------ frames
     def _send_status(self, now: float, state: ControllerState | None = None) -> None:
         self.stats.status_sent += 1  # counted before encoding so the frame includes itself
-        self.endpoint.send(self.core.status(state))
+        self.endpoint.send(self.core.status(state, self.version))
         period = self.config.status_period
         self._next_status = now + period if period > 0 else math.inf
 
+    def _on_foreign(self, payload: Payload) -> None:
+        """A frame of another session: pair with it if it asks for us, else log it once."""
+        if isinstance(payload, PlantStatus) and self.endpoint.session == 0 and payload.pair_request \
+                and payload.state is PlantState.INIT and self._bind_to is None:
+            self._bind_to = payload.session
+            if payload.contract_version != self.version:
+                self._mismatch(payload.contract_version)
+            return
+        session = payload.session
+        if session not in self._foreign_logged and session != 0:
+            self._foreign_logged.add(session)
+            self.log(f"ignoring frames of session 0x{session:04X} (another master-controller "
+                     f"pair on this bus); this controller: "
+                     + (f"session 0x{self.session:04X}" if self.session else "unbound"))
+
+    def _mismatch(self, theirs: int) -> None:
+        shown = f"version {theirs}" if theirs else "version 1 (unversioned)"
+        self.stop.set(f"the master speaks bus contract {shown}, this controller version "
+                      f"{self.version}", failure=True)
+
+    def _bind(self, now: float) -> None:
+        session, self._bind_to = self._bind_to, None
+        if self.stop.requested or session is None:
+            return
+        self.endpoint.bind(session)
+        self._heartbeat_expires = now + self.config.heartbeat_timeout
+        self.log(f"paired with master session 0x{session:04X}")
+        self._send_status(now)  # the answer the master waits for
+
     def _handle(self, msg: can.Message, now: float) -> None:
+        why = self.endpoint.codec.status_mismatch(msg)
+        if why is not None and why not in self._mismatch_logged:  # another length: undecodable
+            self._mismatch_logged.add(why)
+            self.log(f"ignoring a master of another contract version: {why}")
         payload = self.endpoint.accept(msg)
+        if self._bind_to is not None:
+            self._bind(now)
         if payload is None:
             return
         if isinstance(payload, Measurement):
@@ -89,17 +160,26 @@ class ControllerLoop:
             if cmd is not None:
                 self.endpoint.send(cmd)
         elif isinstance(payload, PlantStatus):
+            self._heartbeat_expires = now + self.config.heartbeat_timeout
+            if payload.contract_version != self.version:
+                self._mismatch(payload.contract_version)
+                return
             rate = self.config.core.sample_rate
             if self.plant_rate is None and payload.sample_rate > 0 and \
                     abs(payload.sample_rate - rate) > 1e-6 * rate:
-                print(f"controller: warning: the master reports {payload.sample_rate:g} Hz, "
-                      f"--sample-rate is {rate:g} Hz (the delay counts samples)",
-                      file=sys.stderr)
+                self.log(f"warning: the master reports {payload.sample_rate:g} Hz, "
+                         f"--sample-rate is {rate:g} Hz (the delay counts samples)")
             self.plant_rate = payload.sample_rate
             if payload.state is PlantState.STOP:
                 self.stop.set("PlantStatus STOP")
 
+    def _check_heartbeat(self, now: float) -> None:
+        if now > self._heartbeat_expires and not self.stop.requested:
+            self.stop.set(f"master heartbeat lost: no PlantStatus of session 0x{self.session:04X} "
+                          f"for {self.config.heartbeat_timeout:g} s", failure=True)
+
     def _housekeeping(self, now: float) -> None:
+        self._check_heartbeat(now)
         cmd = self.core.poll_watchdog(now)
         if cmd is not None:
             self.endpoint.send(cmd)
@@ -111,7 +191,8 @@ class ControllerLoop:
         bus, clock, stop, core = self.bus, self.clock, self.stop, self.core
         while not stop.requested:
             now = clock()
-            wake = min(self._next_status, core.watchdog.expires_at, now + MAX_WAIT)
+            wake = min(self._next_status, core.watchdog.expires_at, self._heartbeat_expires,
+                       now + MAX_WAIT)
             msg = bus.recv(max(wake - now, 0.0))
             now = clock()
             if msg is not None:
@@ -132,6 +213,7 @@ class ControllerLoop:
                     self._handle(msg, now)
                 if now >= self._next_status:
                     self._send_status(now)
+                self._check_heartbeat(now)
                 continue
             while (msg := bus.recv(0.0)) is not None:  # use the freshest sample
                 self._handle(msg, clock())
@@ -146,7 +228,10 @@ class ControllerLoop:
 
     def run(self) -> ControllerStats:
         """Announce (status frame), loop until stopped, send a final SHUTDOWN status."""
-        self._send_status(self.clock())
+        now = self.clock()
+        if self.session:
+            self._heartbeat_expires = now + self.config.heartbeat_timeout
+        self._send_status(now)
         try:
             if self.config.core.mode is Mode.LOCKSTEP:
                 self._run_lockstep()
@@ -155,3 +240,9 @@ class ControllerLoop:
         finally:
             self._send_status(self.clock(), ControllerState.SHUTDOWN)
         return self.stats
+
+
+def _stderr(line: str) -> None:
+    """Default log sink: one line on stderr, silently dropped when stderr is gone."""
+    with contextlib.suppress(BrokenPipeError, OSError, ValueError):
+        print(f"controller: {line}", file=sys.stderr, flush=True)

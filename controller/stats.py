@@ -47,7 +47,8 @@ class ControllerStats:
         if failsafe:
             self.failsafe_commands += 1
 
-    def to_status(self, state: ControllerState, mode: ControllerMode) -> ControllerStatus:
+    def to_status(self, state: ControllerState, mode: ControllerMode,
+                  contract_version: int = 0) -> ControllerStatus:
         """The ControllerStatus frame payload for these statistics."""
         rej = self.rx.rejected
         duty = self.saturation_duty
@@ -66,8 +67,9 @@ class ControllerStats:
             watchdog_trips=self.watchdog_trips,
             last_sample_index=self.last_sample_index,
             saturation_duty=(min(duty[0], 1.0), min(duty[1], 1.0)),
-            frames_ignored=self.rx.ignored,
+            frames_ignored=self.rx.ignored + self.rx.foreign,
             control_samples=self.control_samples,
+            contract_version=contract_version,
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -76,6 +78,8 @@ class ControllerStats:
             "frames_received": self.rx.received,
             "frames_accepted": self.rx.accepted,
             "frames_ignored": self.rx.ignored,
+            "frames_foreign": self.rx.foreign,
+            "foreign_sessions": {f"0x{s:04X}": n for s, n in sorted(self.rx.foreign_sessions.items())},
             "frames_sent": self.frames_sent,
             "commands_sent": self.commands_sent,
             "status_sent": self.status_sent,

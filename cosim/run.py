@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import sys
 import time
 from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime
@@ -55,6 +56,8 @@ class RunConfig:
     faults: FaultPlan = field(default_factory=FaultPlan)
     on_controller_failure: str = "stop"
     watchdog_timeout_s: float | None = None
+    external_controller: bool = False  # pair with a controller already on the bus instead of starting one
+    controller_start_timeout_s: float = 60.0
     command_timeout_s: float = 0.25
     reference_order: int = 11
     plots: bool = True
@@ -133,8 +136,8 @@ def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None
 
     ``omega_w_rad_s``: the scenario's instability speed when the caller already has it (skips the scan).
     """
-    from buscontract.busconfig import open_bus
-    from buscontract.endpoint import PlantLink
+    from buscontract.busconfig import open_bus, plan_run_bus
+    from buscontract.endpoint import ContractMismatchError, ControllerExitedError, PlantLink, foreign_traffic_warning
     from buscontract.wiretime import BusLoadWarning, BusTiming, check_contract
     from controller.launch import ControllerOptions, ControllerProcess
     from cosim.plant_fmu import PlantFMU
@@ -184,32 +187,42 @@ def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None
     setup_s = time.perf_counter() - t_setup
     bus_kwargs, ctrl_env = _busy_poll(cfg)
     try:
-        raw_bus = open_bus(cfg.bus_interface, cfg.bus_channel, **bus_kwargs)
+        bus_plan = plan_run_bus(cfg.bus_interface, cfg.bus_channel)  # a private channel unless one is named
+        raw_bus = open_bus(bus_plan.interface, bus_plan.channel, **bus_kwargs)
     except Exception as exc:
         plant.close()
         raise RunError(f"cannot open the CAN bus: {exc}") from None
     tap = TapBus(raw_bus, on_frame=lambda msg, rx: None, faults=cfg.faults)
-    link = PlantLink(tap)
+    link = PlantLink(tap, sample_rate=cfg.sample_rate_hz)
+    if not bus_plan.private and (line := foreign_traffic_warning(link.listen(0.25))):
+        print(f"rotor-cosim run: warning: {line}", file=sys.stderr)
+        warnings.append(line)
     ctrl_opts = ControllerOptions(gamma=cfg.gamma, force_limit=cfg.force_limit_n, sample_rate=cfg.sample_rate_hz,
                                   delay_samples=cfg.delay_samples, mode=cfg.mode,
-                                  watchdog_timeout=cfg.watchdog_timeout_s, bus_interface=cfg.bus_interface,
-                                  bus_channel=cfg.bus_channel)
-    controller = ControllerProcess(ctrl_opts, env=ctrl_env)
+                                  watchdog_timeout=cfg.watchdog_timeout_s, bus_interface=bus_plan.interface,
+                                  bus_channel=bus_plan.channel, session=link.session)
+    controller = None if cfg.external_controller else ControllerProcess(ctrl_opts, env=ctrl_env)
     stats: dict = {}
     rec: RunRecord | None = None
     try:
         with open_log(log_path, metadata=metadata, attachments=attachments) as log:
             frames = attach_log(log, tap, ref, f"speed_rad_s={speed!r} mode={cfg.mode} start={start_desc}")
-            controller.start()
             try:
-                link.wait_for_controller(15.0)
+                if controller is not None:
+                    controller.start()
+                try:
+                    link.wait_for_controller(cfg.controller_start_timeout_s, pair=cfg.external_controller,
+                                             alive=None if controller is None else controller.alive)
+                except (TimeoutError, ControllerExitedError, ContractMismatchError) as exc:
+                    raise RunError(_start_failure(exc, controller)) from None
                 opts = LoopOptions(sample_rate_hz=cfg.sample_rate_hz, mode=cfg.mode,
                                    command_timeout_s=cfg.command_timeout_s,
                                    on_controller_failure=cfg.on_controller_failure, faults=cfg.faults)
-                rec = run_loop(plant, link, tap, lambda: controller.proc.poll() is None, log, speed_rad_s=speed,
-                               duration_s=cfg.duration_s, opts=opts, frames=frames)
+                rec = run_loop(plant, link, tap, None if controller is None else controller.alive, log,
+                               speed_rad_s=speed, duration_s=cfg.duration_s, opts=opts, frames=frames)
             finally:
-                stats = _stop_controller(controller, log, frames)
+                stats = _stop_controller(controller, log, frames) if controller is not None else {}
+                link.finish()  # PlantStatus STOP: an external controller ends its session
                 drain(tap, frames)  # the controller's last status frame is logged too
     finally:
         plant.close()
@@ -217,6 +230,9 @@ def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None
     summary = summarize(model, rec.trimmed(), ref, speed, omega_w, cfg, stats, tap, log_path, setup_s)
     summary["fmu"] = {"path": str(fmu_path), "guid": metadata["run"]["fmu_guid"]}
     summary["bus_load_percent"] = load.load * 100
+    summary["bus"].update(link.bus_report(), spec=bus_plan.spec, private_channel=bus_plan.private)
+    if link.foreign_frames and (line := foreign_traffic_warning(link.foreign_sessions)):
+        warnings.append(f"during the run: {line}")
     summary["warnings"] = warnings
     if cfg.plots:
         from reports.run_plots import plot_run
@@ -224,6 +240,25 @@ def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None
         summary["plots"] = plot_run(rec.trimmed(), ref, model.bearing.clearance, log_path.with_suffix(""))
     log_path.with_suffix(".json").write_text(json.dumps(summary, indent=2, default=float))
     return summary
+
+
+def _start_failure(exc: Exception, controller) -> str:
+    """One line: why the controller did not answer, with its own last words when it exited."""
+    if controller is not None and controller.proc is not None and controller.proc.poll() is not None:
+        err = _available(controller.proc.stderr).decode(errors="replace").strip().splitlines()
+        return f"the controller exited with code {controller.proc.returncode}" + (f": {err[-1]}" if err else "")
+    return str(exc)
+
+
+def _available(stream) -> bytes:
+    """What a child's pipe holds now, without waiting for an end of file a grandchild may hold back."""
+    if stream is None:
+        return b""
+    os.set_blocking(stream.fileno(), False)
+    try:
+        return stream.read() or b""
+    except OSError:
+        return b""
 
 
 def _stop_controller(controller, log, frames) -> dict:

@@ -17,6 +17,7 @@ from controller.process import ControllerLoop, LoopConfig
 
 CODEC = Codec()
 MEAS = CODEC.measurement
+SESSION = 0x2A17  # the session of the loop under test (as if given by --session)
 
 
 class FakeBus:
@@ -33,12 +34,12 @@ class FakeBus:
 
 def new_loop() -> tuple[ControllerLoop, FakeBus]:
     bus = FakeBus()
-    cfg = LoopConfig(CoreConfig(LawParams(-8e13, 50.0, 0), Mode.LOCKSTEP, 1000.0), 0.0)
+    cfg = LoopConfig(CoreConfig(LawParams(-8e13, 50.0, 0), Mode.LOCKSTEP, 1000.0), 0.0, SESSION)
     return ControllerLoop(bus, cfg, codec=CODEC), bus  # type: ignore[arg-type]
 
 
 def plant() -> Endpoint:
-    return Endpoint(None, PLANT_NODE, CODEC)
+    return Endpoint(None, PLANT_NODE, CODEC, session=SESSION)
 
 
 def copy(msg: can.Message, **changes: object) -> can.Message:
@@ -81,9 +82,24 @@ def test_each_kind_of_bad_frame_is_counted_and_dropped() -> None:
 def test_frames_of_the_controllers_own_kind_are_ignored() -> None:
     """Oracle: node roles — ActuatorCommand frames (sent by CTRL) are not controller input."""
     loop, bus = new_loop()
-    other = Endpoint(None, CONTROLLER_NODE, CODEC)
+    other = Endpoint(None, CONTROLLER_NODE, CODEC, session=SESSION)
     loop._handle(other.encode(Command(1, (1.0, 1.0))), 0.0)
     assert loop.stats.rx.ignored == 1 and not bus.sent
+
+
+def test_frames_of_another_session_are_foreign_and_never_answered() -> None:
+    """Oracle: pairing rule — a valid measurement of another session is counted as foreign,
+    by session, is not answered and leaves the counter check of its own session untouched."""
+    loop, bus = new_loop()
+    stranger = Endpoint(None, PLANT_NODE, CODEC, session=SESSION + 1)
+    own = plant()
+    for k in range(3):
+        loop._handle(stranger.encode(Measurement(k, (1e-5, 0.0))), 0.0)
+    loop._handle(own.encode(Measurement(7, (1e-5, 0.0))), 0.0)
+    rx = loop.stats.rx
+    assert rx.foreign == 3 and rx.foreign_sessions == {SESSION + 1: 3}
+    assert rx.accepted == 1 and rx.lost == 0 and rx.rejected_total == 0
+    assert [CODEC.decode(CODEC.validate(m), m.data).sample_index for m in bus.sent] == [7]
 
 
 def test_undefined_enum_value_with_valid_crc_is_a_format_reject() -> None:
@@ -99,7 +115,7 @@ def test_undefined_enum_value_with_valid_crc_is_a_format_reject() -> None:
 def test_plant_stop_frame_requests_shutdown() -> None:
     """Oracle: contract — PlantStatus STOP asks the controller to exit."""
     loop, _ = new_loop()
-    loop._handle(plant().encode(PlantStatus(PlantState.STOP, 1000.0, 9)), 0.0)
+    loop._handle(plant().encode(PlantStatus(PlantState.STOP, 1000.0, 9, contract_version=CODEC.contract.version)), 0.0)
     assert loop.stop.requested and "STOP" in loop.stop.reason
 
 
@@ -119,7 +135,7 @@ def test_random_frames_never_crash_and_are_all_accounted(aid, ext, fd, remote, e
                       is_error_frame=error, data=data)
     loop._handle(msg, 0.0)
     rx = loop.stats.rx
-    assert rx.received == 1 == rx.accepted + rx.ignored + rx.rejected_total
+    assert rx.received == 1 == rx.accepted + rx.ignored + rx.foreign + rx.rejected_total
 
 
 @settings(max_examples=300, deadline=None)
@@ -130,7 +146,8 @@ def test_random_measurement_payloads_with_valid_crc_decode(body: bytes, counters
     CRC is always used (or dropped as a repeat); lost counts follow the counter deltas."""
     loop, bus = new_loop()
     for c in counters:
-        data = bytearray(2) + bytearray(body)
+        # bytes 2..15 random (counter, then every signal), 16..17 the session, 18..19 reserved
+        data = bytearray(2) + bytearray(body) + SESSION.to_bytes(2, "little") + bytearray(2)
         data[2] = c
         e2e.apply_profile5(data, MEAS.data_id)
         loop._handle(CODEC.to_message(MEAS, data), 0.0)

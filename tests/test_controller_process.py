@@ -39,11 +39,11 @@ def options(channel: str, **kw: object) -> ControllerOptions:
     return ControllerOptions(**base)  # type: ignore[arg-type]
 
 
-def expected_command(law: CubicLaw, m: Measurement) -> Command:
+def expected_command(law: CubicLaw, m: Measurement, session: int) -> Command:
     """What the controller must answer: law on the quantized sample, then quantized."""
     mq = CODEC.decode(CODEC.measurement, CODEC.encode_measurement(m, 0))
     out = law.step(*mq.u_yf)
-    cmd = Command(m.sample_index, out.force, out.saturated, False)
+    cmd = Command(m.sample_index, out.force, out.saturated, False, session)
     return CODEC.decode(CODEC.command, CODEC.encode_command(cmd, 0))  # type: ignore[return-value]
 
 
@@ -69,13 +69,13 @@ def test_lockstep_answers_n_frames_with_exactly_n_commands(bus_dir: Path) -> Non
     n = 400
     with HubBus("ls") as bus:
         link = PlantLink(bus, CODEC)
-        cp = ControllerProcess(options("ls")).start()
+        cp = ControllerProcess(options("ls")).start()  # unbound: pairs on request
         try:
-            assert link.wait_for_controller(10.0).state is ControllerState.INIT
+            assert link.wait_for_controller(10.0, pair=True).state is ControllerState.INIT
             law = CubicLaw(LawParams(GAMMA, FMAX, 3))
             for k in range(n):
                 m = sample(k)
-                assert link.exchange(m, timeout=5.0) == expected_command(law, m)
+                assert link.exchange(m, timeout=5.0) == expected_command(law, m, link.session)
             stats = cp.stop(signal.SIGTERM)
         finally:
             cp.__exit__(None, None, None)
@@ -83,7 +83,13 @@ def test_lockstep_answers_n_frames_with_exactly_n_commands(bus_dir: Path) -> Non
     assert extra == [] and link.unsolicited == 0
     assert statuses[-1].state is ControllerState.SHUTDOWN
     assert stats["commands_sent"] == n and stats["control_samples"] == n
-    assert stats["frames_accepted"] == n and stats["rejected_total"] == 0
+    # every frame the master sent: n measurements and its heartbeats, the first of them (the
+    # pairing request) foreign to the still unbound controller
+    # (heartbeats sent before the controller's bus was open reached no one)
+    assert n < stats["frames_accepted"] <= stats["frames_accepted"] + stats["frames_foreign"] \
+        <= n + link.heartbeats
+    assert stats["frames_foreign"] >= 1 and stats["rejected_total"] == 0
+    assert stats["session"] == f"0x{link.session:04X}"
     assert stats["lost_frames"] == 0 and stats["stop_reason"] == "SIGTERM"
     assert statuses[-1].control_samples == n and statuses[-1].last_sample_index == n - 1
     assert 0 < stats["saturation_duty"][0] < 1 and stats["saturation_duty"][1] == 0
@@ -95,7 +101,7 @@ def test_sigint_clean_shutdown_writes_stats_json(bus_dir: Path, tmp_path: Path) 
     out = tmp_path / "stats.json"
     with HubBus("si") as bus:
         link = PlantLink(bus, CODEC)
-        with ControllerProcess(options("si", stats_json=out, delay_samples=0)) as cp:
+        with ControllerProcess(options("si", session=link.session, stats_json=out, delay_samples=0)) as cp:
             link.wait_for_controller(10.0)
             link.exchange(sample(0), timeout=5.0)
             stats = cp.stop(signal.SIGINT)
@@ -109,7 +115,7 @@ def test_live_bad_frames_counted_and_plant_stop_ends_the_process(bus_dir: Path) 
     """Oracle: reject counting over a real bus; PlantStatus STOP makes the process exit 0."""
     with HubBus("bad") as bus:
         link = PlantLink(bus, CODEC)
-        with ControllerProcess(options("bad", delay_samples=0)) as cp:
+        with ControllerProcess(options("bad", session=link.session, delay_samples=0)) as cp:
             link.wait_for_controller(10.0)
             good = link.endpoint.encode(sample(0))
             corrupt = link.endpoint.encode(sample(1))
@@ -131,7 +137,7 @@ def test_realtime_mode_watchdog_trips_and_recovers(bus_dir: Path) -> None:
     rate, timeout = 500.0, 0.2
     with HubBus("rt") as bus:
         link = PlantLink(bus, CODEC)
-        opts = options("rt", mode="realtime", sample_rate=rate, watchdog_timeout=timeout,
+        opts = options("rt", session=link.session, mode="realtime", sample_rate=rate, watchdog_timeout=timeout,
                        delay_samples=0)
         with ControllerProcess(opts) as cp:
             link.wait_for_controller(10.0)
@@ -244,7 +250,7 @@ def test_no_hub_left_after_a_controller_run(bus_dir: Path) -> None:
     with HubBus("gone") as bus:
         hub = bus.hub_pid
         link = PlantLink(bus, CODEC)
-        with ControllerProcess(options("gone")) as cp:
+        with ControllerProcess(options("gone", session=link.session)) as cp:
             link.wait_for_controller(10.0)
             cp.stop()
     assert wait_gone(hub)

@@ -1,0 +1,228 @@
+"""The checks `make test-vcan` runs inside the VM, with vcan0 up; results go to SCRATCH/results.json.
+
+Usage: python tools/vcan/vm_checks.py SCRATCH   (from the repository root, as root, in the VM)
+
+Each check is a named pass/fail with a one-line detail:
+- the socketcan pytest module (every test must run: a skip is a failure here);
+- a lock-step `rotor-cosim run --bus socketcan:vcan0` against the same run on rotorbus: summary
+  and logged /plant and /controller signals equal bit for bit;
+- candump's capture of that run decoded by cantools against buscontract/rotor.dbc equals the MCAP
+  /can channel frame for frame;
+- the HIL pattern: `rotor-cosim controller --bus socketcan:vcan0` alone first, then
+  `rotor-cosim run --external-controller` pairs with it, gives the lock-step result, and the
+  controller ends on the master's STOP;
+- a real-time run reports its deadline misses consistently with its log.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO))
+
+from tools.vcan.canlog import compare, mcap_frames, parse_candump  # noqa: E402
+
+#: The run all checks share (short: Python under emulation is several times slower).
+RUN_ARGS = ["--duration", "0.1", "--gamma", "-8e13", "--speed-offset-rpm", "5", "--no-plots", "--json"]
+#: Summary keys that depend on the wall clock, the bus or the file names, not on the physics.
+VOLATILE = {"log_path", "timing", "bus", "controller", "warnings", "plots", "fmu", "bus_load_percent"}
+
+
+class Checks:
+    """Collects named results and writes them after every check (a crash keeps what was done)."""
+
+    def __init__(self, scratch: Path) -> None:
+        self.path = scratch / "results.json"
+        self.results: list[dict] = []
+
+    def add(self, name: str, ok: bool, detail: str = "") -> None:
+        self.results.append({"name": name, "ok": bool(ok), "detail": detail})
+        print(f"[vm] {'PASS' if ok else 'FAIL'} {name}: {detail}", flush=True)
+        self.path.write_text(json.dumps(self.results, indent=1))
+
+
+def cli(*args: str) -> list[str]:
+    return [str(REPO / ".venv/bin/rotor-cosim"), *args]
+
+
+def run(args: list[str], log: Path, timeout: float) -> tuple[int, dict | None, str]:
+    """Run a command, stdout JSON parsed; returns (exit code, JSON or None, last stderr line)."""
+    t0 = time.monotonic()
+    with open(log, "w") as err:
+        proc = subprocess.run(args, stdout=subprocess.PIPE, stderr=err, text=True, timeout=timeout,
+                              cwd=REPO, check=False)
+    tail = log.read_text().strip().splitlines()
+    print(f"[vm] {' '.join(args[1:4])}... exit {proc.returncode} in {time.monotonic() - t0:.0f} s", flush=True)
+    try:
+        data = json.loads(proc.stdout)
+    except json.JSONDecodeError:
+        data = None
+    return proc.returncode, data, tail[-1] if tail else ""
+
+
+def physics(summary: dict) -> dict:
+    return {k: v for k, v in summary.items() if k not in VOLATILE}
+
+
+def signals(path: Path) -> tuple[list, list]:
+    """(/plant raw payloads, /controller commands) of a log, for bit-for-bit comparison."""
+    from cosim.runlog import read_messages
+
+    plant, ctrl = [], []
+    for m in read_messages(path, ["/plant", "/controller"]):
+        if m.topic == "/plant":
+            plant.append((m.log_time_s, json.dumps(m.data, sort_keys=True, default=repr)))
+        else:
+            d = m.data
+            ctrl.append((m.log_time_s, tuple(d["command_force"]), d["saturated_1"], d["saturated_2"], d["failsafe"]))
+    return plant, ctrl
+
+
+def same_run(a: dict, pa: Path, b: dict, pb: Path) -> tuple[bool, str]:
+    """Summary physics and logged signals equal bit for bit."""
+    fa, fb = physics(a), physics(b)
+    diff = sorted(k for k in set(fa) | set(fb) if fa.get(k) != fb.get(k))
+    if diff:
+        return False, "summary differs in " + ", ".join(f"{k}: {fa.get(k)!r} vs {fb.get(k)!r}" for k in diff[:3])
+    (plant_a, ctrl_a), (plant_b, ctrl_b) = signals(pa), signals(pb)
+    if plant_a != plant_b:
+        return False, f"/plant differs ({len(plant_a)} vs {len(plant_b)} messages)"
+    if ctrl_a != ctrl_b:
+        return False, f"/controller differs ({len(ctrl_a)} vs {len(ctrl_b)} messages)"
+    return True, (f"{len(plant_a)} /plant and {len(ctrl_a)} /controller messages equal; outcome "
+                  f"{a['outcome']}, peak force {a['control_force_peak_n']:.6g} N")
+
+
+def socketcan_tests(checks: Checks, scratch: Path) -> None:
+    out = scratch / "pytest.txt"
+    cmd = [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-q", "-rs",
+           "tests/test_socketcan.py", "tests/test_buscontract_hubbus.py::test_socketcan_vcan0_fd_roundtrip"]
+    with open(out, "w") as fh:
+        proc = subprocess.run(cmd, cwd=REPO, stdout=fh, stderr=subprocess.STDOUT, timeout=900, check=False)
+    text = out.read_text()
+    counts = {k: int(n) for n, k in re.findall(r"(\d+) (passed|failed|skipped|error|errors)", text)}
+    ok = proc.returncode == 0 and counts.get("passed", 0) > 0 and not counts.get("skipped") \
+        and not counts.get("failed")
+    last = text.strip().splitlines()[-1] if text.strip() else "no output"
+    checks.add("socketcan pytest module, none skipped", ok, last)
+
+
+def lockstep_vs_rotorbus(checks: Checks, scratch: Path) -> dict | None:
+    dump_path = scratch / "candump.log"
+    with open(dump_path, "w") as fh:
+        dump = subprocess.Popen(["candump", "-L", "vcan0"], stdout=fh, stderr=subprocess.DEVNULL)
+    time.sleep(1.0)
+    try:
+        code, vcan, last = run(cli("run", "--bus", "socketcan:vcan0", "--log", str(scratch / "vcan.mcap"), *RUN_ARGS),
+                               scratch / "run_vcan.err", 900)
+    finally:
+        time.sleep(0.5)
+        dump.send_signal(signal.SIGINT)
+        try:
+            dump.wait(10)
+        except subprocess.TimeoutExpired:
+            dump.kill()
+            dump.wait()
+    if code != 0 or vcan is None:
+        checks.add("lock-step run on socketcan:vcan0", False, f"exit {code}: {last}")
+        return None
+    checks.add("lock-step run on socketcan:vcan0", vcan["end_reason"] == "completed",
+               f"{vcan['end_reason']}, {vcan['timing']['cycles']} cycles, {vcan['bus']['missed_commands']} missed")
+    code, rb, last = run(cli("run", "--bus", "rotorbus", "--log", str(scratch / "rotorbus.mcap"), *RUN_ARGS),
+                         scratch / "run_rotorbus.err", 900)
+    if code != 0 or rb is None:
+        checks.add("socketcan run equals the rotorbus run bit for bit", False, f"rotorbus run exit {code}: {last}")
+    else:
+        ok, detail = same_run(vcan, scratch / "vcan.mcap", rb, scratch / "rotorbus.mcap")
+        checks.add("socketcan run equals the rotorbus run bit for bit", ok, detail)
+    try:
+        problems = compare(parse_candump(dump_path.read_text()), mcap_frames(scratch / "vcan.mcap"),
+                           REPO / "buscontract" / "rotor.dbc")
+        n = len(dump_path.read_text().splitlines())
+        checks.add("candump decoded by cantools equals the MCAP /can channel", not problems,
+                   "; ".join(problems[:3]) if problems else f"{n} frames, frame for frame")
+    except Exception as exc:  # noqa: BLE001 - reported as a failed check
+        checks.add("candump decoded by cantools equals the MCAP /can channel", False, f"{type(exc).__name__}: {exc}")
+    return vcan
+
+
+def hil_pattern(checks: Checks, scratch: Path, reference: dict | None) -> None:
+    err_path = scratch / "controller.err"
+    with open(err_path, "w") as err:
+        ctrl = subprocess.Popen(cli("controller", "--bus", "socketcan:vcan0", "--gamma", "-8e13", "--force-limit", "1",
+                                    "--sample-rate", "5000", "--json"),
+                                cwd=REPO, stdout=subprocess.PIPE, stderr=err, text=True)
+    try:
+        code, hil, last = run(cli("run", "--bus", "socketcan:vcan0", "--external-controller",
+                                  "--log", str(scratch / "hil.mcap"), *RUN_ARGS), scratch / "run_hil.err", 900)
+        try:
+            out, _ = ctrl.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            ctrl.kill()
+            out, _ = ctrl.communicate()
+            checks.add("HIL: the standalone controller ends on the master's STOP", False, "still running 60 s later")
+            out = ""
+    finally:
+        if ctrl.poll() is None:
+            ctrl.kill()
+            ctrl.wait()
+    if code != 0 or hil is None:
+        checks.add("HIL: master pairs with a controller started first", False, f"exit {code}: {last}")
+        return
+    checks.add("HIL: master pairs with a controller started first", hil["end_reason"] == "completed",
+               f"{hil['end_reason']}, session {hil['bus'].get('session')}")
+    if out:
+        stats = json.loads([ln for ln in out.splitlines() if ln.startswith("{")][-1])
+        checks.add("HIL: the standalone controller ends on the master's STOP",
+                   ctrl.returncode == 0 and "STOP" in stats["stop_reason"],
+                   f"exit {ctrl.returncode}, {stats['stop_reason']}, {stats['commands_sent']} commands")
+    if reference is not None:
+        ok, detail = same_run(hil, scratch / "hil.mcap", reference, scratch / "vcan.mcap")
+        checks.add("HIL run equals the lock-step run bit for bit", ok, detail)
+
+
+def realtime(checks: Checks, scratch: Path) -> None:
+    from cosim.runlog import read_messages
+
+    args = [a if a != "0.1" else "0.2" for a in RUN_ARGS]
+    code, rt, last = run(cli("run", "--bus", "socketcan:vcan0", "--mode", "realtime",
+                             "--log", str(scratch / "rt.mcap"), *args), scratch / "run_rt.err", 900)
+    if code != 0 or rt is None:
+        checks.add("real-time run reports its deadline misses", False, f"exit {code}: {last}")
+        return
+    t = rt["timing"]
+    logged = [m.data["deadline_misses"] for m in read_messages(scratch / "rt.mcap", ["/timing"])]
+    consistent = bool(logged) and logged[-1] == t["deadline_misses"]
+    honest = t["realtime_factor"] >= 0.5 or t["deadline_misses"] > 0
+    checks.add("real-time run reports its deadline misses", consistent and honest,
+               f"{t['deadline_misses']} of {t['cycles']} cycles missed (log: {logged[-1] if logged else 'none'}), "
+               f"real-time factor {t['realtime_factor']:.3f}, controller misses "
+               f"{rt['controller'].get('deadline_misses', 'n/a')}")
+
+
+def main(argv: list[str]) -> int:
+    scratch = Path(argv[1]).resolve()
+    os.environ.update(OPENBLAS_NUM_THREADS="1", PYTHONDONTWRITEBYTECODE="1", MPLCONFIGDIR=str(scratch / "mpl"),
+                      ROTORBUS_DIR=tempfile.mkdtemp(prefix="rotorbus-vm-"))
+    checks = Checks(scratch)
+    t0 = time.monotonic()
+    for step in (socketcan_tests,):
+        step(checks, scratch)
+    reference = lockstep_vs_rotorbus(checks, scratch)
+    hil_pattern(checks, scratch, reference)
+    realtime(checks, scratch)
+    print(f"[vm] checks done in {time.monotonic() - t0:.0f} s", flush=True)
+    return 0 if all(r["ok"] for r in checks.results) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv))

@@ -20,6 +20,7 @@ delimiter straddle the rate switch and are counted at the nominal rate (upper bo
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 import warnings
@@ -227,7 +228,37 @@ def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         help="rate of each status frame in Hz (default: DBC cycle time)")
     parser.add_argument("--warn-above", type=float, default=DEFAULT_WARN_ABOVE,
                         help="warn above this load fraction (default 0.7)")
+    parser.add_argument("--json", action="store_true", help="print the plan and its load as JSON")
+    _reject_extra_arguments(parser)
     return parser
+
+
+def _reject_extra_arguments(parser: argparse.ArgumentParser) -> None:
+    """Unknown arguments are reported with this command's usage, not the top-level one."""
+    parse = parser.parse_known_args
+
+    def parse_known_args(args=None, namespace=None):  # type: ignore[no-untyped-def]
+        ns, extra = parse(args, namespace)
+        if extra:
+            parser.error(f"unrecognized arguments: {' '.join(extra)}")
+        return ns, extra
+
+    parser.parse_known_args = parse_known_args  # type: ignore[method-assign]
+
+
+def report_dict(report: LoadReport, max_rate_hz: float, warn_above: float) -> dict:
+    """JSON view of a load report (times in s, load as a fraction)."""
+    return {
+        "nominal_bitrate": report.timing.nominal_bitrate,
+        "data_bitrate": report.timing.data_bitrate,
+        "frames": [{"name": ft.frame.name, "bytes": ft.frame.data_bytes, "rate_hz": ft.frame.rate,
+                    "fd": ft.frame.fd, "nominal_bits": ft.nominal_bits, "data_bits": ft.data_bits,
+                    "time_s": ft.time, "load": ft.load} for ft in report.frames],
+        "load": report.load,
+        "feasible": report.load <= 1.0,
+        "warning": report.load > warn_above,
+        "max_control_rate_hz": max_rate_hz,
+    }
 
 
 def run(args: argparse.Namespace) -> int:
@@ -251,10 +282,13 @@ def run(args: argparse.Namespace) -> int:
         return 2
     plan = contract_plan(args.sample_rate, args.status_rate)
     report = bus_load(plan, timing)
-    print(report.table())
     cycle = [f for f in plan if f.rate == args.sample_rate]
-    print(f"max control rate at 100 % load (measurement + command only): "
-          f"{max_cycle_rate(cycle, timing):.1f} Hz")
+    max_rate = max_cycle_rate(cycle, timing)
+    if getattr(args, "json", False):
+        print(json.dumps(report_dict(report, max_rate, args.warn_above), indent=2))
+        return 1 if report.load > 1.0 else 0
+    print(report.table())
+    print(f"max control rate at 100 % load (measurement + command only): {max_rate:.1f} Hz")
     if report.load > 1.0:
         print(f"error: infeasible, bus load {report.load * 100:.1f} % > 100 %", file=sys.stderr)
         return 1

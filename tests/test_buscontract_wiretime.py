@@ -90,13 +90,15 @@ def test_overload_raises_and_high_load_warns() -> None:
 
 
 def test_contract_plan_at_5_khz() -> None:
-    """Oracle: 2 x 72.6 us x 5000 Hz + status frames (64.6 us + 169.6 us at 10 Hz) = 72.83 %."""
+    """Oracle: hand count of the ISO 11898-1 fields (docs/bus.md) — a 20-byte FD frame is 34 bits
+    at 1 Mbit/s + 238 at 5 Mbit/s = 81.6 us, a 16-byte one 72.6 us, a 64-byte one 169.6 us; so
+    2 x 81.6 us x 5000 Hz + status frames (72.6 us + 169.6 us at 10 Hz) = 81.84 %."""
     with pytest.warns(BusLoadWarning):
         report = check_contract(5000.0, BusTiming(1e6, 5e6))
-    assert report.load == pytest.approx(2 * 72.6e-6 * 5000 + 10 * (64.6e-6 + 169.6e-6))
+    assert report.load == pytest.approx(2 * 81.6e-6 * 5000 + 10 * (72.6e-6 + 169.6e-6))
     assert bus_load(wiretime.contract_plan(1000.0), BusTiming(1e6, 5e6)).load < 0.7
     with pytest.raises(BusOverloadError):
-        check_contract(5000.0, BusTiming(1e6))  # no bit-rate switch: 113.5 % per frame type
+        check_contract(5000.0, BusTiming(1e6))  # no bit-rate switch: 136 % per frame type
 
 
 @pytest.mark.parametrize(
@@ -122,3 +124,21 @@ def test_cli_exit_codes(capsys: pytest.CaptureFixture[str]) -> None:
     assert "--sample-rate must be in" in capsys.readouterr().err
     assert wiretime.main(["--sample-rate", "10", "--bitrate", "2e6"]) == 2
     assert "--bitrate must be in" in capsys.readouterr().err
+
+
+def test_wiretime_json_matches_the_table_and_unknown_options_show_its_usage(capsys) -> None:  # noqa: ANN001
+    """Oracle: the same report two ways — --json carries the figures the table prints; an
+    unknown option is refused with the wiretime usage (exit 2), not the top-level one."""
+    import json
+
+    assert wiretime.main(["--sample-rate", "5000", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    report = bus_load(wiretime.contract_plan(5000.0), BusTiming(1e6, 5e6))
+    assert data["load"] == pytest.approx(report.load) and data["warning"] and data["feasible"]
+    assert [f["name"] for f in data["frames"]] == [ft.frame.name for ft in report.frames]
+    assert data["frames"][0]["time_s"] == pytest.approx(81.6e-6)
+    with pytest.raises(SystemExit) as exc:
+        wiretime.main(["--sample-rate", "5000", "--jsn"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "usage: python -m buscontract.wiretime" in err and "unrecognized arguments: --jsn" in err

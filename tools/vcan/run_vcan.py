@@ -98,27 +98,43 @@ def boot(scratch: Path, budget_s: float) -> int:
     env = dict(os.environ, PATH=f"{Path(_vng()).parent}{os.pathsep}{os.environ.get('PATH', '')}")
     with open(scratch / "vm.log", "w") as log:
         proc = subprocess.Popen(cmd, cwd=scratch, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                stderr=subprocess.STDOUT, text=True, env=env, start_new_session=True)
-        deadline = time.monotonic() + budget_s
+                                stderr=subprocess.STDOUT, env=env, start_new_session=True)
         assert proc.stdout is not None
         os.set_blocking(proc.stdout.fileno(), False)
-        while proc.poll() is None and time.monotonic() < deadline:
-            chunk = proc.stdout.read()
-            if chunk:
-                log.write(chunk)
-                for line in chunk.splitlines():
-                    if line.startswith("[vm]"):
-                        print(line, flush=True)
-            time.sleep(0.5)
+        deadline = time.monotonic() + budget_s
+        pending = b""
+
+        def pump() -> None:
+            nonlocal pending
+            while True:
+                try:
+                    chunk = os.read(proc.stdout.fileno(), 65536)
+                except BlockingIOError:
+                    return
+                if not chunk:
+                    return
+                text = chunk.decode(errors="replace")
+                log.write(text)
+                log.flush()
+                pending += chunk
+                *lines, pending = pending.split(b"\n")
+                for line in lines:
+                    if line.startswith(b"[vm]"):
+                        print(line.decode(errors="replace"), flush=True)
+
+        try:
+            while proc.poll() is None and time.monotonic() < deadline:
+                pump()
+                time.sleep(0.5)
+        except BaseException:  # Ctrl-C: take the VM down with us
+            os.killpg(proc.pid, 9)
+            proc.wait()
+            raise
         if proc.poll() is None:
             os.killpg(proc.pid, 9)
             proc.wait()
             return -1
-        rest = proc.stdout.read() or ""
-        log.write(rest)
-        for line in rest.splitlines():
-            if line.startswith("[vm]"):
-                print(line, flush=True)
+        pump()
     return proc.returncode
 
 

@@ -215,6 +215,7 @@ def main(argv: list[str]) -> int:
                       ROTORBUS_DIR=tempfile.mkdtemp(prefix="rotorbus-vm-"))
     checks = Checks(scratch)
     t0 = time.monotonic()
+    print(f"[vm] vcan0 up; checks start (kernel {os.uname().release})", flush=True)
     for step in (socketcan_tests,):
         step(checks, scratch)
     reference = lockstep_vs_rotorbus(checks, scratch)

@@ -250,7 +250,7 @@ def replay_controller(path: str | Path) -> dict:
     codec = Codec()
     core = ControllerCore(CoreConfig(law, Mode.LOCKSTEP, rate))
     meas_spec, cmd_spec = codec.spec_for_id(MEASUREMENT_ID), codec.spec_for_id(COMMAND_ID)
-    pending: list[tuple[int, bytes]] = []  # replayed commands awaiting their recorded twin
+    pending: list[tuple[int, object]] = []  # (session, replayed command) awaiting its recorded twin
     compared = matched = 0
     first = None
     for m in read_messages(path, ["/can"]):
@@ -259,12 +259,12 @@ def replay_controller(path: str | Path) -> dict:
             meas = codec.decode(meas_spec, d["data"])
             cmd = core.on_measurement(meas, m.log_time_s)
             if cmd is not None:
-                pending.append((cmd.sample_index, cmd))
+                pending.append((meas.session, cmd))  # the controller answers in its master's session
         elif d["is_rx"] and d["id"] == COMMAND_ID and pending:
             recorded = bytes(d["data"])
-            _, cmd = pending.pop(0)
+            session, cmd = pending.pop(0)
             counter = recorded[2]
-            replayed = bytes(codec.encode_command(cmd, counter))
+            replayed = bytes(codec.encode_command(cmd, counter, session))
             compared += 1
             if replayed == recorded:
                 matched += 1

@@ -57,7 +57,7 @@ class RunConfig:
     on_controller_failure: str = "stop"
     watchdog_timeout_s: float | None = None
     external_controller: bool = False  # pair with a controller already on the bus instead of starting one
-    controller_start_timeout_s: float = 60.0
+    controller_start_timeout_s: float = 120.0  # an emulated kernel needs ~30 s to start a Python controller
     command_timeout_s: float = 0.25
     reference_order: int = 11
     plots: bool = True

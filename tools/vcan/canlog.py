@@ -62,16 +62,26 @@ def decode_all(frames: list[Frame], dbc_path: str | Path) -> list[tuple[int, dic
             for f in frames]
 
 
-def compare(candump: list[Frame], logged: list[Frame], dbc_path: str | Path) -> list[str]:
+def session_of(signals: dict) -> int | None:
+    """The session id a decoded contract frame carries (its ``...Session`` signal)."""
+    return next((int(v) for k, v in signals.items() if k.endswith("Session")), None)
+
+
+def compare(candump: list[Frame], logged: list[Frame], dbc_path: str | Path,
+            session: int | None = None) -> list[str]:
     """Differences between the two captures (empty list: frame for frame the same).
 
     Both are decoded with cantools (every frame must decode); per arbitration id the decoded
     sequences and raw payloads must be equal, and every candump FD frame must carry the DBC's BRS.
+    ``session``: compare only the frames of that master-controller pair (other pairs may share
+    the interface); the MCAP then also holds only those, or the difference is reported.
     """
     problems = []
     by_id: dict[str, dict[int, list]] = {"candump": defaultdict(list), "mcap": defaultdict(list)}
     for name, frames in (("candump", candump), ("mcap", logged)):
         for f, (ident, signals) in zip(frames, decode_all(frames, dbc_path), strict=True):
+            if session is not None and session_of(signals) != session:
+                continue
             by_id[name][ident].append((f.is_fd, f.data, signals))
     ids = sorted(set(by_id["candump"]) | set(by_id["mcap"]))
     for ident in ids:

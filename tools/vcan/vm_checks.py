@@ -23,6 +23,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -43,11 +44,13 @@ class Checks:
     def __init__(self, scratch: Path) -> None:
         self.path = scratch / "results.json"
         self.results: list[dict] = []
+        self._lock = threading.Lock()
 
     def add(self, name: str, ok: bool, detail: str = "") -> None:
-        self.results.append({"name": name, "ok": bool(ok), "detail": detail})
-        print(f"[vm] {'PASS' if ok else 'FAIL'} {name}: {detail}", flush=True)
-        self.path.write_text(json.dumps(self.results, indent=1))
+        with self._lock:
+            self.results.append({"name": name, "ok": bool(ok), "detail": detail})
+            print(f"[vm] {'PASS' if ok else 'FAIL'} {name}: {detail}", flush=True)
+            self.path.write_text(json.dumps(self.results, indent=1))
 
 
 def cli(*args: str) -> list[str]:
@@ -104,7 +107,7 @@ def same_run(a: dict, pa: Path, b: dict, pb: Path) -> tuple[bool, str]:
 
 def socketcan_tests(checks: Checks, scratch: Path) -> None:
     out = scratch / "pytest.txt"
-    cmd = [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-q", "-rs",
+    cmd = [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "--noconftest", "-q", "-rs",
            "tests/test_socketcan.py", "tests/test_buscontract_hubbus.py::test_socketcan_vcan0_fd_roundtrip"]
     with open(out, "w") as fh:
         proc = subprocess.run(cmd, cwd=REPO, stdout=fh, stderr=subprocess.STDOUT, timeout=900, check=False)
@@ -117,13 +120,23 @@ def socketcan_tests(checks: Checks, scratch: Path) -> None:
 
 
 def lockstep_vs_rotorbus(checks: Checks, scratch: Path) -> dict | None:
+    """The vcan0 run (under candump) and the rotorbus run side by side (they share no bus)."""
     dump_path = scratch / "candump.log"
     with open(dump_path, "w") as fh:
         dump = subprocess.Popen(["candump", "-L", "vcan0"], stdout=fh, stderr=subprocess.DEVNULL)
     time.sleep(1.0)
+    results: dict[str, tuple] = {}
+
+    def go(name: str, bus: str) -> None:
+        results[name] = run(cli("run", "--bus", bus, "--log", str(scratch / f"{name}.mcap"), *RUN_ARGS),
+                            scratch / f"run_{name}.err", 1500)
+
+    threads = [threading.Thread(target=go, args=a) for a in (("vcan", "socketcan:vcan0"), ("rotorbus", "rotorbus"))]
     try:
-        code, vcan, last = run(cli("run", "--bus", "socketcan:vcan0", "--log", str(scratch / "vcan.mcap"), *RUN_ARGS),
-                               scratch / "run_vcan.err", 900)
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
     finally:
         time.sleep(0.5)
         dump.send_signal(signal.SIGINT)
@@ -132,24 +145,26 @@ def lockstep_vs_rotorbus(checks: Checks, scratch: Path) -> dict | None:
         except subprocess.TimeoutExpired:
             dump.kill()
             dump.wait()
+    code, vcan, last = results.get("vcan", (-1, None, "did not run"))
     if code != 0 or vcan is None:
         checks.add("lock-step run on socketcan:vcan0", False, f"exit {code}: {last}")
         return None
     checks.add("lock-step run on socketcan:vcan0", vcan["end_reason"] == "completed",
-               f"{vcan['end_reason']}, {vcan['timing']['cycles']} cycles, {vcan['bus']['missed_commands']} missed")
-    code, rb, last = run(cli("run", "--bus", "rotorbus", "--log", str(scratch / "rotorbus.mcap"), *RUN_ARGS),
-                         scratch / "run_rotorbus.err", 900)
+               f"{vcan['end_reason']}, {vcan['timing']['cycles']} cycles, {vcan['bus']['missed_commands']} missed, "
+               f"setup {vcan['timing']['setup_s']:.0f} s")
+    code, rb, last = results.get("rotorbus", (-1, None, "did not run"))
     if code != 0 or rb is None:
         checks.add("socketcan run equals the rotorbus run bit for bit", False, f"rotorbus run exit {code}: {last}")
     else:
         ok, detail = same_run(vcan, scratch / "vcan.mcap", rb, scratch / "rotorbus.mcap")
         checks.add("socketcan run equals the rotorbus run bit for bit", ok, detail)
     try:
-        problems = compare(parse_candump(dump_path.read_text()), mcap_frames(scratch / "vcan.mcap"),
-                           REPO / "buscontract" / "rotor.dbc")
-        n = len(dump_path.read_text().splitlines())
+        dumped = parse_candump(dump_path.read_text())
+        problems = compare(dumped, mcap_frames(scratch / "vcan.mcap"), REPO / "buscontract" / "rotor.dbc",
+                           session=vcan["bus"]["session"])
         checks.add("candump decoded by cantools equals the MCAP /can channel", not problems,
-                   "; ".join(problems[:3]) if problems else f"{n} frames, frame for frame")
+                   "; ".join(problems[:3]) if problems else
+                   f"{len(dumped)} frames on vcan0, those of session 0x{vcan['bus']['session']:04X} frame for frame")
     except Exception as exc:  # noqa: BLE001 - reported as a failed check
         checks.add("candump decoded by cantools equals the MCAP /can channel", False, f"{type(exc).__name__}: {exc}")
     return vcan
@@ -216,11 +231,26 @@ def main(argv: list[str]) -> int:
     checks = Checks(scratch)
     t0 = time.monotonic()
     print(f"[vm] vcan0 up; checks start (kernel {os.uname().release})", flush=True)
-    for step in (socketcan_tests,):
-        step(checks, scratch)
-    reference = lockstep_vs_rotorbus(checks, scratch)
-    hil_pattern(checks, scratch, reference)
-    realtime(checks, scratch)
+    # phase 1: the pytest module next to the two lock-step runs (sessions keep vcan0 traffic apart);
+    # phase 2: the HIL pair next to the real-time run. Python under emulation is CPU-bound, 2 vCPUs.
+    reference: list[dict | None] = [None]
+
+    def phase1_runs() -> None:
+        reference[0] = lockstep_vs_rotorbus(checks, scratch)
+
+    tests = threading.Thread(target=socketcan_tests, args=(checks, scratch))
+    runs = threading.Thread(target=phase1_runs)
+    for t in (tests, runs):
+        t.start()
+    for t in (tests, runs):
+        t.join()
+    print(f"[vm] phase 1 done at {time.monotonic() - t0:.0f} s", flush=True)
+    hil = threading.Thread(target=hil_pattern, args=(checks, scratch, reference[0]))
+    rt = threading.Thread(target=realtime, args=(checks, scratch))
+    for t in (hil, rt):
+        t.start()
+    for t in (hil, rt):
+        t.join()
     print(f"[vm] checks done in {time.monotonic() - t0:.0f} s", flush=True)
     return 0 if all(r["ok"] for r in checks.results) else 1
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -222,7 +223,8 @@ def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None
                                speed_rad_s=speed, duration_s=cfg.duration_s, opts=opts, frames=frames)
             finally:
                 stats = _stop_controller(controller, log, frames) if controller is not None else {}
-                link.finish()  # PlantStatus STOP: an external controller ends its session
+                with contextlib.suppress(Exception):  # a bus that failed during the run is reported by then
+                    link.finish()  # PlantStatus STOP: an external controller ends its session
                 drain(tap, frames)  # the controller's last status frame is logged too
     finally:
         plant.close()

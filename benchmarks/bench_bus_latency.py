@@ -113,9 +113,10 @@ def lockstep_rate(channel: str, cycles: int, codec: Codec) -> float:
     with HubBus(channel) as bus:
         link = PlantLink(bus, codec)
         opts = ControllerOptions(gamma=-8e13, force_limit=50.0, sample_rate=5000.0,
-                                 delay_samples=2, bus_interface="rotorbus", bus_channel=channel)
+                                 delay_samples=2, bus_interface="rotorbus", bus_channel=channel,
+                                 session=link.session)
         with ControllerProcess(opts) as cp:
-            link.wait_for_controller(10.0)
+            link.wait_for_controller(60.0, alive=cp.alive)
             for k in range(200):  # warm-up
                 link.exchange(Measurement(k, (1e-5, -1e-5), 100.0), 5.0)
             t0 = time.perf_counter()

@@ -32,6 +32,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--log", metavar="PATH", help="MCAP log path (default logs/<timestamp>-<name>.mcap)")
     p.add_argument("--start-amplitude", type=float, help="start on the CMR cycle at this RMS/c_r")
     p.add_argument("--on-controller-failure", choices=["stop", "open-loop"], default="stop")
+    p.add_argument("--command-timeout", type=float, default=0.25,
+                   help="lock-step: wait this long for each command before holding the last force, s (default 0.25)")
     p.add_argument("--external-controller", action="store_true",
                    help="start no controller: pair with one already listening on the bus (HIL pattern)")
     p.add_argument("--fault-drop", type=float, default=0.0, help="probability a frame is dropped")
@@ -65,7 +67,7 @@ def config_from_args(args: argparse.Namespace):
             busy_poll_us=args.busy_poll_us,
             log_path=Path(args.log) if args.log else None, faults=faults,
             on_controller_failure=args.on_controller_failure, plots=not args.no_plots,
-            external_controller=args.external_controller,
+            external_controller=args.external_controller, command_timeout_s=args.command_timeout,
         )
         cfg.validate()
     except ValueError as exc:

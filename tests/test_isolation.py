@@ -328,7 +328,9 @@ def test_controller_cli_json_table_and_its_own_usage_error(capsys: pytest.Captur
 
 
 # ---------------------------------------------------------------- whole runs (rotor-cosim run)
-RUN_ARGS = ["--duration", "0.05", "--gamma", "-8e13", "--speed-offset-rpm", "5", "--no-plots", "--json"]
+# a generous command timeout: on a loaded machine a late answer must be waited for, not held over
+RUN_ARGS = ["--duration", "0.05", "--gamma", "-8e13", "--speed-offset-rpm", "5", "--no-plots", "--json",
+            "--command-timeout", "10"]
 
 
 def _run(tmp: Path, name: str, *extra: str) -> subprocess.Popen[str]:

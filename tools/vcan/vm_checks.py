@@ -33,7 +33,8 @@ sys.path.insert(0, str(REPO))
 from tools.vcan.canlog import compare, mcap_frames, parse_candump  # noqa: E402
 
 #: The run all checks share (short: Python under emulation is several times slower).
-RUN_ARGS = ["--duration", "0.1", "--gamma", "-8e13", "--speed-offset-rpm", "5", "--no-plots", "--json"]
+RUN_ARGS = ["--duration", "0.1", "--gamma", "-8e13", "--speed-offset-rpm", "5", "--no-plots", "--json",
+            "--command-timeout", "10"]  # lock-step under emulation: a late answer is waited for, not missed
 #: Summary keys that depend on the wall clock, the bus or the file names, not on the physics.
 VOLATILE = {"log_path", "timing", "bus", "controller", "warnings", "plots", "fmu", "bus_load_percent"}
 
@@ -92,6 +93,9 @@ def signals(path: Path) -> tuple[list, list]:
 
 def same_run(a: dict, pa: Path, b: dict, pb: Path) -> tuple[bool, str]:
     """Summary physics and logged signals equal bit for bit."""
+    missed = (a["bus"]["missed_commands"], b["bus"]["missed_commands"])
+    if any(missed):
+        return False, f"missed commands {missed}: lock-step results are only reproducible without timeouts"
     fa, fb = physics(a), physics(b)
     diff = sorted(k for k in set(fa) | set(fb) if fa.get(k) != fb.get(k))
     if diff:

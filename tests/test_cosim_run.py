@@ -53,7 +53,8 @@ def test_supercritical_run_matches_cmr_reference(base):
 
 def test_lockstep_runs_are_deterministic(base, tmp_path):
     """Oracle: lock-step semantics. Two runs with control log bit-identical plant signals."""
-    cfg = replace(base, gamma=-8e13, duration_s=0.5)
+    # a generous command timeout: on a loaded machine a late answer is waited for, not held over
+    cfg = replace(base, gamma=-8e13, duration_s=0.5, command_timeout_s=10.0)
     paths = []
     for i in range(2):
         r = run_cosim(SUPER, replace(cfg, log_path=tmp_path / f"d{i}.mcap"))

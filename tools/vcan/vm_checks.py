@@ -62,8 +62,11 @@ def run(args: list[str], log: Path, timeout: float) -> tuple[int, dict | None, s
     """Run a command, stdout JSON parsed; returns (exit code, JSON or None, last stderr line)."""
     t0 = time.monotonic()
     with open(log, "w") as err:
-        proc = subprocess.run(args, stdout=subprocess.PIPE, stderr=err, text=True, timeout=timeout,
-                              cwd=REPO, check=False)
+        try:
+            proc = subprocess.run(args, stdout=subprocess.PIPE, stderr=err, text=True, timeout=timeout,
+                                  cwd=REPO, check=False)
+        except subprocess.TimeoutExpired:
+            return -1, None, f"timed out after {timeout:.0f} s"
     tail = log.read_text().strip().splitlines()
     print(f"[vm] {' '.join(args[1:4])}... exit {proc.returncode} in {time.monotonic() - t0:.0f} s", flush=True)
     try:
@@ -114,7 +117,12 @@ def socketcan_tests(checks: Checks, scratch: Path) -> None:
     cmd = [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "--noconftest", "-q", "-rs",
            "tests/test_socketcan.py", "tests/test_buscontract_hubbus.py::test_socketcan_vcan0_fd_roundtrip"]
     with open(out, "w") as fh:
-        proc = subprocess.run(cmd, cwd=REPO, stdout=fh, stderr=subprocess.STDOUT, timeout=900, check=False)
+        try:
+            proc = subprocess.run(cmd, cwd=REPO, stdout=fh, stderr=subprocess.STDOUT, timeout=900, check=False)
+        except subprocess.TimeoutExpired:
+            checks.add("socketcan pytest module, none skipped", False,
+                       f"timed out after 900 s: {out.read_text().strip()[-200:]}")
+            return
     text = out.read_text()
     counts = {k: int(n) for n, k in re.findall(r"(\d+) (passed|failed|skipped|error|errors)", text)}
     ok = proc.returncode == 0 and counts.get("passed", 0) > 0 and not counts.get("skipped") \

@@ -125,3 +125,19 @@ def plan_run_bus(interface: str | None = None, channel: str | int | None = None,
     if iface == DEFAULT_INTERFACE and chan is None:
         return BusPlan(iface, private_channel_name(), True)
     return BusPlan(iface, None if chan is None else str(chan), False)
+
+
+def parse_bus_spec(spec: str | None) -> tuple[str | None, str | None]:
+    """``INTERFACE[:CHANNEL]`` as typed on the command line -> (interface, channel); None/"" -> (None, None).
+
+    >>> parse_bus_spec("socketcan:vcan0")
+    ('socketcan', 'vcan0')
+    >>> parse_bus_spec("rotorbus")
+    ('rotorbus', None)
+    """
+    if not spec:
+        return None, None
+    interface, _, channel = spec.partition(":")
+    if not interface:
+        raise ValueError(f"bus {spec!r}: give INTERFACE[:CHANNEL], e.g. socketcan:vcan0 or rotorbus")
+    return interface, channel or None

@@ -37,7 +37,7 @@ RUN_ARGS = ["--duration", "0.1", "--gamma", "-8e13", "--speed-offset-rpm", "5", 
             # under emulation: a late answer is waited for, not missed; a controller starts in ~30 s or more
             "--command-timeout", "10", "--controller-start-timeout", "900"]
 #: Summary keys that depend on the wall clock, the bus or the file names, not on the physics.
-VOLATILE = {"log_path", "timing", "bus", "controller", "warnings", "plots", "fmu", "bus_load_percent"}
+VOLATILE = {"log_path", "timing", "bus", "controller", "warnings", "plots", "fmu", "bus_load_percent", "files"}
 
 
 class Checks:

@@ -381,8 +381,9 @@ def test_two_runs_on_one_named_channel_equal_their_solo_run(solo, tmp_path: Path
     for r, name in ((ra, "a"), (rb, "b")):
         assert r["bus"]["spec"] == "rotorbus:bench" and not r["bus"]["private_channel"]
         _same_as(solo, (r, tmp_path / f"{name}.mcap"))
+    # (whether their loops overlapped depends on the machine's load; the frames of a pair that did
+    # overlap are foreign to the other: test_two_pairs_on_one_named_channel_answer_only_their_own_master)
     assert ra["bus"]["session"] != rb["bus"]["session"]
-    assert ra["bus"]["foreign_frames"] + rb["bus"]["foreign_frames"] > 0
 
 
 @pytest.mark.slow

@@ -26,7 +26,7 @@ from buscontract import e2e
 from buscontract.busconfig import PRIVATE_PREFIX, plan_run_bus
 from buscontract.codec import Codec
 from buscontract.endpoint import ContractMismatchError, PlantLink
-from buscontract.hubbus import HubBus
+from buscontract.rotorbus import RotorBus
 from buscontract.messages import (
     Command,
     ControllerMode,
@@ -195,7 +195,7 @@ def test_two_pairs_on_one_named_channel_answer_only_their_own_master(bus_dir: Pa
     other pair's frames share the channel; each side counts the other's frames as foreign."""
     n = 150
     laws = (LawParams(-8e13, 50.0, 0), LawParams(-2e13, 20.0, 3))
-    with HubBus("shared") as bus_a, HubBus("shared") as bus_b:
+    with RotorBus("shared") as bus_a, RotorBus("shared") as bus_b:
         links = (PlantLink(bus_a, CODEC, sample_rate=5000.0), PlantLink(bus_b, CODEC, sample_rate=5000.0))
         opts = [ControllerOptions(gamma=p.gamma, force_limit=p.force_limit, sample_rate=5000.0,
                                   delay_samples=p.delay_samples, bus_interface="rotorbus", bus_channel="shared",
@@ -218,12 +218,12 @@ def test_two_pairs_on_one_named_channel_answer_only_their_own_master(bus_dir: Pa
 
 MASTER_SCRIPT = """
 import sys, time
-from buscontract.hubbus import HubBus
+from buscontract.rotorbus import RotorBus
 from buscontract.endpoint import PlantLink
 from buscontract.messages import Measurement
 from controller.launch import ControllerOptions, ControllerProcess
 pair = sys.argv[2] == "pair"
-with HubBus(sys.argv[1]) as bus:
+with RotorBus(sys.argv[1]) as bus:
     link = PlantLink(bus, sample_rate=1000.0)
     cp = None
     if not pair:
@@ -252,7 +252,7 @@ def _wait_gone(pid: int, seconds: float) -> float | None:
 
 def test_sigkill_of_the_master_ends_its_controller_child_within_5_s(bus_dir: Path) -> None:
     """Oracle: the process table — the controller child (its PID printed by the master) is gone
-    within 5 s of SIGKILL to the master (parent-death signal), and so is the bus hub."""
+    within 5 s of SIGKILL to the master (parent-death signal); no ring file is left behind."""
     master = _start_master("orphan", "child")
     try:
         line = master.stdout.readline() if master.stdout else ""
@@ -295,7 +295,7 @@ def test_standalone_controller_ends_after_its_master_dies_with_one_line(bus_dir:
 def test_controller_of_another_contract_version_exits_1_with_one_line(bus_dir: Path) -> None:
     """Oracle: BusContractVersion — a controller process whose master announces version 3 exits
     with code 1 and the one-line reason, no traceback."""
-    with HubBus("ver") as bus:
+    with RotorBus("ver") as bus:
         link = PlantLink(bus, CODEC)
         opts = ControllerOptions(-8e13, 1.0, 1000.0, bus_interface="rotorbus", bus_channel="ver",
                                  session=link.session)
@@ -393,7 +393,7 @@ def test_run_next_to_a_foreign_sender_finishes_and_reports_it(solo, tmp_path: Pa
     stop = threading.Event()
 
     def stranger() -> None:
-        with HubBus("busy") as bus:
+        with RotorBus("busy") as bus:
             link = PlantLink(bus, CODEC, session=0xF00D, sample_rate=50.0)
             k = 0
             while not stop.is_set():

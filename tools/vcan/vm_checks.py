@@ -116,7 +116,7 @@ def same_run(a: dict, pa: Path, b: dict, pb: Path) -> tuple[bool, str]:
 def socketcan_tests(checks: Checks, scratch: Path) -> None:
     out = scratch / "pytest.txt"
     cmd = [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "--noconftest", "-q", "-rs",
-           "tests/test_socketcan.py", "tests/test_buscontract_hubbus.py::test_socketcan_vcan0_fd_roundtrip"]
+           "tests/test_socketcan.py", "tests/test_buscontract_rotorbus.py::test_socketcan_vcan0_fd_roundtrip"]
     with open(out, "w") as fh:
         try:
             proc = subprocess.run(cmd, cwd=REPO, stdout=fh, stderr=subprocess.STDOUT, timeout=900, check=False)

@@ -26,7 +26,6 @@ from buscontract import e2e
 from buscontract.busconfig import PRIVATE_PREFIX, plan_run_bus
 from buscontract.codec import Codec
 from buscontract.endpoint import ContractMismatchError, PlantLink
-from buscontract.rotorbus import RotorBus
 from buscontract.messages import (
     Command,
     ControllerMode,
@@ -36,6 +35,7 @@ from buscontract.messages import (
     PlantState,
     PlantStatus,
 )
+from buscontract.rotorbus import RotorBus
 from controller import cli
 from controller.core import CoreConfig, Mode
 from controller.launch import ControllerOptions, ControllerProcess

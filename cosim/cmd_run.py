@@ -21,7 +21,7 @@ D = {f.name: f.default for f in fields(RunConfig)}
 SHAPING = ("speed_offset_rpm", "speed_rpm", "duration", "gamma", "force_limit", "sample_rate", "delay_samples",
            "mode", "bus", "busy_poll_us", "log", "start_amplitude", "on_controller_failure", "fault_drop",
            "fault_duplicate", "fault_corrupt", "fault_delay", "fault_delay_s", "fault_seed",
-           "controller_start_timeout", "scenario")
+           "controller_start_timeout", "command_timeout", "external_controller", "scenario")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -52,6 +52,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "(default logs/<timestamp>-<name>.mcap)")
     p.add_argument("--start-amplitude", type=float, help="start on the CMR cycle at this RMS/c_r")
     p.add_argument("--on-controller-failure", choices=["stop", "open-loop"], help="default stop")
+    p.add_argument("--command-timeout", type=float, metavar="S",
+                   help=f"lock-step: wait this long for each command before holding the last force, s "
+                        f"(default {D['command_timeout_s']:g})")
+    p.add_argument("--external-controller", action="store_true", default=None,
+                   help="start no controller: pair with one already listening on the bus (HIL pattern)")
     p.add_argument("--fault-drop", type=float, help="probability a frame is dropped")
     p.add_argument("--fault-duplicate", type=float, help="probability a frame is sent twice")
     p.add_argument("--fault-corrupt", type=float, help="probability a frame gets a flipped bit")
@@ -105,6 +110,8 @@ def config_from_args(args: argparse.Namespace, scenario) -> RunConfig:
             start_amplitude=args.start_amplitude, bus_interface=iface, bus_channel=chan,
             busy_poll_us=given("busy_poll_us", D["busy_poll_us"]),
             controller_start_timeout_s=given("controller_start_timeout", D["controller_start_timeout_s"]),
+            command_timeout_s=given("command_timeout", D["command_timeout_s"]),
+            external_controller=bool(args.external_controller),
             log_path=Path(args.log) if args.log else None, faults=faults,
             on_controller_failure=given("on_controller_failure", D["on_controller_failure"]),
             plots=not args.no_plots, progress=progress_wanted(args),

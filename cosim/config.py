@@ -47,6 +47,7 @@ class RunConfig:
     watchdog_timeout_s: float | None = None
     command_timeout_s: float = 0.25
     controller_start_timeout_s: float = 60.0  # a slow target or an emulated kernel takes tens of seconds
+    external_controller: bool = False  # pair with a controller already on the bus instead of starting one
     reference_order: int = 11
     plots: bool = True
     progress: bool = False  # a progress line on stderr (the CLI sets it for a terminal)

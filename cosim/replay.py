@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import time
 from dataclasses import dataclass
+from dataclasses import replace as dc_replace
 from pathlib import Path
 
 import numpy as np
@@ -183,9 +184,10 @@ def replay_controller(path: str | Path) -> dict:
     for m in read_messages(path, ["/can"]):
         d = m.data
         if not d["is_rx"] and d["id"] == meas_spec.frame_id:
-            cmd = exchange.command_for(codec.decode(meas_spec, d["data"]), m.log_time_s)
+            meas = codec.decode(meas_spec, d["data"])
+            cmd = exchange.command_for(meas, m.log_time_s)
             if cmd is not None:
-                pending.append(cmd)
+                pending.append(dc_replace(cmd, session=meas.session))  # answered in its master's session
         elif d["is_rx"] and d["id"] == cmd_spec.frame_id and pending:
             recorded = bytes(d["data"])
             cmd = pending.pop(0)

@@ -8,6 +8,7 @@ start state, FMU), so :func:`run_cosim` (controller process over the bus) and
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -143,8 +144,8 @@ def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None
     ``omega_w_rad_s``: the scenario's instability speed when the caller already has it (skips the scan);
     ``plan``: a prepared run (e.g. the rehearsal's, shared by its two runs).
     """
-    from buscontract.busconfig import open_bus
-    from buscontract.endpoint import PlantLink
+    from buscontract.busconfig import open_bus, plan_run_bus
+    from buscontract.endpoint import PlantLink, foreign_traffic_warning
     from controller.launch import ControllerOptions, ControllerProcess
     from cosim.plant_fmu import PlantFMU
 
@@ -186,39 +187,47 @@ def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None
     setup_s = time.perf_counter() - t_setup
     bus_kwargs, ctrl_env = _busy_poll(cfg)
     try:
-        raw_bus = open_bus(cfg.bus_interface, cfg.bus_channel, **bus_kwargs)
+        bus_plan = plan_run_bus(cfg.bus_interface, cfg.bus_channel)  # a private channel unless one is named
+        raw_bus = open_bus(bus_plan.interface, bus_plan.channel, **bus_kwargs)
     except Exception as exc:
         plant.close()
         raise RunError(f"cannot open the CAN bus: {exc}") from None
     tap = TapBus(raw_bus, on_frame=lambda msg, rx: None, faults=cfg.faults)
-    link = PlantLink(tap)
+    link = PlantLink(tap, sample_rate=cfg.sample_rate_hz)
+    if not bus_plan.private and (line := foreign_traffic_warning(link.listen(0.25))):
+        print(f"rotor-cosim run: warning: {line}", file=sys.stderr)
+        warnings.append(line)
     ctrl_opts = ControllerOptions(gamma=cfg.gamma, force_limit=cfg.force_limit_n, sample_rate=cfg.sample_rate_hz,
                                   delay_samples=cfg.delay_samples, mode=cfg.mode,
-                                  watchdog_timeout=cfg.watchdog_timeout_s, bus_interface=cfg.bus_interface,
-                                  bus_channel=cfg.bus_channel)
-    controller = ControllerProcess(ctrl_opts, env=ctrl_env)
+                                  watchdog_timeout=cfg.watchdog_timeout_s, bus_interface=bus_plan.interface,
+                                  bus_channel=bus_plan.channel, session=link.session)
+    controller = None if cfg.external_controller else ControllerProcess(ctrl_opts, env=ctrl_env)
     stats: dict = {}
     rec: RunRecord | None = None
     try:
         with open_log(log_path, metadata=metadata, attachments=attachments) as log:
             frames = attach_log(log, tap, ref, f"speed_rad_s={speed!r} mode={cfg.mode} start={plan.start_description}")
-            controller.start()
             try:
+                if controller is not None:
+                    controller.start()
                 try:
-                    wait_for_controller(link, controller, cfg.controller_start_timeout_s)
+                    wait_for_controller(link, controller, cfg.controller_start_timeout_s, pair=cfg.external_controller)
                 except KeyboardInterrupt:  # Ctrl-C before the loop (which handles it itself) still says so
                     log.write("/events", 0.0, 0.0, "interrupted", "SIGINT while waiting for the controller")
                     raise
                 opts = LoopOptions(sample_rate_hz=cfg.sample_rate_hz, mode=cfg.mode,
                                    command_timeout_s=cfg.command_timeout_s,
                                    on_controller_failure=cfg.on_controller_failure, faults=cfg.faults)
-                rec = run_loop(plant, link, tap, lambda: controller.proc.poll() is None, log, speed_rad_s=speed,
-                               duration_s=cfg.duration_s, opts=opts, frames=frames,
+                alive = None if controller is None else controller.alive
+                rec = run_loop(plant, link, tap, alive, log, speed_rad_s=speed, duration_s=cfg.duration_s,
+                               opts=opts, frames=frames,
                                progress=_progress_line(cfg) if cfg.progress else None)
             finally:
                 if cfg.progress:
                     sys.stderr.write("\r\033[K")
-                stats = _stop_controller(controller, log, frames)
+                stats = _stop_controller(controller, log, frames) if controller is not None else {}
+                with contextlib.suppress(Exception):  # a bus that failed during the run is reported by then
+                    link.finish()  # PlantStatus STOP: an external controller ends its session
                 drain(tap, frames)  # the controller's last status frame is logged too
     finally:
         plant.close()
@@ -226,6 +235,9 @@ def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None
     summary = summarize(plan, rec.trimmed(), cfg, stats, tap, log_path, setup_s)
     summary["fmu"] = {"path": str(plan.fmu_path), "guid": metadata["run"]["fmu_guid"]}
     summary["bus_load_percent"] = load.load * 100
+    summary["bus"].update(link.bus_report(), spec=bus_plan.spec, private_channel=bus_plan.private)
+    if link.foreign_frames and (line := foreign_traffic_warning(link.foreign_sessions)):
+        warnings.append(f"during the run: {line}")
     summary["warnings"] = warnings + summary.get("warnings", [])
     files = [str(log_path)]
     if cfg.plots:
@@ -242,11 +254,16 @@ def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None
     return summary
 
 
-def wait_for_controller(link, controller, timeout_s: float) -> None:
-    """Wait for the controller's first status frame, following the child: if it exits, say why at once."""
+def wait_for_controller(link, controller, timeout_s: float, pair: bool = False) -> None:
+    """Wait for the controller's first status frame, following the child: if it exits, say why at once.
+
+    ``controller`` None: an external controller, found by asking the bus for a free one (``pair``).
+    """
+    from buscontract.endpoint import ContractMismatchError
+
     deadline = time.monotonic() + timeout_s
     while True:
-        proc = controller.proc
+        proc = None if controller is None else controller.proc
         if proc is not None and proc.poll() is not None:
             try:
                 _out, err = proc.communicate(timeout=2.0)
@@ -260,10 +277,12 @@ def wait_for_controller(link, controller, timeout_s: float) -> None:
             raise RunError(f"no ControllerStatus frame within {timeout_s:g} s although the controller process "
                            "runs (a slow target? raise --controller-start-timeout)")
         try:
-            link.wait_for_controller(min(0.25, left))
+            link.wait_for_controller(min(0.25, left), pair=pair)
             return
         except TimeoutError:
             continue
+        except ContractMismatchError as exc:
+            raise RunError(str(exc)) from None
 
 
 def _progress_line(cfg: RunConfig):

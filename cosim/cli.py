@@ -26,6 +26,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "paper": ("cosim.cmd_paper", "regenerate the paper's Figs. 3-8 with data and an agreement report"),
     "build-fmu": ("fmu_export.cli", "write the plant as an FMI 2.0 co-simulation FMU"),
     "run": ("cosim.cmd_run", "co-simulation: FMU plant + controller over CAN, MCAP log, CMR reference"),
+    "design": ("cosim.cmd_design", "actuator design chart: whirl/whip over a scenario key and gamma, with the force"),
     "sweep": ("cosim.cmd_sweep", "actuator sizing sweep over gamma, force limit, rate, delay, speed"),
     "replay": ("cosim.cmd_replay", "replay an MCAP log: info, plots, controller regression, bus, compare, export"),
     "controller": ("controller.cli", "run the cubic foundation-actuator controller on a CAN bus"),

@@ -1,0 +1,128 @@
+"""Benchmark and validation of the design chart and of the sampled actuator in the reduction.
+
+Run:  .venv/bin/python benchmarks/bench_design.py --map [--values 100] [--gammas 100] [--order 7] [--repeats 3]
+      .venv/bin/python benchmarks/bench_design.py --lockstep [--duration 20] [--order 19]
+
+--map times the chart (bearing.length 17.5 .. 20 mm) against a baseline measured in the same run: one
+reduce_rotor at P = 11 on the default model (what a `cmr` reduction costs), so that the ratio survives
+the machine's load. --lockstep runs the default job (20 mm, +5 rpm, gamma = -8e13) in lock-step at
+1, 2, 5 and 10 kHz with delays 0-10 samples, started on the delayed reduction's predicted cycle, and
+compares the settled amplitude with the prediction (extrapolated to t -> inf with the cycle's own
+attraction rate from the amplitude equation, and as measured at the end).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks._timing import median_time
+
+
+def bench_map(args) -> None:
+    from plant.design import DesignRequest, design_map
+    from plant.linear import instability_speed
+    from plant.model import build_model
+    from plant.rotor_cmr import reduce_rotor
+    from plant.scenario import resolve_scenario
+
+    base = resolve_scenario(None, [])
+    model = build_model(base)
+    w = instability_speed(model).speed_rad_s
+    baseline = median_time(lambda: reduce_rotor(model, w, order=11, gamma=0.0), 5)
+    req = DesignRequest("bearing.length", np.linspace(0.0175, 0.0200, args.values),
+                        np.linspace(-2e13, 1e13, args.gammas), order=args.order, target_rms=0.05, force_limit_n=0.05)
+    parts = []
+
+    def run():
+        parts.append(design_map(base, req).timing_s)
+
+    total = median_time(run, args.repeats)
+    print(f"{os.cpu_count()} CPUs, load {os.getloadavg()} ; baseline reduce_rotor(P=11) {baseline:.4f} s (median of 5)")
+    print(f"| map | order P | total (median of {args.repeats}) | in baseline reductions | Hopf curve | reductions | "
+          f"grid | Bautin |")
+    print("|---|---|---|---|---|---|---|---|")
+    med = {k: statistics.median(p[k] for p in parts) for k in parts[0]}
+    print(f"| {args.values} x {args.gammas} | {args.order} | {total:.2f} s | {total / baseline:.0f} | "
+          f"{med['hopf_curve']:.2f} s | {med['reductions']:.2f} s | {med['grid']:.2f} s | {med['bautin']:.2f} s |")
+
+
+def bench_lockstep(args) -> None:
+    from cosim.inprocess import run_inprocess
+    from cosim.run import RunConfig
+    from plant.linear import instability_speed
+    from plant.model import build_model
+    from plant.rotor_cmr import RPM
+    from plant.sampled_control import SampledActuator, critical_pair
+    from plant.scenario import resolve_scenario
+
+    sc = resolve_scenario(None, [])
+    model = build_model(sc)
+    w = instability_speed(model).speed_rad_s
+    speed = w + 5.0 / RPM
+    gamma = -8e13
+    cp = critical_pair(model, speed)
+    tmp = Path(tempfile.mkdtemp(prefix="bench-design-"))
+    cases = [(10000.0, 0), (5000.0, 0), (5000.0, 2), (2000.0, 0), (1000.0, 0),
+             (5000.0, 5), (2000.0, 1), (1000.0, 1), (5000.0, 10), (2000.0, 10), (1000.0, 10)]
+    print(f"{os.cpu_count()} CPUs, load {os.getloadavg()}; default job, +5 rpm, gamma = {gamma:g}, "
+          f"prediction at P = {args.order}, runs of {args.duration} s")
+    print("| f_s | N | lag | predicted RMS/c_r | measured at end | growth 1/s | settled (extrapolated) | "
+          "difference | predicted peak force | measured peak force | outcome |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for fs, n in cases:
+        act = SampledActuator(fs, n)
+        red = cp.reduction(gamma, args.order, act)
+        stable = [c for c in red.cycles() if c.stable]
+        cyc = min(stable, key=lambda c: c.a) if stable else None
+        if cyc is not None:
+            w0 = cyc.state_at(0, model, red)
+            s = cyc.a**2
+            rate = abs(2 * s * np.polynomial.Polynomial(red.param.amplitude_coefficients).deriv()(s))
+            start = {"start_state": tuple(w0)}
+        else:
+            start, rate = {"start_amplitude": 0.0335}, None
+        dur = args.duration if cyc is not None else min(args.duration, 10.0)
+        cfg = RunConfig(name="bench-design", sample_rate_hz=fs, delay_samples=n, duration_s=dur, gamma=gamma,
+                        log_dir=tmp, plots=False, **start)
+        t0 = time.perf_counter()
+        out, _ = run_inprocess(sc, cfg, fmu_cache=str(tmp / "fmu"), omega_w_rad_s=w)
+        wall = time.perf_counter() - t0
+        a, g = out["amplitude_rms_bearing1"], out["growth_rate_per_s"]
+        settled = a * (1 + g / rate) if (cyc is not None and a is not None and g is not None) else None
+        pred = "whip (no stable cycle)" if cyc is None else f"{cyc.amplitude_rms(0):.5f}"
+        diff = "" if settled is None else f"{settled / cyc.amplitude_rms(0) - 1:+.2%}"
+        print(f"| {fs:g} Hz | {n} | {act.lag_s * 1e3:.2f} ms | {pred} | {'' if a is None else f'{a:.5f}'} | "
+              f"{'' if g is None else f'{g:+.2e}'} | {'' if settled is None else f'{settled:.5f}'} | {diff} | "
+              f"{'' if cyc is None else f'{cyc.peak_control_force_n():.4f} N'} | {out['control_force_peak_n']:.4f} N | "
+              f"{out['outcome']} |", flush=True)
+        _ = wall
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--map", action="store_true")
+    ap.add_argument("--lockstep", action="store_true")
+    ap.add_argument("--values", type=int, default=100)
+    ap.add_argument("--gammas", type=int, default=100)
+    ap.add_argument("--order", type=int, default=None)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--duration", type=float, default=20.0)
+    args = ap.parse_args()
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    if args.map:
+        args.order = args.order or 7
+        bench_map(args)
+    if args.lockstep:
+        args.order = args.order or 19
+        bench_lockstep(args)
+
+
+if __name__ == "__main__":
+    main()

@@ -36,6 +36,9 @@ def bench_map(args) -> None:
     model = build_model(base)
     w = instability_speed(model).speed_rad_s
     baseline = median_time(lambda: reduce_rotor(model, w, order=11, gamma=0.0), 5)
+    c0 = time.process_time()
+    reduce_rotor(model, w, order=11, gamma=0.0)
+    baseline_cpu = time.process_time() - c0
     req = DesignRequest("bearing.length", np.linspace(0.0175, 0.0200, args.values),
                         np.linspace(-2e13, 1e13, args.gammas), order=args.order, target_rms=0.05, force_limit_n=0.05)
     parts = []
@@ -43,13 +46,16 @@ def bench_map(args) -> None:
     def run():
         parts.append(design_map(base, req).timing_s)
 
+    c0 = time.process_time()
     total = median_time(run, args.repeats)
-    print(f"{os.cpu_count()} CPUs, load {os.getloadavg()} ; baseline reduce_rotor(P=11) {baseline:.4f} s (median of 5)")
-    print(f"| map | order P | total (median of {args.repeats}) | in baseline reductions | Hopf curve | reductions | "
-          f"grid | Bautin |")
-    print("|---|---|---|---|---|---|---|---|")
+    cpu = (time.process_time() - c0) / args.repeats
+    print(f"{os.cpu_count()} CPUs, load {os.getloadavg()}; baseline reduce_rotor(P=11) {baseline:.4f} s wall "
+          f"(median of 5), {baseline_cpu:.4f} s CPU")
+    print(f"| map | order P | wall (median of {args.repeats}) | CPU per map | CPU in baseline reductions | Hopf curve | "
+          f"reductions | grid | Bautin |")
+    print("|---|---|---|---|---|---|---|---|---|")
     med = {k: statistics.median(p[k] for p in parts) for k in parts[0]}
-    print(f"| {args.values} x {args.gammas} | {args.order} | {total:.2f} s | {total / baseline:.0f} | "
+    print(f"| {args.values} x {args.gammas} | {args.order} | {total:.2f} s | {cpu:.2f} s | {cpu / baseline_cpu:.0f} | "
           f"{med['hopf_curve']:.2f} s | {med['reductions']:.2f} s | {med['grid']:.2f} s | {med['bautin']:.2f} s |")
 
 

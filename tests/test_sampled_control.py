@@ -1,0 +1,127 @@
+"""The sampled actuator (zero-order hold + N-sample delay) in the reduction: plant.sampled_control."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from plant.linear import instability_speed
+from plant.model import build_model
+from plant.rotor_cmr import RPM, reduce_rotor
+from plant.sampled_control import SampledActuator, critical_pair, sampled_reference_cycle
+from plant.scenario import resolve_scenario
+
+GAMMA = -8e13
+
+
+@pytest.fixture(scope="module")
+def default_job():
+    """The default job's operating point: 20 mm, omega_w + 5 rpm."""
+    model = build_model(resolve_scenario(None, []))
+    w = instability_speed(model).speed_rad_s
+    return model, w, w + 5.0 / RPM
+
+
+def test_transfer_is_the_hold_and_delay_closed_form():
+    """Oracle: the describing function of sample, N-sample delay and zero-order hold, written out by hand,
+    H(i w) = e^{-i w (N + 1/2) T} sin(w T / 2) / (w T / 2), and H(0) = 1."""
+    for fs, n in ((1000.0, 0), (2000.0, 3), (5000.0, 10)):
+        act = SampledActuator(fs, n)
+        T = 1.0 / fs
+        for w in (1.0, 131.0, 2000.0):
+            x = w * T / 2
+            expected = np.exp(-1j * w * (n + 0.5) * T) * np.sin(x) / x
+            assert abs(act.phase_factor(w) - expected) < 1e-12
+        assert act.transfer(0.0) == pytest.approx(1.0)
+        assert act.lag_s == pytest.approx((n + 0.5) / fs)
+
+
+@pytest.mark.parametrize("bad", [dict(sample_rate_hz=0.0), dict(sample_rate_hz=float("nan")),
+                                 dict(sample_rate_hz=1000.0, delay_samples=-1),
+                                 dict(sample_rate_hz=1000.0, delay_samples=1.5)])
+def test_bad_actuator_is_refused_with_its_name(bad):
+    with pytest.raises(ValueError, match="sample rate|delay samples"):
+        SampledActuator(**bad)
+
+
+def test_cubic_coefficient_is_affine_with_the_phase_factor(default_job):
+    """Oracles: (1) dR_21/dgamma from two independent reductions (plant.rotor_cmr.reduce_rotor) equals the
+    closed form kappa; (2) through a 1 kHz actuator R_21 = R_21(0) + gamma kappa H(Lambda_21) exactly."""
+    model, _, speed = default_job
+    r0 = reduce_rotor(model, speed, order=3, gamma=0.0).param.resonant[0]
+    r1 = reduce_rotor(model, speed, order=3, gamma=GAMMA).param.resonant[0]
+    cp = critical_pair(model, speed)
+    kappa = cp.control_cubic_coefficient()
+    assert abs((r1 - r0) / GAMMA - kappa) < 1e-9 * abs(kappa)
+    act = SampledActuator(1000.0, 0)
+    h = act.transfer(2 * cp.lam + np.conj(cp.lam))
+    r_sampled = cp.reduction(GAMMA, 3, act).param.resonant[0]
+    assert abs(r_sampled - (r0 + GAMMA * kappa * h)) < 1e-9 * abs(r_sampled)
+    # the lag turns the control's share of c1: 20 mm at +5 rpm loses about a third of it at 1 kHz
+    assert (kappa * h).real < 0.7 * kappa.real
+
+
+def test_fast_sampling_recovers_the_continuous_reduction(default_job):
+    """Oracle: plant.rotor_cmr.reduce_rotor (continuous actuator). The sampled order-5 coefficients tend to
+    it linearly in the lag: at 1 MHz (lag 0.5 us) within 2e-3, and half the difference at 500 kHz."""
+    model, _, speed = default_job
+    cont = reduce_rotor(model, speed, order=5, gamma=GAMMA).param.amplitude_coefficients
+    cp = critical_pair(model, speed)
+    d1, d2 = (cp.reduction(GAMMA, 5, SampledActuator(fs, 0)).param.amplitude_coefficients - cont
+              for fs in (1e6, 5e5))
+    assert np.all(np.abs(d1[1:]) < 2e-3 * np.abs(cont[1:]))
+    assert d1[1:] == pytest.approx(0.5 * d2[1:], rel=1e-2)
+    ref, _ = sampled_reference_cycle(model, speed, GAMMA, order=5, sample_rate_hz=None)
+    stable = [c for c in reduce_rotor(model, speed, order=5, gamma=GAMMA).cycles() if c.stable]
+    assert ref.amplitude_rms(0) == pytest.approx(min(c.amplitude_rms(0) for c in stable), rel=1e-12)
+
+
+def _lockstep(model, w, speed, fs, n, order, duration, tmp_path):
+    from cosim.inprocess import run_inprocess
+    from cosim.run import RunConfig
+
+    act = SampledActuator(fs, n)
+    cp = critical_pair(model, speed)
+    red = cp.reduction(GAMMA, order, act)
+    stable = [c for c in red.cycles() if c.stable]
+    cyc = min(stable, key=lambda c: c.a) if stable else None
+    start = {"start_state": tuple(cyc.state_at(0, model, red))} if cyc else {"start_amplitude": 0.0335}
+    cfg = RunConfig(name="sampled", sample_rate_hz=fs, delay_samples=n, duration_s=duration, gamma=GAMMA,
+                    log_dir=Path(tmp_path), plots=False, **start)
+    out, _ = run_inprocess(model.scenario, cfg, fmu_cache=str(Path(tmp_path) / "fmu"), omega_w_rad_s=w)
+    return cyc, out
+
+
+@pytest.mark.slow
+def test_default_job_at_1khz_stays_within_1_percent_of_its_delayed_reference(default_job, tmp_path):
+    """Oracle: a 20 s lock-step co-simulation of the default job (20 mm, +5 rpm, gamma = -8e13) at 1 kHz,
+    started on the delayed reduction's cycle (P = 19: the delayed cycle lies near the series radius, and
+    P = 11 is still 2 % off). The continuous reference is 23 % below the run."""
+    model, w, speed = default_job
+    cyc, out = _lockstep(model, w, speed, 1000.0, 0, 19, 20.0, tmp_path)
+    assert out["outcome"] == "limit cycle (whirl)"
+    assert out["amplitude_rms_bearing1"] == pytest.approx(cyc.amplitude_rms(0), rel=0.01)
+    assert out["amplitude_rms_bearing1"] > 1.15 * out["reference_amplitude_rms_bearing1"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fs, n", [(5000.0, 2), (2000.0, 0)])
+def test_lockstep_amplitude_and_force_follow_the_delay(default_job, tmp_path, fs, n):
+    """Oracle: lock-step runs (10 s) at 2 and 5 kHz started on the predicted cycle: amplitude within 0.5 %,
+    peak force within 1.5 % (benchmarks/bench_design.py --lockstep gives the full 1-10 kHz, 0-10 sample table)."""
+    model, w, speed = default_job
+    cyc, out = _lockstep(model, w, speed, fs, n, 19, 10.0, tmp_path)
+    assert out["amplitude_rms_bearing1"] == pytest.approx(cyc.amplitude_rms(0), rel=5e-3)
+    assert out["control_force_peak_n"] == pytest.approx(cyc.peak_control_force_n(), rel=1.5e-2)
+
+
+@pytest.mark.slow
+def test_predicted_whip_from_delay_grows_in_lockstep(default_job, tmp_path):
+    """Oracle: a lock-step run at 2 kHz with 1 sample delay (lag 0.75 ms), where the delayed reduction
+    predicts no stable cycle at +5 rpm (fold crossed): the orbit grows instead of settling."""
+    model, w, speed = default_job
+    cyc, out = _lockstep(model, w, speed, 2000.0, 1, 11, 10.0, tmp_path)
+    assert cyc is None
+    assert out["outcome"] in ("growing (whip)", "contact (whip)")

@@ -51,7 +51,8 @@ def bench_map(args) -> None:
     cpu = (time.process_time() - c0) / args.repeats
     print(f"{os.cpu_count()} CPUs, load {os.getloadavg()}; baseline reduce_rotor(P=11) {baseline:.4f} s wall "
           f"(median of 5), {baseline_cpu:.4f} s CPU")
-    print(f"| map | order P | wall (median of {args.repeats}) | CPU per map | CPU in baseline reductions | Hopf curve | "
+    print(f"| map | order P | wall (median of {args.repeats}) | CPU per map | CPU in baseline reductions | "
+          f"Hopf curve | "
           f"reductions | grid | Bautin |")
     print("|---|---|---|---|---|---|---|---|---|")
     med = {k: statistics.median(p[k] for p in parts) for k in parts[0]}

@@ -102,8 +102,10 @@ def bench_lockstep(args) -> None:
         out, _ = run_inprocess(sc, cfg, fmu_cache=str(tmp / "fmu"), omega_w_rad_s=w)
         wall = time.perf_counter() - t0
         a, g = out["amplitude_rms_bearing1"], out["growth_rate_per_s"]
-        settled = a * (1 + g / rate) if (cyc is not None and a is not None and g is not None) else None
-        pred = "whip (no stable cycle)" if cyc is None else f"{cyc.amplitude_rms(0):.5f}"
+        settled = a * (1 + g / rate) if (cyc is not None and a is not None and g is not None
+                                         and out["outcome"] == "limit cycle (whirl)") else None
+        pred = "whip (no stable cycle)" if cyc is None else f"{cyc.amplitude_rms(0):.5f}" + (
+            " (beyond the series radius)" if cyc.within_series_radius is False else "")
         diff = "" if settled is None else f"{settled / cyc.amplitude_rms(0) - 1:+.2%}"
         print(f"| {fs:g} Hz | {n} | {act.lag_s * 1e3:.2f} ms | {pred} | {'' if a is None else f'{a:.5f}'} | "
               f"{'' if g is None else f'{g:+.2e}'} | {'' if settled is None else f'{settled:.5f}'} | {diff} | "

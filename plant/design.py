@@ -516,7 +516,8 @@ def weakest_gamma(k: KeyAnalysis, gammas: np.ndarray, target: float, force_limit
 
     order = np.argsort(np.abs(gammas), kind="stable")
     ok = [j for j in order if amp(gammas[j]) <= target]
-    out = {key: k.hopf.value, "gamma": None, "peak_control_force_n": None, "within_force_limit": None}
+    out = {key: k.hopf.value, "gamma": None, "amplitude_rms_bearing1": None, "peak_control_force_n": None,
+           "within_force_limit": None}
     if not ok:
         return out
     j = ok[0]

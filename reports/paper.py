@@ -1,4 +1,4 @@
-"""Regenerate the paper's results (Figs. 3-8) from scratch, with their data and a measured-agreement report."""
+"""The paper's Figs. 3-8: draws and writes what plant.paper_cases computes, with a measured-agreement report."""
 
 from __future__ import annotations
 
@@ -8,14 +8,14 @@ from pathlib import Path
 
 import numpy as np
 
-from plant.bearing import film_force
 from plant.linear import instability_speed
 from plant.model import build_model
-from plant.rotor_cmr import RPM, reduce_rotor
-from plant.rotor_continuation import continue_rotor_cycles
+from plant.operating_point import rpm_to_rad_s
+from plant.paper_cases import cmr_vs_continuation, control_branch, cycle_forces, transients_near_cycles
 from plant.scenario import Scenario, apply_overrides
-from plant.transient import measure_cycle, simulate_transient, start_state
 from reports._pyplot import pyplot as _pyplot
+from reports._pyplot import save_png
+from reports.envelope import fill_envelope
 
 LENGTHS_MM = (17.5, 18.75, 20.0)
 
@@ -27,115 +27,117 @@ def _write_csv(path: Path, header: list[str], rows) -> None:
         w.writerows(rows)
 
 
-def fig3(base: Scenario, out: Path, report: dict, max_cycles: int) -> None:
+def fig3(base: Scenario, out: Path, report: dict, max_cycles: int, *, keep: list | None = None) -> None:
     """CMR vs continuation for three bearing lengths."""
     plt = _pyplot()
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8), layout="constrained")
     rows = []
     report["fig3"] = {}
     for ax, mm in zip(axes, LENGTHS_MM, strict=True):
         m = build_model(apply_overrides(base, [f"bearing.length={mm / 1000}"]))
         w = instability_speed(m).speed_rad_s
-        br = continue_rotor_cycles(m, omega_w=w, max_steps=max_cycles, p_range_rpm=(-15.0, 15.0))
-        agree = []
+        case = cmr_vs_continuation(m, w, max_cycles)
+        br, agree, folds, onset = case["branch"], case["agree"], case["folds"], case["onset"]
         for q in br.points:
             rows.append([mm, "continuation", q["speed_offset_rpm"], q["amplitude_rms_bearing1"],
                          q["eccentricity_max_bearing1"], q["stable"]])
-        sel = br.points[:: max(1, len(br.points) // 12)]
-        x0 = sigma = None
-        for q in sel:
-            red = reduce_rotor(m, w + q["speed_offset_rpm"] / RPM, order=11, x0=x0, sigma=sigma)
-            x0, sigma = red.equilibrium.x, red.param.lam
-            cyc = red.cycles()
-            if not cyc:
-                continue
-            c = min(cyc, key=lambda c: abs(c.amplitude_rms(0) - q["amplitude_rms_bearing1"]))
-            rows.append([mm, "cmr", q["speed_offset_rpm"], c.amplitude_rms(0), c.eccentricity_max(0), c.stable])
-            agree.append((abs(q["speed_offset_rpm"]), abs(c.amplitude_rms(0) / q["amplitude_rms_bearing1"] - 1),
-                          c.stable == q["stable"], c.within_series_radius is not False))
+        rows += [[mm, "cmr", *r] for r in case["cmr"]]
         p = np.array([q["speed_offset_rpm"] for q in br.points])
         e = np.array([q["eccentricity_max_bearing1"] for q in br.points])
         st = np.array([q["stable"] for q in br.points])
         ax.plot(np.where(st, p, np.nan), np.where(st, e, np.nan), "b-", label="continuation, stable")
         ax.plot(np.where(~st, p, np.nan), np.where(~st, e, np.nan), "r--", label="continuation, unstable")
-        cm = [r for r in rows if r[0] == mm and r[1] == "cmr"]
-        ax.plot([r[2] for r in cm if r[5]], [r[4] for r in cm if r[5]], "bo", mfc="none", label="CMR, stable")
-        ax.plot([r[2] for r in cm if not r[5]], [r[4] for r in cm if not r[5]], "rx", label="CMR, unstable")
-        folds = [s for s in br.special_points if s["type"] == "fold"]
+        cm = case["cmr"]
+        ax.plot([r[0] for r in cm if r[3]], [r[2] for r in cm if r[3]], "bo", mfc="none", label="CMR, stable")
+        ax.plot([r[0] for r in cm if not r[3]], [r[2] for r in cm if not r[3]], "rx", label="CMR, unstable")
         for s in folds:
             ax.axvline(s["speed_offset_rpm"], color="k", lw=0.6, ls=":")
-        ax.set_title(f"L_b = {mm} mm")
-        ax.set_xlabel("dOmega (rpm)")
-        ax.set_ylabel("max eccentricity, bearing 1")
-        ax.legend(fontsize=7)
-        onset = reduce_rotor(m, w, order=11)
+        ax.set_title(f"L_b = {mm:g} mm", fontsize=9)
+        ax.set_xlabel("dΩ = Ω - ω_w (rpm)")
+        ax.set_ylabel("max eccentricity ε_max, bearing 1 (-)")
         near = [a for a in agree if a[0] <= 2.0 and a[3]]
         inside = [a for a in agree if a[3]]
         report["fig3"][f"{mm}"] = {
             "classification": onset.classification(),
             "c1": onset.normal_form()["c1"], "d1": onset.normal_form().get("d1"),
             "continuation_folds_rpm": [s["speed_offset_rpm"] for s in folds],
-            "cmr_fold": None,
+            "cmr_fold": case["cmr_fold_rpm"],
             "max_rel_amplitude_error_within_2rpm": max((a[1] for a in near), default=None),
             "max_rel_amplitude_error_within_series_radius": max((a[1] for a in inside), default=None),
             "max_rel_amplitude_error_all": max((a[1] for a in agree), default=None),
             "stability_agreement": f"{sum(a[2] for a in agree)}/{len(agree)}",
             "cycles": len(br.points),
         }
-        from plant.rotor_cmr import locate_fold
-
-        f = locate_fold(m, w, reduce_rotor(m, w, order=11), order=11, gamma=0.0)
-        report["fig3"][f"{mm}"]["cmr_fold"] = None if f is None else f["speed_offset_rpm"]
-    fig.tight_layout()
-    fig.savefig(out / "fig3_cmr_vs_continuation.png", dpi=110)
-    plt.close(fig)
+        _step(f"Fig. 3: L_b = {mm} mm done")
+    axes[0].plot([], [], "k:", lw=0.6, label="fold (continuation)")
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncols=5, fontsize=8, frameon=False)
+    fig.suptitle("Fig. 3: limit cycles near ω_w, CMR (P = 11) against numerical continuation, γ = 0", fontsize=10)
+    save_png(fig, out / "fig3_cmr_vs_continuation.png", dpi=110, keep=keep)
     _write_csv(out / "fig3.csv", ["bearing_length_mm", "method", "speed_offset_rpm", "amplitude_rms_bearing1",
                                   "eccentricity_max_bearing1", "stable"], rows)
 
 
-def figs45(base: Scenario, out: Path, report: dict, duration: float) -> None:
+TRANSIENT_FIGURES = {4: 20.0, 5: 17.5}  # figure number: bearing length (mm)
+
+
+def figs45(base: Scenario, out: Path, report: dict, duration: float, *, keep: list | None = None) -> None:
     """Transients near the cycles at dOmega = -5 and +5 rpm, for 20 mm (Fig. 4) and 17.5 mm (Fig. 5)."""
-    plt = _pyplot()
     report["figs45"] = []
-    for fig_no, mm in ((4, 20.0), (5, 17.5)):
-        m = build_model(apply_overrides(base, [f"bearing.length={mm / 1000}"]))
-        w = instability_speed(m).speed_rad_s
-        c = m.bearing.clearance
-        fig, axes = plt.subplots(1, 2, figsize=(12, 4))
-        rows = []
-        for ax, off in zip(axes, (-5.0, 5.0), strict=True):
-            speed = w + off / RPM
-            red = reduce_rotor(m, speed, order=11)
-            cycles = red.cycles()
-            ref = min(cycles, key=lambda q: q.a).amplitude_rms(0) if cycles else 0.06
-            for factor in (0.7, 1.3):
-                amp = factor * ref
-                w0, eq = start_state(m, speed, "cycle" if cycles else "perturbed", amp)
-                tr = simulate_transient(m, speed, w0, duration)
-                r = tr.relative_bearing(m, 0)
-                eps = np.hypot(*r) / c
-                meas = measure_cycle(tr.t, r, np.array(eq.bearings[0].journal_displacement_m), c)
-                ax.plot(tr.t, eps, lw=0.5, label=f"start RMS {amp:.3f}")
-                rows += [[off, amp, t, e] for t, e in zip(tr.t[::10], eps[::10], strict=False)]
-                report["figs45"].append({"figure": fig_no, "bearing_length_mm": mm, "speed_offset_rpm": off,
-                                         "cmr_cycles": [round(q.amplitude_rms(0), 5) for q in cycles],
-                                         "start_rms": amp, "final_rms": meas.amplitude_rms_bearing1,
-                                         "growth_rate_per_s": meas.growth_rate_per_s,
-                                         "contact": tr.contact is not None})
-            ax.set_title(f"Fig. {fig_no}: L_b = {mm} mm, dOmega = {off:+g} rpm")
-            ax.set_xlabel("time (s)")
-            ax.set_ylabel("eccentricity ratio, bearing 1")
-            ax.legend(fontsize=7)
-        fig.tight_layout()
-        fig.savefig(out / f"fig{fig_no}_transients.png", dpi=110)
-        plt.close(fig)
-        _write_csv(out / f"fig{fig_no}.csv", ["speed_offset_rpm", "start_rms", "t", "eccentricity"], rows)
+    for fig_no in TRANSIENT_FIGURES:
+        transient_figure(base, fig_no, out, report, duration, keep=keep)
 
 
-def fig6(base: Scenario, out: Path, report: dict) -> None:
+def transient_figure(base: Scenario, fig_no: int, out: Path, report: dict, duration: float, *,
+                     keep: list | None = None) -> str:
+    """One of Figs. 4-5: two starts (0.7x and 1.3x the CMR cycle's RMS) on each side of omega_w."""
+    mm = TRANSIENT_FIGURES[fig_no]
+    m = build_model(apply_overrides(base, [f"bearing.length={mm / 1000}"]))
+    w = instability_speed(m).speed_rad_s
+    rows, panels = [], []
+    for off in (-5.0, 5.0):
+        runs = transients_near_cycles(m, w, off, duration)
+        for run in runs:
+            amp, t, eps = run["start_rms"], run["t"], run["eccentricity"]
+            rows += [[off, amp, ti, e] for ti, e in zip(t[::10], eps[::10], strict=False)]
+            report.setdefault("figs45", []).append({
+                "figure": fig_no, "bearing_length_mm": mm, "speed_offset_rpm": off,
+                **{k: run[k] for k in ("cmr_cycles", "start_rms", "final_rms", "growth_rate_per_s", "contact")}})
+        # envelope windows: 1.25 whirl periods (whirl ratio about 0.5), so each holds a full period
+        window_s = 1.25 / (0.5 * (w + rpm_to_rad_s(off)) / (2 * np.pi))
+        panels.append((off, [(r["start_rms"], r["t"], r["eccentricity"]) for r in runs], window_s))
+        _step(f"Fig. {fig_no}: dOmega = {off:+g} rpm done")
+    path = draw_transient_figure(fig_no, mm, panels, out / f"fig{fig_no}_transients.png", keep=keep)
+    _write_csv(out / f"fig{fig_no}.csv", ["speed_offset_rpm", "start_rms", "t", "eccentricity"], rows)
+    return path
+
+
+def draw_transient_figure(fig_no: int, mm: float, panels: list, path: Path, *, keep: list | None = None) -> str:
+    """Draw Fig. 4 or 5. ``panels``: (dOmega rpm, [(start RMS, t, eps)], envelope window s) per side.
+
+    Each transient is drawn as its min/max band over windows of about a period (the oscillation's envelope), the
+    first filled and the second as dashed edges, so the two starts stay apart where they differ and merge where
+    they converge to the same cycle.
+    """
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.4), layout="constrained")
+    colours = ("tab:blue", "tab:orange")
+    for ax, (off, traces, window_s) in zip(axes, panels, strict=True):
+        for i, (amp, t, eps) in enumerate(traces):
+            fill_envelope(ax, t, eps, period_s=window_s, fill=i == 0, color=colours[i % 2], alpha=0.45,
+                          label=f"start RMS {amp:.3f} c_r")
+        ax.set_title(f"dΩ = {off:+g} rpm from ω_w", fontsize=9)
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel("eccentricity ratio ε, bearing 1 (-)")
+        ax.set_xlim(0, max(t[-1] for _, t, _ in traces))
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncols=2, fontsize=7, frameon=False)
+    fig.suptitle(f"Fig. {fig_no}: transients, L_b = {mm:g} mm, γ = 0 (min/max of ε per whirl period)", fontsize=10)
+    return save_png(fig, path, dpi=110, keep=keep)
+
+
+def fig6(base: Scenario, out: Path, report: dict, *, keep: list | None = None) -> None:
     """Control: the stable 17.5 mm cycles shrink; the 20 mm whip turns into whirl (CMR branches)."""
     plt = _pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5), layout="constrained")
     rows = []
     report["fig6"] = {}
     cases = ((axes[0], 17.5, (0.0, -8e12, -8e13), np.arange(0.5, 8.01, 0.5)),
@@ -145,87 +147,102 @@ def fig6(base: Scenario, out: Path, report: dict) -> None:
         w = instability_speed(m).speed_rad_s
         report["fig6"][f"{mm}"] = {}
         for g in gammas:
-            pts = []
-            x0 = sigma = None
-            for off in offs:
-                red = reduce_rotor(m, w + off / RPM, order=11, gamma=g, x0=x0, sigma=sigma)
-                x0, sigma = red.equilibrium.x, red.param.lam
-                for cyc in red.cycles():
-                    if cyc.within_series_radius is not False:
-                        pts.append((off, cyc.eccentricity_max(0), cyc.amplitude_rms(0), cyc.stable))
+            branch = control_branch(m, w, g, offs)
+            pts = branch["points"]
             rows += [[mm, g, *p] for p in pts]
             ax.plot([p[0] for p in pts if p[3]], [p[1] for p in pts if p[3]], "o", ms=3, label=f"gamma {g:g}, stable")
             ax.plot([p[0] for p in pts if not p[3]], [p[1] for p in pts if not p[3]], "x", ms=3,
                     label=f"gamma {g:g}, unstable")
-            onset = reduce_rotor(m, w, order=11, gamma=g)
-            report["fig6"][f"{mm}"][f"{g:g}"] = {"classification": onset.classification(),
-                                                 "c1": onset.normal_form()["c1"]}
-        ax.set_title(f"L_b = {mm} mm")
-        ax.set_xlabel("dOmega (rpm)")
-        ax.set_ylabel("max eccentricity, bearing 1")
-        ax.legend(fontsize=6)
-    fig.tight_layout()
-    fig.savefig(out / "fig6_control.png", dpi=110)
-    plt.close(fig)
+            report["fig6"][f"{mm}"][f"{g:g}"] = {"classification": branch["classification"], "c1": branch["c1"]}
+        ax.set_title(f"L_b = {mm:g} mm", fontsize=9)
+        ax.set_xlabel("dΩ = Ω - ω_w (rpm)")
+        ax.set_ylabel("max eccentricity ε_max, bearing 1 (-)")
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncols=3, fontsize=7, frameon=False)
+        _step(f"Fig. 6: L_b = {mm} mm done")
+    fig.suptitle("Fig. 6: CMR limit cycles with the cubic actuator f_c = γ u_yf³ (γ in N/m³; inside the series "
+                 "radius)", fontsize=10)
+    save_png(fig, out / "fig6_control.png", dpi=110, keep=keep)
     _write_csv(out / "fig6.csv", ["bearing_length_mm", "gamma", "speed_offset_rpm", "eccentricity_max_bearing1",
                                   "amplitude_rms_bearing1", "stable"], rows)
 
 
-def figs78(base: Scenario, out: Path, report: dict) -> None:
+def figs78(base: Scenario, out: Path, report: dict, *, keep: list | None = None) -> None:
     """One cycle at 17.5 mm, +5 rpm, gamma = -8e12 vs -8e13: control force, vertical bearing force, displacements."""
     plt = _pyplot()
     m = build_model(apply_overrides(base, ["bearing.length=0.0175"]))
-    w = instability_speed(m).speed_rad_s + 5 / RPM
-    fig7, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4))
-    fig8, (b1, b2) = plt.subplots(1, 2, figsize=(12, 4))
+    w = instability_speed(m).speed_rad_s + rpm_to_rad_s(5.0)
+    fig7, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.2), layout="constrained")
+    fig8, (b1, b2) = plt.subplots(1, 2, figsize=(12, 4.2), layout="constrained")
     rows = []
     report["figs78"] = {}
     for g in (-8e12, -8e13):
-        red = reduce_rotor(m, w, order=11, gamma=g)
-        stable = [c for c in red.cycles() if c.stable]
-        if not stable:
+        cyc = cycle_forces(m, w, g)
+        if cyc is None:
             continue
-        cyc = stable[0]
-        tt = cyc.theta / (2 * np.pi) / cyc.frequency_hz
-        fc = cyc.control_force()[0]
-        rel = cyc.relative[0]
-        vrel = cyc.journal_velocity[0] - cyc.foundation_velocity[0]
-        fy, fz = film_force(m.bearing, rel[0], rel[1], vrel[0], vrel[1], w)
+        tt, fc, fz = cyc["t"], cyc["control_force_n"], cyc["vertical_bearing_force_n"]
         a1.plot(tt, fc, label=f"gamma {g:g}")
         a2.plot(tt, fz, label=f"gamma {g:g}")
-        b1.plot(tt, cyc.foundation[0, 0] * 1e6, label=f"gamma {g:g}")
-        b2.plot(tt, cyc.journal[0, 1] * 1e6, label=f"gamma {g:g}")
-        rows += [[g, t, f, z, uf, uz] for t, f, z, uf, uz in zip(tt, fc, fz, cyc.foundation[0, 0], cyc.journal[0, 1],
-                                                                  strict=True)]
-        report["figs78"][f"{g:g}"] = {"peak_control_force_n": float(np.max(np.abs(fc))),
-                                      "vertical_bearing_force_range_n": float(np.ptp(fz)),
-                                      "amplitude_rms_bearing1": cyc.amplitude_rms(0),
-                                      "peak_force_fraction_of_rotor_weight": float(np.max(np.abs(fc)) / (
-                                          m.masses.rotor_kg * 9.81))}
+        b1.plot(tt, cyc["foundation_y1_m"] * 1e6, label=f"gamma {g:g}")
+        b2.plot(tt, cyc["journal_z1_m"] * 1e6, label=f"gamma {g:g}")
+        rows += [list(r) for r in zip(np.full(len(tt), g), tt, fc, fz, cyc["foundation_y1_m"], cyc["journal_z1_m"],
+                                      strict=True)]
+        report["figs78"][f"{g:g}"] = {k: cyc[k] for k in ("peak_control_force_n", "vertical_bearing_force_range_n",
+                                                          "amplitude_rms_bearing1",
+                                                          "peak_force_fraction_of_rotor_weight")}
     labels = ((a1, "control force (N)"), (a2, "vertical bearing force (N)"),
-              (b1, "foundation horizontal displacement (um)"), (b2, "rotor vertical displacement at bearing (um)"))
+              (b1, "foundation horizontal displacement (µm)"), (b2, "rotor vertical displacement at bearing (µm)"))
     for ax, yl in labels:
         ax.set_xlabel("time over one cycle (s)")
         ax.set_ylabel(yl)
-        ax.legend(fontsize=8)
-    for f, name in ((fig7, "fig7_forces.png"), (fig8, "fig8_displacements.png")):
-        f.tight_layout()
-        f.savefig(out / name, dpi=110)
-        plt.close(f)
+    case = "one stable CMR cycle, L_b = 17.5 mm, ω_w +5 rpm, γ in N/m³"
+    fig7.suptitle(f"Fig. 7: control force and vertical bearing force over {case}", fontsize=10)
+    fig8.suptitle(f"Fig. 8: foundation and rotor displacements over {case}", fontsize=10)
+    for f, ax, name in ((fig7, a1, "fig7_forces.png"), (fig8, b1, "fig8_displacements.png")):
+        f.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncols=2, fontsize=8, frameon=False)
+        save_png(f, out / name, dpi=110, keep=keep)
     _write_csv(out / "figs78.csv", ["gamma", "t", "control_force_n", "vertical_bearing_force_n",
                                     "foundation_y1_m", "journal_z1_m"], rows)
 
 
-def regenerate(base: Scenario, out_dir: str | Path, *, max_cycles: int = 60, transient_s: float = 6.0) -> dict:
+_PROGRESS = {"on": False}
+
+
+def _step(text: str) -> None:
+    """A progress line on stderr (the CLI turns it on for a terminal)."""
+    if _PROGRESS["on"]:
+        import sys
+
+        sys.stderr.write(f"\rpaper: {text}\033[K")
+        sys.stderr.flush()
+
+
+def regenerate(base: Scenario, out_dir: str | Path, *, max_cycles: int = 60, transient_s: float = 6.0,
+               progress: bool = False, keep: list | None = None) -> dict:
+    """Every figure, its data, paper_results.json and REPORT.md in ``out_dir``; the report dict lists the files.
+
+    ``keep``, when given, receives the written Figures (for tests).
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    _PROGRESS["on"] = progress
     report: dict = {}
-    fig3(base, out, report, max_cycles)
-    figs45(base, out, report, transient_s)
-    fig6(base, out, report)
-    figs78(base, out, report)
+    try:
+        fig3(base, out, report, max_cycles, keep=keep)
+        figs45(base, out, report, transient_s, keep=keep)
+        fig6(base, out, report, keep=keep)
+        figs78(base, out, report, keep=keep)
+    finally:
+        if progress:
+            import sys
+
+            sys.stderr.write("\r\033[K")
+        _PROGRESS["on"] = False
     (out / "paper_results.json").write_text(json.dumps(report, indent=2, default=float))
     (out / "REPORT.md").write_text(markdown_report(report))
+    names = ["fig3_cmr_vs_continuation.png", "fig3.csv", "fig4_transients.png", "fig4.csv", "fig5_transients.png",
+             "fig5.csv", "fig6_control.png", "fig6.csv", "fig7_forces.png", "fig8_displacements.png", "figs78.csv",
+             "paper_results.json", "REPORT.md"]
+    report["files"] = [str(out / n) for n in names if (out / n).exists()]
     return report
 
 

@@ -1,0 +1,36 @@
+"""Build the C sources of the bus contract and the example controller with gcc, for the tests."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+CONTRACT_C = ROOT / "buscontract" / "c"
+CONTROLLER_DIR = ROOT / "examples" / "c_controller"
+CODEC_SOURCES = ("e2e_p5.c", "rotor_dbc.c", "rotor_frames.c")
+# the flags of examples/c_controller/Makefile: strict C99, no fused multiply-add (same doubles as Python)
+CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-ffp-contract=off")
+
+
+def have_gcc() -> bool:
+    """True when gcc and make are on PATH."""
+    return shutil.which("gcc") is not None and shutil.which("make") is not None
+
+
+def build_codec_library(out_dir: Path) -> Path:
+    """The codec, E2E and tests/c_codec_harness.c as one shared library."""
+    lib = out_dir / "librotor_codec_harness.so"
+    sources = [str(CONTRACT_C / s) for s in CODEC_SOURCES] + [str(ROOT / "tests" / "c_codec_harness.c")]
+    flags = [f for f in CFLAGS if f != "-O2"] + ["-O1"]  # quicker to build; same IEEE arithmetic
+    subprocess.run(["gcc", *flags, "-shared", "-fPIC", "-I", str(CONTRACT_C), *sources, "-lm", "-o", str(lib)],
+                   check=True, capture_output=True, text=True)
+    return lib
+
+
+def build_controller(out_dir: Path) -> Path:
+    """``make -C examples/c_controller BUILD=out_dir``; returns the controller binary."""
+    subprocess.run(["make", "-s", "-C", str(CONTROLLER_DIR), f"BUILD={out_dir}"], check=True,
+                   capture_output=True, text=True)
+    return out_dir / "rotor_ctrl"

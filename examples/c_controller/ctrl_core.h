@@ -1,0 +1,105 @@
+/* The controller: cubic law with saturation and an N-sample delay, watchdog and failsafe, statistics.
+ *
+ * No I/O and no clock: every call takes `now` (seconds on any monotonic clock) and frames leave through
+ * the send callback, so the same core runs on SocketCAN, on an ECU's CAN driver or in a test. Its
+ * behaviour is that of the Python reference controller (controller/core.py, controller/process.py),
+ * frame for frame: see docs/controller-contract.md.
+ */
+#ifndef CTRL_CORE_H
+#define CTRL_CORE_H
+
+#include <stdbool.h>
+#include <stdint.h>
+#include <stdio.h>
+
+#include "e2e_p5.h"
+#include "rotor_frames.h"
+
+enum ctrl_mode { CTRL_LOCKSTEP = 0, CTRL_REALTIME = 1 };
+
+struct ctrl_config {
+    double gamma;          /* N/m^3, <= 0 */
+    double force_limit;    /* N, F_max */
+    uint32_t delay_samples;
+    enum ctrl_mode mode;
+    double sample_rate;      /* Hz: real time, the controller's own rate; lock-step, reported only */
+    double watchdog_timeout; /* s */
+    double status_period;    /* s, 0 = ControllerStatus only at start and exit */
+};
+
+struct ctrl_law_out {
+    double force[2];
+    bool saturated[2];
+};
+
+struct ctrl_stats {
+    uint64_t frames_received, frames_accepted, frames_ignored, lost_frames;
+    uint64_t rejected[ROTOR_REJECT_COUNT];
+    uint64_t commands_sent, status_sent, failsafe_commands, control_samples, saturated[2];
+    uint64_t deadline_misses, watchdog_trips, watchdog_recoveries;
+    uint32_t last_sample_index;
+};
+
+enum ctrl_watchdog { CTRL_WD_WAITING, CTRL_WD_OK, CTRL_WD_TRIPPED };
+
+typedef int (*ctrl_send_fn)(void *context, const struct rotor_can_frame *frame);
+
+struct ctrl_core {
+    struct ctrl_config config;
+    struct ctrl_law_out *line; /* delay line, config.delay_samples entries */
+    uint32_t line_pos;
+    enum ctrl_watchdog watchdog;
+    double last_feed;
+    bool has_latest;
+    struct rotor_measurement latest;
+    struct e2e_p5_monitor monitor[ROTOR_FRAME_COUNT];
+    uint8_t tx_counter[ROTOR_FRAME_COUNT];
+    struct ctrl_stats stats;
+    double next_status;
+    bool plant_rate_seen;
+    bool stop_requested;
+    const char *stop_reason;
+    uint64_t send_failures;
+    /* real-time sampler: tick k released at tick_start + k / sample_rate */
+    double tick_start;
+    uint64_t next_tick;
+    int64_t served_tick;
+    ctrl_send_fn send;
+    void *send_context;
+    FILE *log; /* warnings (stderr), may be NULL */
+};
+
+/* Checks the configuration (one line into err on failure, -1); allocates the delay line. */
+int ctrl_init(struct ctrl_core *core, const struct ctrl_config *config, ctrl_send_fn send, void *context,
+              char *err, size_t err_size);
+void ctrl_free(struct ctrl_core *core);
+
+/* The undelayed law f = sat(gamma * u^3, +-F_max) for both actuators. */
+struct ctrl_law_out ctrl_law(const struct ctrl_config *config, double u1, double u2);
+
+/* Sends the first ControllerStatus; starts the real-time sampler at `now`. */
+void ctrl_start(struct ctrl_core *core, double now);
+/* One received frame (any frame on the bus): validate, count, act. */
+void ctrl_on_frame(struct ctrl_core *core, const struct rotor_can_frame *frame, double now);
+/* Lock-step: watchdog check (failsafe command on a trip) and the periodic status. */
+void ctrl_housekeeping(struct ctrl_core *core, double now);
+/* Lock-step: when housekeeping is next due (may be +inf). */
+double ctrl_next_deadline(const struct ctrl_core *core);
+/* Real time: release time of the next tick; ctrl_tick_due serves the latest released tick (false if
+ * none is due, skipped ticks count as deadline misses), ctrl_tick sends its command, ctrl_tick_done
+ * counts it late if it left after its period. */
+double ctrl_next_release(const struct ctrl_core *core);
+bool ctrl_tick_due(struct ctrl_core *core, double now);
+void ctrl_tick(struct ctrl_core *core, double now);
+void ctrl_tick_done(struct ctrl_core *core, double now);
+/* The periodic status if due. */
+void ctrl_status_if_due(struct ctrl_core *core, double now);
+/* Final ControllerStatus with state SHUTDOWN. */
+void ctrl_finish(struct ctrl_core *core, double now);
+/* Request a clean stop (signal handler context: only sets fields). */
+void ctrl_request_stop(struct ctrl_core *core, const char *reason);
+
+/* The statistics as one JSON object (keys sorted, those of the Python controller). */
+void ctrl_write_stats_json(const struct ctrl_core *core, FILE *out);
+
+#endif

@@ -230,6 +230,7 @@ class Probe:
         self.tx_lost = 0
         self.foreign = 0
         self.last_sent_at = 0.0
+        self.missed_in_row = 0  # consecutive measurements without a reply
         self._monitors = {fid: e2e.CounterMonitor() for fid in self.protocol.controller_frame_ids}
 
     # ------------------------------------------------------------------ receive
@@ -328,7 +329,14 @@ class Probe:
         """Send a good measurement with the next counter and wait for its command."""
         idx, self.last_sent_at = self.send_measurement(u)
         self.counter = (self.counter + 1) % 256
-        return idx, self.wait_command(idx)
+        cmd = self.wait_command(idx, 0.05 if self.unresponsive else None)
+        self.missed_in_row = 0 if cmd is not None else self.missed_in_row + 1
+        return idx, cmd
+
+    @property
+    def unresponsive(self) -> bool:
+        """True after three measurements in a row went unanswered (later waits are short)."""
+        return self.missed_in_row >= 3
 
     # ------------------------------------------------------------------ reference
     def quantized(self, u: tuple[float, float]) -> Command:
@@ -763,13 +771,15 @@ class Checker:
         if not self.handshake():
             self.results += [_not_run(n, "the handshake failed") for n in self.ALL[1:]]
             return self.results
-        self.sampling_delay()
-        self.law_and_saturation()
-        self.e2e()
-        self.status_rate()
-        self.e2e_tx()
-        self.watchdog()
-        self.shutdown()
+        phases = [(self.sampling_delay, 1), (self.law_and_saturation, 2), (self.e2e, len(self.E2E_CHECKS)),
+                  (self.status_rate, 1), (self.e2e_tx, 1), (self.watchdog, 1), (self.shutdown, 1)]
+        for phase, n_checks in phases:
+            if self.p.unresponsive and phase != self.shutdown:
+                done = {r.name for r in self.results}
+                todo = [n for n in self.ALL if n not in done][:n_checks]
+                self.results += [_not_run(n, "the controller stopped answering measurements") for n in todo]
+                continue
+            phase()
         return self.results
 
 

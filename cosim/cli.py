@@ -29,6 +29,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "sweep": ("cosim.cmd_sweep", "actuator sizing sweep over gamma, force limit, rate, delay, speed"),
     "replay": ("cosim.cmd_replay", "replay an MCAP log: info, plots, controller regression, bus, compare, export"),
     "controller": ("controller.cli", "run the cubic foundation-actuator controller on a CAN bus"),
+    "check-controller": ("cosim.cmd_check_controller", "conformance check of a controller on a CAN bus"),
     "wiretime": ("buscontract.wiretime", "CAN wire-time and bus-load check of the frame plan"),
 }
 

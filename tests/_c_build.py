@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import functools
 import shutil
 import subprocess
+import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -34,3 +36,9 @@ def build_controller(out_dir: Path) -> Path:
     subprocess.run(["make", "-s", "-C", str(CONTROLLER_DIR), f"BUILD={out_dir}"], check=True,
                    capture_output=True, text=True)
     return out_dir / "rotor_ctrl"
+
+
+@functools.cache
+def controller_binary() -> Path:
+    """The controller built once per test session (in a private temporary directory)."""
+    return build_controller(Path(tempfile.mkdtemp(prefix="rotor-ctrl-build-")))

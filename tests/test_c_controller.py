@@ -1,0 +1,75 @@
+"""The C example controller gives the built-in controller's answers bit for bit, on the embedded bus.
+
+Oracle: the built-in controller (controller/), driven through the same scripted sequence
+(tests/_controller_drive.py: random displacements across saturation, a bad-CRC frame, a repeated counter,
+a watchdog trip and recovery). The C controller runs with ``--stdio`` behind cosim.stdio_bridge, so the
+comparison needs no kernel CAN; the same comparison on vcan0 is in test_c_controller_vcan.py.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+import pytest
+
+from buscontract.busconfig import open_bus
+from controller.launch import ControllerOptions, ControllerProcess
+from cosim.stdio_bridge import StdioBridge
+from tests import _controller_drive as drive
+from tests._c_build import controller_binary, have_gcc
+
+pytestmark = pytest.mark.skipif(not have_gcc(), reason="needs gcc and make")
+
+
+def _builtin(channel: str) -> tuple[list, dict]:
+    bus = open_bus("rotorbus", channel)
+    opts = ControllerOptions(gamma=drive.GAMMA, force_limit=drive.FMAX, sample_rate=drive.RATE,
+                             delay_samples=drive.DELAY, watchdog_timeout=drive.WATCHDOG, bus_interface="rotorbus",
+                             bus_channel=channel)
+    ctrl = ControllerProcess(opts).start()
+    try:
+        commands = drive.drive(bus)
+        ctrl.proc.wait(timeout=10)  # it ends by itself after PlantStatus STOP
+        return commands, ctrl.stop()
+    finally:
+        if ctrl.proc.poll() is None:
+            ctrl.proc.kill()
+        bus.shutdown()
+
+
+def _c(channel: str) -> tuple[list, dict]:
+    bus, ctrl_bus = open_bus("rotorbus", channel), open_bus("rotorbus", channel)
+    bridge = StdioBridge([str(controller_binary()), "--stdio", *drive.CONTROLLER_ARGS], ctrl_bus).start()
+    try:
+        commands = drive.drive(bus)
+        bridge.proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        pass
+    finally:
+        code = bridge.stop()
+        bus.shutdown()
+        ctrl_bus.shutdown()
+    assert code == 0, bridge.stderr
+    return commands, json.loads(bridge.stderr.strip().splitlines()[-1])
+
+
+def test_c_controller_equals_builtin_bit_for_bit():
+    py_commands, py_stats = _builtin("c-vs-py-a")
+    c_commands, c_stats = _c("c-vs-py-b")
+    assert len(c_commands) == len(py_commands) == 241  # 240 answers + 1 failsafe
+    for k, (c, p) in enumerate(zip(c_commands, py_commands, strict=True)):
+        assert c == p, (k, c, p)  # dataclass equality: indices, forces (floats), flags
+    assert sum(c.failsafe for c in c_commands) == 1 and any(any(c.saturated) for c in c_commands)
+    assert {k: c_stats[k] for k in drive.TIMELESS_STATS} == {k: py_stats[k] for k in drive.TIMELESS_STATS}
+    assert c_stats["rejected"]["crc"] == 1 and c_stats["rejected"]["counter"] == 1
+    assert c_stats["stop_reason"] == "PlantStatus STOP"
+
+
+def test_c_controller_bad_input_exits_2_with_one_line():
+    r = subprocess.run([str(controller_binary()), "--gamma", "-8e13", "--force-limit", "500", "--sample-rate", "5000"],
+                       capture_output=True, text=True, timeout=10)
+    assert r.returncode == 2
+    assert r.stderr == "rotor_ctrl: error: argument --force-limit: must be a number in (0, 134.217727] N, got '500'\n"
+    r = subprocess.run([str(controller_binary()), "--gamma", "-8e13"], capture_output=True, text=True, timeout=10)
+    assert r.returncode == 2 and "are required" in r.stderr

@@ -16,8 +16,14 @@ from buscontract.endpoint import PlantLink
 from buscontract.messages import Command, Measurement, PlantState
 
 GAMMA, FMAX, DELAY, WATCHDOG, RATE = -8e13, 1.0, 3, 0.5, 5000.0
-CONTROLLER_ARGS = ["--gamma", str(GAMMA), "--force-limit", str(FMAX), "--delay-samples", str(DELAY),
-                   "--watchdog-timeout", str(WATCHDOG), "--sample-rate", str(RATE)]
+
+
+def controller_args(watchdog: float = WATCHDOG) -> list[str]:
+    """The command line of both controllers (the C one and ``rotor-cosim controller``)."""
+    return ["--gamma", str(GAMMA), "--force-limit", str(FMAX), "--delay-samples", str(DELAY),
+            "--watchdog-timeout", str(watchdog), "--sample-rate", str(RATE)]
+
+
 # statistics that do not depend on wall-clock time (status frames are periodic)
 TIMELESS_STATS = ("commands_sent", "control_samples", "deadline_misses", "failsafe_commands", "frames_accepted",
                   "frames_ignored", "frames_received", "last_sample_index", "lost_frames", "rejected",
@@ -26,7 +32,7 @@ TIMELESS_STATS = ("commands_sent", "control_samples", "deadline_misses", "failsa
 
 
 def drive(bus: can.BusABC, n: int = 240, seed: int = 7, startup_s: float = 20.0,
-          reply_s: float = 5.0) -> list[Command]:
+          reply_s: float = 5.0, watchdog: float = WATCHDOG) -> list[Command]:
     """Run the sequence; returns the commands received in order (the failsafe one included), then STOP."""
     rng = np.random.default_rng(seed)
     u_sat = (FMAX / -GAMMA) ** (1 / 3)
@@ -41,7 +47,7 @@ def drive(bus: can.BusABC, n: int = 240, seed: int = 7, startup_s: float = 20.0,
             msg.data[0] ^= 0xFF
             bus.send(msg)
         if k == n // 2:  # measurements stop beyond the watchdog timeout: one failsafe command
-            time.sleep(WATCHDOG + 0.3)
+            time.sleep(watchdog * 1.6)
         msg = link.endpoint.encode(m)
         bus.send(msg)
         out.append(link.wait_command(k, timeout=reply_s))

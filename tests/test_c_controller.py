@@ -40,7 +40,7 @@ def _builtin(channel: str) -> tuple[list, dict]:
 
 def _c(channel: str) -> tuple[list, dict]:
     bus, ctrl_bus = open_bus("rotorbus", channel), open_bus("rotorbus", channel)
-    bridge = StdioBridge([str(controller_binary()), "--stdio", *drive.CONTROLLER_ARGS], ctrl_bus).start()
+    bridge = StdioBridge([str(controller_binary()), "--stdio", *drive.controller_args()], ctrl_bus).start()
     try:
         commands = drive.drive(bus)
         bridge.proc.wait(timeout=10)

@@ -27,3 +27,11 @@ lint: $(STAMP)
 
 clean:
 	rm -rf $(VENV) build *.egg-info
+
+# bring your own controller: the C example (needs only gcc) and its codec, regenerated from rotor.dbc
+.PHONY: c-controller c-codec
+c-controller:
+	$(MAKE) -C examples/c_controller
+
+c-codec: $(STAMP)
+	$(BIN)/python -m buscontract.c.generate

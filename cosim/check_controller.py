@@ -366,8 +366,9 @@ def _mismatch(cmd: Command, exp: Command, tol: float, magnitude_only: bool = Fal
         if magnitude_only:
             o, e = abs(o), abs(e)
         if abs(_raw(o) - _raw(e)) > round(tol / 1e-6):
-            what = "|ForceActuator%d|" if magnitude_only else "ForceActuator%d"
-            return f"{what % (i + 1)} = {e:+.6f} N", f"{o:+.6f} N"
+            if magnitude_only:
+                return f"|ForceActuator{i + 1}| = {e:.6f} N", f"{o:.6f} N"
+            return f"ForceActuator{i + 1} = {e:+.6f} N", f"{o:+.6f} N"
     for i in (0, 1):
         if cmd.saturated[i] != exp.saturated[i]:
             return f"SaturatedActuator{i + 1} = {int(exp.saturated[i])}", str(int(cmd.saturated[i]))

@@ -1,7 +1,9 @@
 # Builds the example controller with gcc: `make` (binary in ./build), `make BUILD=/some/dir`.
 # Needs only a C99 compiler and the Linux headers (SocketCAN); the codec in ../../buscontract/c is
 # generated from rotor.dbc and committed, so no Python is needed to build.
-CC      ?= gcc
+ifeq ($(origin CC),default)
+CC      := gcc
+endif
 BUILD   ?= build
 CONTRACT := ../../buscontract/c
 # -ffp-contract=off: no fused multiply-add, so the law gives the same doubles as the Python reference

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
+import secrets
 import shlex
 import subprocess
 import sys
@@ -69,7 +70,7 @@ def _spec(args: argparse.Namespace):
 def _bus_choice(args: argparse.Namespace) -> tuple[str | None, str | None]:
     if not args.bus:
         if args.controller or args.controller_stdio:
-            return "rotorbus", f"check-controller-{os.getpid()}"
+            return "rotorbus", f"check-controller-{os.getpid()}-{secrets.token_hex(3)}"
         return None, None
     interface, _, channel = args.bus.partition(":")
     if not interface:

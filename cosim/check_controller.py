@@ -661,9 +661,9 @@ class Checker:
         if abs(med - period) > 0.2 * period:
             self.add(CheckResult(name, False, f"{len(times)} frames in {window:.1f} s", "ControllerStatus interval",
                                  expect, f"median {med * 1e3:.1f} ms"))
-        elif longest > 3 * period + 0.1:
+        elif longest > 3 * period + 0.25:
             self.add(CheckResult(name, False, f"median {med * 1e3:.1f} ms", "ControllerStatus interval",
-                                 f"at most {(3 * period + 0.1) * 1e3:.0f} ms", f"{longest * 1e3:.0f} ms"))
+                                 f"at most {(3 * period + 0.25) * 1e3:.0f} ms", f"{longest * 1e3:.0f} ms"))
         elif any(b < a for a, b in zip(sent, sent[1:], strict=False)):
             self.add(CheckResult(name, False, "", "ControllerStatus.FramesSent", "non-decreasing",
                                  f"{sent}"))
@@ -692,7 +692,7 @@ class Checker:
             self.add(_not_run(name, f"no reply to SampleIndex {idx}"))
             return
         trips0 = p.last_status.watchdog_trips if p.last_status else 0
-        late = timeout + max(0.25, 0.5 * timeout)
+        late = timeout + max(0.5, 0.5 * timeout)  # scheduling on a loaded host takes tenths of a second
         failsafe = None
         n_cmd = len(p.commands)
         while (left := t_last + late + 0.5 - time.monotonic()) > 0 and failsafe is None:

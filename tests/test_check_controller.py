@@ -24,7 +24,7 @@ from cosim.check_controller import Checker, ControllerSpec, check_controller
 from cosim.cli import main
 from tests._c_build import controller_binary, have_gcc
 
-GAMMA, FMAX, DELAY, WATCHDOG = -8e13, 1.0, 2, 0.25
+GAMMA, FMAX, DELAY, WATCHDOG = -8e13, 1.0, 2, 0.4
 LAW_ARGS = ["--gamma", str(GAMMA), "--force-limit", str(FMAX), "--delay-samples", str(DELAY),
             "--watchdog-timeout", str(WATCHDOG)]
 

@@ -8,7 +8,7 @@ BUILD   ?= build
 CONTRACT := ../../buscontract/c
 # -ffp-contract=off: no fused multiply-add, so the law gives the same doubles as the Python reference
 CFLAGS  ?= -std=c99 -O2 -Wall -Wextra -Werror
-CFLAGS  += -ffp-contract=off -I$(CONTRACT)
+override CFLAGS += -ffp-contract=off -I$(CONTRACT)
 SOURCES := main.c ctrl_core.c can_io.c $(CONTRACT)/rotor_frames.c $(CONTRACT)/rotor_dbc.c $(CONTRACT)/e2e_p5.c
 HEADERS := ctrl_core.h can_io.h $(CONTRACT)/rotor_frames.h $(CONTRACT)/rotor_dbc.h $(CONTRACT)/rotor_contract.h \
            $(CONTRACT)/e2e_p5.h

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import os
 import shutil
 import subprocess
 import tempfile
@@ -40,5 +41,12 @@ def build_controller(out_dir: Path) -> Path:
 
 @functools.cache
 def controller_binary() -> Path:
-    """The controller built once per test session (in a private temporary directory)."""
+    """The controller built once per test session (in a private temporary directory).
+
+    ``$ROTOR_CTRL_BINARY`` names a prebuilt one instead (e.g. built on the host before a test VM boots,
+    where gcc under emulation takes minutes).
+    """
+    prebuilt = os.environ.get("ROTOR_CTRL_BINARY")
+    if prebuilt:
+        return Path(prebuilt)
     return build_controller(Path(tempfile.mkdtemp(prefix="rotor-ctrl-build-")))

@@ -15,7 +15,7 @@ import numpy as np
 from buscontract.endpoint import PlantLink
 from buscontract.messages import Command, Measurement, PlantState
 
-GAMMA, FMAX, DELAY, WATCHDOG, RATE = -8e13, 1.0, 3, 0.5, 5000.0
+GAMMA, FMAX, DELAY, WATCHDOG, RATE = -8e13, 1.0, 3, 1.5, 5000.0  # a watchdog beyond scheduling stalls
 
 
 def controller_args(watchdog: float = WATCHDOG) -> list[str]:

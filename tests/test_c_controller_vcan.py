@@ -21,7 +21,7 @@ from tests import _controller_drive as drive
 from tests._c_build import controller_binary, have_gcc
 
 IFNAME = "vcan0"
-STARTUP_S, REPLY_S, WATCHDOG_S = 90.0, 20.0, 2.0
+STARTUP_S, REPLY_S, WATCHDOG_S = 240.0, 20.0, 2.0  # the built-in controller took > 120 s to start in a loaded VM
 # The `rotor-cosim run` options that make the master use a controller already listening on the bus (issue 14's
 # HIL pattern). Empty until that option exists; then the run comparison below runs too.
 RUN_WITH_RUNNING_CONTROLLER: list[str] = []
@@ -59,7 +59,7 @@ def _start_c(*extra: str) -> subprocess.Popen[str]:
 
 def _finish(proc: subprocess.Popen[str]) -> dict:
     try:
-        out, err = proc.communicate(timeout=30)
+        out, err = proc.communicate(timeout=60)
     except subprocess.TimeoutExpired:
         proc.kill()
         out, err = proc.communicate()

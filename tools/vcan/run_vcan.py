@@ -74,13 +74,13 @@ def install() -> None:
 def build_fmu_on_host() -> Path:
     """Build (or find) the FMU of the checks' run in the repository's FMU cache."""
     code = ("from pathlib import Path\n"
-            "from cosim.run import RPM, fmu_for\n"
-            "from plant.linear import instability_speed\n"
+            "from cosim.config import RunConfig\n"
+            "from cosim.run import fmu_for\n"
             "from plant.model import build_model\n"
             "from plant.scenario import resolve_scenario\n"
             "sc = resolve_scenario(None, [])\n"
-            "speed = instability_speed(build_model(sc)).speed_rad_s + 5.0 / RPM\n"
-            "print(fmu_for(sc, speed, Path('logs') / '.fmu-cache'))\n")
+            "op = RunConfig(speed_offset_rpm=5.0).operating_point(build_model(sc))\n"
+            "print(fmu_for(sc, op, Path('logs') / '.fmu-cache'))\n")
     done = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=False,
                           env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
     if done.returncode != 0:

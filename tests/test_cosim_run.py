@@ -102,16 +102,16 @@ def _start_cli_run(tmp_path, duration):
            "--gamma", "0", "--duration", str(duration), "--sample-rate", "1000", "--no-plots", "--log", str(log)]
     env = dict(os.environ, PYTHONPATH=ROOT)
     proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    # wait until the loop is running: the log has its first chunk (channels + run_started) on disk
-    deadline = time.monotonic() + 90
+    # wait until the loop is running: more than 100 /plant samples are on disk (the controller starts and
+    # pairs after run_started is logged, so that event alone does not mean the loop runs)
+    deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
-        if log.exists() and any(m.data.get("kind") == "run_started" for m in read_messages(log, ["/events"])):
+        if log.exists() and sum(1 for _ in read_messages(log, ["/plant"])) > 100:
             break
-        time.sleep(0.2)
+        time.sleep(0.5)
     else:
         proc.kill()
         raise AssertionError("run did not start")
-    time.sleep(1.0)
     return proc, log
 
 

@@ -174,7 +174,7 @@ def test_controller_start_follows_the_child():
     from cosim.run import wait_for_controller
 
     class Link:
-        def wait_for_controller(self, timeout):
+        def wait_for_controller(self, timeout, *, pair=False):
             time.sleep(timeout)
             raise TimeoutError
 

@@ -229,11 +229,11 @@ def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--warn-above", type=float, default=DEFAULT_WARN_ABOVE,
                         help="warn above this load fraction (default 0.7)")
     parser.add_argument("--json", action="store_true", help="print the plan and its load as JSON")
-    _reject_extra_arguments(parser)
+    reject_extra_arguments(parser)
     return parser
 
 
-def _reject_extra_arguments(parser: argparse.ArgumentParser) -> None:
+def reject_extra_arguments(parser: argparse.ArgumentParser) -> None:
     """Unknown arguments are reported with this command's usage, not the top-level one."""
     parse = parser.parse_known_args
 

@@ -22,6 +22,7 @@ from pathlib import Path
 import can
 
 from buscontract.busconfig import BusUnavailableError, open_bus
+from buscontract.wiretime import reject_extra_arguments
 from controller.core import SAMPLE_RATE_MAX, WATCHDOG_MAX, CoreConfig, Mode
 from controller.law import DELAY_MAX, FORCE_LIMIT_MAX, GAMMA_MIN, LawParams
 from controller.lifecycle import exit_with_parent, parent_alive
@@ -110,25 +111,8 @@ def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         help="also write the exit statistics to PATH")
     parser.add_argument("--json", action="store_true",
                         help="print the exit statistics as one JSON line (default: a table)")
-    _reject_extra_arguments(parser)
+    reject_extra_arguments(parser)
     return parser
-
-
-def _reject_extra_arguments(parser: argparse.ArgumentParser) -> None:
-    """Unknown arguments are reported with this command's usage, not the top-level one.
-
-    argparse hands a subcommand's leftovers up to the top-level parser, whose error shows
-    the top-level usage; failing here keeps the message next to the options that exist.
-    """
-    parse = parser.parse_known_args
-
-    def parse_known_args(args=None, namespace=None):  # type: ignore[no-untyped-def]
-        ns, extra = parse(args, namespace)
-        if extra:
-            parser.error(f"unrecognized arguments: {' '.join(extra)}")
-        return ns, extra
-
-    parser.parse_known_args = parse_known_args  # type: ignore[method-assign]
 
 
 def _error(msg: str) -> int:

@@ -323,16 +323,6 @@ def _flatten(d: dict, prefix: str = "") -> dict[str, str]:
     return out
 
 
-def _flatten(d: dict, prefix: str = "") -> dict[str, str]:
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flatten(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = repr(v)
-    return out
-
-
 def summarize(plan: RunPlan, rec: RunRecord, cfg: RunConfig, stats: dict, tap: TapBus | None,
               log_path: Path | None, setup_s: float) -> dict:
     """The run summary (figures from :func:`cosim.summary.motion_summary`, as replay computes them)."""

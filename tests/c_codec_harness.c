@@ -12,31 +12,33 @@ static int out_bytes(int rc, const struct rotor_can_frame *tx, uint8_t *out)
     return rc;
 }
 
-int h_encode_measurement(uint32_t index, double u1, double u2, double speed, uint8_t counter, uint8_t *out)
+int h_encode_measurement(uint32_t index, double u1, double u2, double speed, uint16_t session, uint8_t counter,
+                         uint8_t *out)
 {
-    struct rotor_measurement m = {index, {u1, u2}, speed};
+    struct rotor_measurement m = {index, {u1, u2}, speed, session};
     struct rotor_can_frame tx;
     return out_bytes(rotor_encode_measurement(&m, counter, &tx), &tx, out);
 }
 
-int h_encode_command(uint32_t index, double f1, double f2, int s1, int s2, int failsafe, uint8_t counter,
-                     uint8_t *out)
+int h_encode_command(uint32_t index, double f1, double f2, int s1, int s2, int failsafe, uint16_t session,
+                     uint8_t counter, uint8_t *out)
 {
-    struct rotor_command c = {index, {f1, f2}, {s1 != 0, s2 != 0}, failsafe != 0};
+    struct rotor_command c = {index, {f1, f2}, {s1 != 0, s2 != 0}, failsafe != 0, session};
     struct rotor_can_frame tx;
     return out_bytes(rotor_encode_command(&c, counter, &tx), &tx, out);
 }
 
-int h_encode_plant_status(int state, double rate, uint32_t index, uint8_t counter, uint8_t *out)
+int h_encode_plant_status(int state, double rate, uint32_t index, uint16_t session, uint8_t version, int pair,
+                          uint8_t counter, uint8_t *out)
 {
-    struct rotor_plant_status s = {(uint8_t)state, rate, index};
+    struct rotor_plant_status s = {(uint8_t)state, rate, index, session, version, pair != 0};
     struct rotor_can_frame tx;
     return out_bytes(rotor_encode_plant_status(&s, counter, &tx), &tx, out);
 }
 
 /* counts[13] in the order of struct rotor_controller_status */
 int h_encode_controller_status(int state, int mode, const uint32_t *counts, double duty1, double duty2,
-                               uint8_t counter, uint8_t *out)
+                               uint16_t session, uint8_t version, uint8_t counter, uint8_t *out)
 {
     struct rotor_controller_status s;
     memset(&s, 0, sizeof s);
@@ -51,26 +53,32 @@ int h_encode_controller_status(int state, int mode, const uint32_t *counts, doub
     }
     s.saturation_duty[0] = duty1;
     s.saturation_duty[1] = duty2;
+    s.session = session;
+    s.contract_version = version;
     struct rotor_can_frame tx;
     return out_bytes(rotor_encode_controller_status(&s, counter, &tx), &tx, out);
 }
 
-int h_decode_measurement(const uint8_t *data, uint32_t *index, double *values /* u1, u2, speed */)
+int h_decode_measurement(const uint8_t *data, uint32_t *index, double *values /* u1, u2, speed */,
+                         uint16_t *session)
 {
     struct rotor_measurement m;
     int rc = (int)rotor_decode_measurement(data, &m);
     *index = m.sample_index;
+    *session = m.session;
     values[0] = m.u_yf[0];
     values[1] = m.u_yf[1];
     values[2] = m.shaft_speed;
     return rc;
 }
 
-int h_decode_command(const uint8_t *data, uint32_t *index, double *force, int *flags /* s1, s2, failsafe */)
+int h_decode_command(const uint8_t *data, uint32_t *index, double *force, int *flags /* s1, s2, failsafe */,
+                     uint16_t *session)
 {
     struct rotor_command c;
     int rc = (int)rotor_decode_command(data, &c);
     *index = c.sample_index;
+    *session = c.session;
     force[0] = c.force[0];
     force[1] = c.force[1];
     flags[0] = c.saturated[0];
@@ -79,20 +87,27 @@ int h_decode_command(const uint8_t *data, uint32_t *index, double *force, int *f
     return rc;
 }
 
-int h_decode_plant_status(const uint8_t *data, int *state, double *rate, uint32_t *index)
+int h_decode_plant_status(const uint8_t *data, int *state, double *rate, uint32_t *index,
+                          int *session_version_pair)
 {
     struct rotor_plant_status s;
     int rc = (int)rotor_decode_plant_status(data, &s);
+    session_version_pair[0] = s.session;
+    session_version_pair[1] = s.contract_version;
+    session_version_pair[2] = s.pair_request;
     *state = s.state;
     *rate = s.sample_rate;
     *index = s.sample_index;
     return rc;
 }
 
-int h_decode_controller_status(const uint8_t *data, int *state_mode, uint32_t *counts, double *duty)
+int h_decode_controller_status(const uint8_t *data, int *state_mode, uint32_t *counts, double *duty,
+                               int *session_version)
 {
     struct rotor_controller_status s;
     int rc = (int)rotor_decode_controller_status(data, &s);
+    session_version[0] = s.session;
+    session_version[1] = s.contract_version;
     state_mode[0] = s.state;
     state_mode[1] = s.mode;
     const uint32_t fields[13] = {s.frames_received, s.frames_sent, s.rejected_dlc, s.rejected_id,

@@ -45,10 +45,11 @@ REJECT_NAMES = (None, "dlc", "unknown_id", "crc", "counter", "format")  # enum r
 def lib(tmp_path_factory):
     so = ctypes.CDLL(str(build_codec_library(tmp_path_factory.mktemp("ccodec"))))
     d, u32, i = ctypes.c_double, ctypes.c_uint32, ctypes.c_int
-    so.h_encode_measurement.argtypes = [u32, d, d, d, ctypes.c_uint8, U8P]
-    so.h_encode_command.argtypes = [u32, d, d, i, i, i, ctypes.c_uint8, U8P]
-    so.h_encode_plant_status.argtypes = [i, d, u32, ctypes.c_uint8, U8P]
-    so.h_encode_controller_status.argtypes = [i, i, ctypes.POINTER(u32), d, d, ctypes.c_uint8, U8P]
+    u8, u16 = ctypes.c_uint8, ctypes.c_uint16
+    so.h_encode_measurement.argtypes = [u32, d, d, d, u16, u8, U8P]
+    so.h_encode_command.argtypes = [u32, d, d, i, i, i, u16, u8, U8P]
+    so.h_encode_plant_status.argtypes = [i, d, u32, u16, u8, i, u8, U8P]
+    so.h_encode_controller_status.argtypes = [i, i, ctypes.POINTER(u32), d, d, u16, u8, u8, U8P]
     so.h_validate.argtypes = [u32, i, i, i, U8P, ctypes.c_uint8, ctypes.POINTER(i)]
     so.e2e_p5_crc.argtypes = [U8P, ctypes.c_size_t, ctypes.c_uint16]
     so.e2e_p5_crc.restype = ctypes.c_uint16
@@ -107,15 +108,16 @@ def test_measurement_bit_for_bit(lib, codec):
     speed = rng.uniform(0, 3276.75, len(u))
     speed[: N_RANDOM // 2] = _ties(rng, 0.05, 0, 3276.7, N_RANDOM // 2)
     index = rng.integers(0, 2**32, len(u))
-    out, idx, vals = _buf(), ctypes.c_uint32(), (ctypes.c_double * 3)()
+    session = rng.integers(0, 2**16, len(u))
+    out, idx, vals, sess = _buf(), ctypes.c_uint32(), (ctypes.c_double * 3)(), ctypes.c_uint16()
     for k in range(len(u)):
-        m = Measurement(int(index[k]), (float(u[k, 0]), float(u[k, 1])), float(speed[k]))
+        m = Measurement(int(index[k]), (float(u[k, 0]), float(u[k, 1])), float(speed[k]), int(session[k]))
         expected = codec.encode_measurement(m, k & 0xFF)
-        assert lib.h_encode_measurement(m.sample_index, *m.u_yf, m.shaft_speed, k & 0xFF, out) == 0
-        assert bytes(out[:16]) == bytes(expected), m
+        assert lib.h_encode_measurement(m.sample_index, *m.u_yf, m.shaft_speed, m.session, k & 0xFF, out) == 0
+        assert bytes(out[:20]) == bytes(expected), m
         decoded = codec.decode(codec.measurement, expected)
-        assert lib.h_decode_measurement(out, ctypes.byref(idx), vals) == 0
-        assert idx.value == decoded.sample_index
+        assert lib.h_decode_measurement(out, ctypes.byref(idx), vals, ctypes.byref(sess)) == 0
+        assert (idx.value, sess.value) == (decoded.sample_index, decoded.session)
         assert [_bits(v) for v in vals] == [_bits(v) for v in (*decoded.u_yf, decoded.shaft_speed)]
 
 
@@ -126,49 +128,58 @@ def test_command_bit_for_bit(lib, codec):
                         [[hi, lo]]])
     flags = rng.integers(0, 2, (len(f), 3))
     index = rng.integers(0, 2**32, len(f))
-    out, idx = _buf(), ctypes.c_uint32()
+    session = rng.integers(0, 2**16, len(f))
+    out, idx, sess = _buf(), ctypes.c_uint32(), ctypes.c_uint16()
     force, fl = (ctypes.c_double * 2)(), (ctypes.c_int * 3)()
     for k in range(len(f)):
         c = Command(int(index[k]), (float(f[k, 0]), float(f[k, 1])), (bool(flags[k, 0]), bool(flags[k, 1])),
-                    bool(flags[k, 2]))
+                    bool(flags[k, 2]), int(session[k]))
         expected = codec.encode_command(c, (3 * k) & 0xFF)
-        assert lib.h_encode_command(c.sample_index, *c.force, *map(int, flags[k]), (3 * k) & 0xFF, out) == 0
-        assert bytes(out[:16]) == bytes(expected), c
+        assert lib.h_encode_command(c.sample_index, *c.force, *map(int, flags[k]), c.session, (3 * k) & 0xFF,
+                                    out) == 0
+        assert bytes(out[:20]) == bytes(expected), c
         decoded = codec.decode(codec.command, expected)
-        lib.h_decode_command(out, ctypes.byref(idx), force, fl)
-        assert (idx.value, [_bits(v) for v in force], [bool(v) for v in fl]) == (
-            decoded.sample_index, [_bits(v) for v in decoded.force], [*decoded.saturated, decoded.failsafe])
+        lib.h_decode_command(out, ctypes.byref(idx), force, fl, ctypes.byref(sess))
+        assert (idx.value, [_bits(v) for v in force], [bool(v) for v in fl], sess.value) == (
+            decoded.sample_index, [_bits(v) for v in decoded.force], [*decoded.saturated, decoded.failsafe],
+            decoded.session)
 
 
 def test_status_frames_bit_for_bit(lib, codec):
     rng = np.random.default_rng(3)
     out = _buf()
     state, rate, idx = ctypes.c_int(), ctypes.c_double(), ctypes.c_uint32()
+    svp = (ctypes.c_int * 3)()
     for k in range(N_RANDOM):
         s = PlantStatus(PlantState(int(rng.integers(0, 4))), float(rng.uniform(0, 4294967.295)),
-                        int(rng.integers(0, 2**32)))
+                        int(rng.integers(0, 2**32)), int(rng.integers(0, 2**16)), int(rng.integers(0, 256)),
+                        bool(rng.integers(0, 2)))
         expected = codec.encode_plant_status(s, k & 0xFF)
-        assert lib.h_encode_plant_status(int(s.state), s.sample_rate, s.sample_index, k & 0xFF, out) == 0
-        assert bytes(out[:12]) == bytes(expected), s
-        lib.h_decode_plant_status(out, ctypes.byref(state), ctypes.byref(rate), ctypes.byref(idx))
+        assert lib.h_encode_plant_status(int(s.state), s.sample_rate, s.sample_index, s.session,
+                                         s.contract_version, int(s.pair_request), k & 0xFF, out) == 0
+        assert bytes(out[:16]) == bytes(expected), s
+        lib.h_decode_plant_status(out, ctypes.byref(state), ctypes.byref(rate), ctypes.byref(idx), svp)
         d = codec.decode(codec.plant_status, expected)
-        assert (state.value, _bits(rate.value), idx.value) == (int(d.state), _bits(d.sample_rate), d.sample_index)
+        assert (state.value, _bits(rate.value), idx.value, list(svp)) == (
+            int(d.state), _bits(d.sample_rate), d.sample_index, [d.session, d.contract_version, int(d.pair_request)])
 
     counts_in, counts_out = (ctypes.c_uint32 * 13)(), (ctypes.c_uint32 * 13)()
-    sm, duty = (ctypes.c_int * 2)(), (ctypes.c_double * 2)()
+    sm, duty, sv = (ctypes.c_int * 2)(), (ctypes.c_double * 2)(), (ctypes.c_int * 2)()
     for k in range(N_RANDOM):
         counts = [int(v) for v in rng.integers(0, 2**32, 13)]
         s = ControllerStatus(ControllerState(int(rng.integers(0, 4))), ControllerMode(int(rng.integers(0, 2))),
                              saturation_duty=(float(rng.uniform(0, 1)), float(rng.uniform(0, 1))),
+                             session=int(rng.integers(0, 2**16)), contract_version=int(rng.integers(0, 256)),
                              **dict(zip(STATUS_FIELDS, counts, strict=True)))
         expected = codec.encode_controller_status(s, k & 0xFF)
         counts_in[:] = counts
         assert lib.h_encode_controller_status(int(s.state), int(s.mode), counts_in, *s.saturation_duty,
-                                              k & 0xFF, out) == 0
+                                              s.session, s.contract_version, k & 0xFF, out) == 0
         assert bytes(out[:64]) == bytes(expected), s
-        lib.h_decode_controller_status(out, sm, counts_out, duty)
+        lib.h_decode_controller_status(out, sm, counts_out, duty, sv)
         d = codec.decode(codec.controller_status, expected)
         assert list(counts_out) == [getattr(d, name) for name in STATUS_FIELDS]
+        assert list(sv) == [d.session, d.contract_version]
         assert (list(sm), [_bits(v) for v in duty]) == ([int(d.state), int(d.mode)],
                                                         [_bits(v) for v in d.saturation_duty])
 
@@ -178,23 +189,23 @@ def test_out_of_range_values_are_refused_by_both(lib, codec):
     for u in (math.nan, math.inf, -math.inf, 1.34217728e-3, -1.3421773e-3):
         with pytest.raises(SignalRangeError):
             codec.encode_measurement(Measurement(0, (u, 0.0)), 0)
-        assert lib.h_encode_measurement(0, u, 0.0, 0.0, 0, out) == -1
+        assert lib.h_encode_measurement(0, u, 0.0, 0.0, 1, 0, out) == -1
     for f in (math.nan, 134.2177271, -134.2177281):
         with pytest.raises(SignalRangeError):
             codec.encode_command(Command(0, (0.0, f)), 0)
-        assert lib.h_encode_command(0, 0.0, f, 0, 0, 0, 0, out) == -1
-    assert lib.h_encode_measurement(0, 0.0, 0.0, -0.01, 0, out) == -1  # speed below 0
-    assert lib.h_encode_plant_status(4, 1.0, 0, 0, out) == -1  # undefined PlantState
+        assert lib.h_encode_command(0, 0.0, f, 0, 0, 0, 1, 0, out) == -1
+    assert lib.h_encode_measurement(0, 0.0, 0.0, -0.01, 1, 0, out) == -1  # speed below 0
+    assert lib.h_encode_plant_status(4, 1.0, 0, 1, 2, 0, 0, out) == -1  # undefined PlantState
 
 
 def test_undefined_enum_values_are_a_format_error(lib, codec):
-    sm, counts, duty = (ctypes.c_int * 2)(), (ctypes.c_uint32 * 13)(), (ctypes.c_double * 2)()
+    sm, counts, duty, sv = (ctypes.c_int * 2)(), (ctypes.c_uint32 * 13)(), (ctypes.c_double * 2)(), (ctypes.c_int * 2)()
     data = bytearray(64)
     data[3] = 0x07  # CtrlState 7
     with pytest.raises(FrameRejected) as exc:
         codec.decode(codec.controller_status, e2e.apply_profile5(data, codec.controller_status.data_id))
     assert exc.value.reason.value == "format"
-    assert REJECT_NAMES[lib.h_decode_controller_status((ctypes.c_uint8 * 64)(*data), sm, counts, duty)] == "format"
+    assert REJECT_NAMES[lib.h_decode_controller_status((ctypes.c_uint8 * 64)(*data), sm, counts, duty, sv)] == "format"
 
 
 def test_receive_checks_give_the_python_reasons(lib, codec):

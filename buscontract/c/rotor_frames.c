@@ -113,6 +113,7 @@ int rotor_encode_measurement(const struct rotor_measurement *m, uint8_t counter,
         .uyf_bearing1 = (int32_t)RAW(PLANT_MEASUREMENT, UYF_BEARING1, m->u_yf[0]),
         .uyf_bearing2 = (int32_t)RAW(PLANT_MEASUREMENT, UYF_BEARING2, m->u_yf[1]),
         .shaft_speed = (uint16_t)RAW(PLANT_MEASUREMENT, SHAFT_SPEED, m->shaft_speed),
+        .meas_session = m->session,
     };
     rotor_frame_init(tx, ROTOR_MEASUREMENT);
     return finish(tx, ROTOR_MEASUREMENT, rotor_plant_measurement_pack(tx->data, &raw, tx->length), counter);
@@ -131,6 +132,7 @@ int rotor_encode_command(const struct rotor_command *c, uint8_t counter, struct 
         .saturated_actuator1 = c->saturated[0] ? 1u : 0u,
         .saturated_actuator2 = c->saturated[1] ? 1u : 0u,
         .failsafe = c->failsafe ? 1u : 0u,
+        .cmd_session = c->session,
     };
     rotor_frame_init(tx, ROTOR_COMMAND);
     return finish(tx, ROTOR_COMMAND, rotor_actuator_command_pack(tx->data, &raw, tx->length), counter);
@@ -148,6 +150,9 @@ int rotor_encode_plant_status(const struct rotor_plant_status *s, uint8_t counte
         .plant_state = s->state,
         .plant_sample_rate = (uint32_t)RAW(PLANT_STATUS, PLANT_SAMPLE_RATE, s->sample_rate),
         .plant_sample_index = s->sample_index,
+        .plant_session = s->session,
+        .plant_contract_version = s->contract_version,
+        .pair_request = s->pair_request ? 1u : 0u,
     };
     rotor_frame_init(tx, ROTOR_PLANT_STATUS);
     return finish(tx, ROTOR_PLANT_STATUS, rotor_plant_status_pack(tx->data, &raw, tx->length), counter);
@@ -182,6 +187,8 @@ int rotor_encode_controller_status(const struct rotor_controller_status *s, uint
         .saturation_duty2 = (uint16_t)RAW(CONTROLLER_STATUS, SATURATION_DUTY2, s->saturation_duty[1]),
         .frames_ignored = s->frames_ignored,
         .control_samples = s->control_samples,
+        .ctrl_session = s->session,
+        .ctrl_contract_version = s->contract_version,
     };
     rotor_frame_init(tx, ROTOR_CONTROLLER_STATUS);
     return finish(tx, ROTOR_CONTROLLER_STATUS, rotor_controller_status_pack(tx->data, &raw, tx->length), counter);
@@ -197,6 +204,7 @@ enum rotor_reject rotor_decode_measurement(const uint8_t *data, struct rotor_mea
     m->u_yf[0] = PHYS(PLANT_MEASUREMENT, UYF_BEARING1, raw.uyf_bearing1);
     m->u_yf[1] = PHYS(PLANT_MEASUREMENT, UYF_BEARING2, raw.uyf_bearing2);
     m->shaft_speed = PHYS(PLANT_MEASUREMENT, SHAFT_SPEED, raw.shaft_speed);
+    m->session = raw.meas_session;
     return ROTOR_ACCEPT;
 }
 
@@ -210,6 +218,7 @@ enum rotor_reject rotor_decode_command(const uint8_t *data, struct rotor_command
     c->saturated[0] = raw.saturated_actuator1 != 0;
     c->saturated[1] = raw.saturated_actuator2 != 0;
     c->failsafe = raw.failsafe != 0;
+    c->session = raw.cmd_session;
     return ROTOR_ACCEPT;
 }
 
@@ -220,6 +229,9 @@ enum rotor_reject rotor_decode_plant_status(const uint8_t *data, struct rotor_pl
     s->state = raw.plant_state;
     s->sample_rate = PHYS(PLANT_STATUS, PLANT_SAMPLE_RATE, raw.plant_sample_rate);
     s->sample_index = raw.plant_sample_index;
+    s->session = raw.plant_session;
+    s->contract_version = raw.plant_contract_version;
+    s->pair_request = raw.pair_request != 0;
     return raw.plant_state > ROTOR_PLANT_STATUS_PLANT_STATE_STOP_CHOICE ? ROTOR_REJECT_FORMAT : ROTOR_ACCEPT;
 }
 
@@ -244,6 +256,8 @@ enum rotor_reject rotor_decode_controller_status(const uint8_t *data, struct rot
     s->saturation_duty[1] = PHYS(CONTROLLER_STATUS, SATURATION_DUTY2, raw.saturation_duty2);
     s->frames_ignored = raw.frames_ignored;
     s->control_samples = raw.control_samples;
+    s->session = raw.ctrl_session;
+    s->contract_version = raw.ctrl_contract_version;
     if (raw.ctrl_state > ROTOR_CONTROLLER_STATUS_CTRL_STATE_SHUTDOWN_CHOICE ||
         raw.ctrl_mode > ROTOR_CONTROLLER_STATUS_CTRL_MODE_REALTIME_CHOICE) {
         return ROTOR_REJECT_FORMAT;

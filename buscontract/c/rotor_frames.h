@@ -68,6 +68,7 @@ struct rotor_measurement {
     uint32_t sample_index;
     double u_yf[2];     /* m */
     double shaft_speed; /* rad/s */
+    uint16_t session;   /* MeasSession */
 };
 
 struct rotor_command {
@@ -75,12 +76,16 @@ struct rotor_command {
     double force[2];    /* N */
     bool saturated[2];
     bool failsafe;
+    uint16_t session;   /* CmdSession */
 };
 
 struct rotor_plant_status {
     uint8_t state;      /* ROTOR_PLANT_STATUS_PLANT_STATE_*_CHOICE */
     double sample_rate; /* Hz */
     uint32_t sample_index;
+    uint16_t session;         /* PlantSession */
+    uint8_t contract_version; /* PlantContractVersion */
+    bool pair_request;        /* PairRequest */
 };
 
 struct rotor_controller_status {
@@ -89,6 +94,8 @@ struct rotor_controller_status {
         rejected_format, lost_frames, deadline_misses, watchdog_trips, last_sample_index, frames_ignored,
         control_samples;
     double saturation_duty[2]; /* 0 .. 1 */
+    uint16_t session;          /* CtrlSession, 0 while free */
+    uint8_t contract_version;  /* CtrlContractVersion */
 };
 
 /* Index in rotor_frame_table of a standard id, or -1. */

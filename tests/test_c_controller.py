@@ -26,7 +26,7 @@ def _builtin(channel: str) -> tuple[list, dict]:
     bus = open_bus("rotorbus", channel)
     opts = ControllerOptions(gamma=drive.GAMMA, force_limit=drive.FMAX, sample_rate=drive.RATE,
                              delay_samples=drive.DELAY, watchdog_timeout=drive.WATCHDOG, bus_interface="rotorbus",
-                             bus_channel=channel)
+                             bus_channel=channel, session=drive.SESSION)
     ctrl = ControllerProcess(opts).start()
     try:
         commands = drive.drive(bus)

@@ -96,7 +96,8 @@ def test_c_controller_equals_builtin_on_vcan():
 
     c_commands, c_stats = run(lambda: _start_c(*drive.controller_args(WATCHDOG_S)))
     py_commands, py_stats = run(lambda: subprocess.Popen(
-        [sys.executable, "-m", "controller", "--bus", f"socketcan:{IFNAME}", *drive.controller_args(WATCHDOG_S)],
+        [sys.executable, "-m", "controller", "--bus", f"socketcan:{IFNAME}", *drive.controller_args(WATCHDOG_S),
+         "--json"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
     assert c_commands == py_commands
     assert {k: c_stats[k] for k in drive.TIMELESS_STATS} == {k: py_stats[k] for k in drive.TIMELESS_STATS}

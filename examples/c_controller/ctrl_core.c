@@ -29,6 +29,8 @@ int ctrl_init(struct ctrl_core *core, const struct ctrl_config *config, ctrl_sen
         bad = "watchdog timeout must be in (0, 3600] s";
     } else if (!(c->status_period >= 0.0 && c->status_period <= TIMEOUT_MAX)) {
         bad = "status period must be in [0, 3600] s";
+    } else if (!(c->heartbeat_timeout > 0.0 && c->heartbeat_timeout <= TIMEOUT_MAX)) {
+        bad = "heartbeat timeout must be in (0, 3600] s";
     }
     if (bad != NULL) {
         snprintf(err, err_size, "%s", bad);
@@ -46,6 +48,9 @@ int ctrl_init(struct ctrl_core *core, const struct ctrl_config *config, ctrl_sen
     core->last_feed = -INFINITY;
     core->next_status = INFINITY;
     core->served_tick = -1;
+    core->session = c->session;
+    core->bind_to = -1;
+    core->heartbeat_expires = INFINITY;
     core->send = send;
     core->send_context = context;
     core->log = stderr;
@@ -63,6 +68,39 @@ void ctrl_request_stop(struct ctrl_core *core, const char *reason)
     if (!core->stop_requested) {
         core->stop_requested = true;
         core->stop_reason = reason;
+    }
+}
+
+static void stop_failure(struct ctrl_core *core, const char *text)
+{
+    if (!core->stop_requested) {
+        snprintf(core->stop_text, sizeof core->stop_text, "%s", text);
+        core->stop_requested = true;
+        core->stop_failure = true;
+        core->stop_reason = core->stop_text;
+    }
+}
+
+static void contract_mismatch(struct ctrl_core *core, uint8_t theirs)
+{
+    char text[160];
+    if (theirs == 0) {
+        snprintf(text, sizeof text, "the master speaks bus contract version 1 (unversioned), this controller "
+                 "version %d", ROTOR_DBC_BUS_CONTRACT_VERSION);
+    } else {
+        snprintf(text, sizeof text, "the master speaks bus contract version %u, this controller version %d",
+                 (unsigned)theirs, ROTOR_DBC_BUS_CONTRACT_VERSION);
+    }
+    stop_failure(core, text);
+}
+
+void ctrl_check_heartbeat(struct ctrl_core *core, double now)
+{
+    if (now > core->heartbeat_expires && !core->stop_requested) {
+        char text[160];
+        snprintf(text, sizeof text, "master heartbeat lost: no PlantStatus of session 0x%04X for %g s",
+                 (unsigned)core->session, core->config.heartbeat_timeout);
+        stop_failure(core, text);
     }
 }
 
@@ -140,14 +178,14 @@ static void law_command(struct ctrl_core *core, const struct rotor_measurement *
     struct ctrl_law_out out = law_step(core, m->u_yf[0], m->u_yf[1]);
     core->stats.control_samples++;
     struct rotor_command cmd = {m->sample_index, {out.force[0], out.force[1]},
-                                {out.saturated[0], out.saturated[1]}, false};
+                                {out.saturated[0], out.saturated[1]}, false, core->session};
     send_command(core, &cmd);
 }
 
 static void failsafe_command(struct ctrl_core *core)
 {
     struct rotor_command cmd = {core->has_latest ? core->latest.sample_index : 0u, {0.0, 0.0}, {false, false},
-                                true};
+                                true, core->session};
     send_command(core, &cmd);
 }
 
@@ -188,9 +226,11 @@ static void send_status(struct ctrl_core *core, double now, uint8_t state)
         .deadline_misses = (uint32_t)s->deadline_misses,
         .watchdog_trips = (uint32_t)s->watchdog_trips,
         .last_sample_index = s->last_sample_index,
-        .frames_ignored = (uint32_t)s->frames_ignored,
+        .frames_ignored = (uint32_t)(s->frames_ignored + s->frames_foreign),
         .control_samples = (uint32_t)s->control_samples,
         .saturation_duty = {duty(s->saturated[0], s->commands_sent), duty(s->saturated[1], s->commands_sent)},
+        .session = core->session,
+        .contract_version = ROTOR_DBC_BUS_CONTRACT_VERSION,
     };
     struct rotor_can_frame frame;
     if (rotor_encode_controller_status(&st, core->tx_counter[ROTOR_CONTROLLER_STATUS]++, &frame) == 0) {
@@ -240,8 +280,13 @@ static void on_measurement(struct ctrl_core *core, const struct rotor_measuremen
     }
 }
 
-static void on_plant_status(struct ctrl_core *core, const struct rotor_plant_status *s)
+static void on_plant_status(struct ctrl_core *core, const struct rotor_plant_status *s, double now)
 {
+    core->heartbeat_expires = now + core->config.heartbeat_timeout;
+    if (s->contract_version != ROTOR_DBC_BUS_CONTRACT_VERSION) {
+        contract_mismatch(core, s->contract_version);
+        return;
+    }
     double rate = core->config.sample_rate;
     if (!core->plant_rate_seen && s->sample_rate > 0.0 && fabs(s->sample_rate - rate) > 1e-6 * rate &&
         core->log != NULL) {
@@ -256,7 +301,54 @@ static void on_plant_status(struct ctrl_core *core, const struct rotor_plant_sta
     }
 }
 
-void ctrl_on_frame(struct ctrl_core *core, const struct rotor_can_frame *rx, double now)
+/* A valid frame of another session: pair with it if it asks for a free controller, else log it once. */
+static void on_foreign(struct ctrl_core *core, int frame, uint16_t session, const struct rotor_plant_status *ps)
+{
+    if (frame == ROTOR_PLANT_STATUS && core->session == 0 && ps->pair_request &&
+        ps->state == ROTOR_PLANT_STATUS_PLANT_STATE_INIT_CHOICE && core->bind_to < 0) {
+        core->bind_to = session;
+        if (ps->contract_version != ROTOR_DBC_BUS_CONTRACT_VERSION) {
+            contract_mismatch(core, ps->contract_version);
+        }
+        return;
+    }
+    uint8_t bit = (uint8_t)(1u << (session & 7u));
+    if (session != 0 && !(core->foreign_logged[session >> 3] & bit)) {
+        core->foreign_logged[session >> 3] |= bit;
+        if (core->log != NULL) {
+            if (core->session != 0) {
+                fprintf(core->log, "controller: ignoring frames of session 0x%04X (another master-controller pair "
+                        "on this bus); this controller: session 0x%04X\n", (unsigned)session,
+                        (unsigned)core->session);
+            } else {
+                fprintf(core->log, "controller: ignoring frames of session 0x%04X (another master-controller pair "
+                        "on this bus); this controller: unbound\n", (unsigned)session);
+            }
+        }
+    }
+}
+
+
+static void bind_pending(struct ctrl_core *core, double now)
+{
+    int32_t session = core->bind_to;
+    core->bind_to = -1;
+    if (core->stop_requested || session < 0) {
+        return;
+    }
+    core->session = (uint16_t)session;
+    for (int i = 0; i < ROTOR_FRAME_COUNT; i++) { /* counters start afresh */
+        e2e_p5_monitor_reset(&core->monitor[i]);
+    }
+    core->heartbeat_expires = now + core->config.heartbeat_timeout;
+    if (core->log != NULL) {
+        fprintf(core->log, "controller: paired with master session 0x%04X\n", (unsigned)core->session);
+    }
+    send_status(core, now, ctrl_state(core)); /* the answer the master waits for */
+}
+
+/* Validation, decoding, session, own kind, counter: the order of buscontract.endpoint.Endpoint.accept. */
+static void accept_frame(struct ctrl_core *core, const struct rotor_can_frame *rx, double now)
 {
     struct ctrl_stats *s = &core->stats;
     s->frames_received++;
@@ -266,7 +358,40 @@ void ctrl_on_frame(struct ctrl_core *core, const struct rotor_can_frame *rx, dou
         s->rejected[reason]++;
         return;
     }
-    if (rotor_frame_table[frame].sender == ROTOR_NODE_CTRL) { /* e.g. another controller's frames */
+    struct rotor_measurement m;
+    struct rotor_plant_status ps;
+    struct rotor_command cmd;
+    struct rotor_controller_status cs;
+    uint16_t session;
+    enum rotor_reject decoded = ROTOR_ACCEPT;
+    switch (frame) {
+    case ROTOR_MEASUREMENT:
+        decoded = rotor_decode_measurement(rx->data, &m);
+        session = m.session;
+        break;
+    case ROTOR_PLANT_STATUS:
+        decoded = rotor_decode_plant_status(rx->data, &ps);
+        session = ps.session;
+        break;
+    case ROTOR_COMMAND:
+        decoded = rotor_decode_command(rx->data, &cmd);
+        session = cmd.session;
+        break;
+    default:
+        decoded = rotor_decode_controller_status(rx->data, &cs);
+        session = cs.session;
+        break;
+    }
+    if (decoded != ROTOR_ACCEPT) {
+        s->rejected[ROTOR_REJECT_FORMAT]++;
+        return;
+    }
+    if (session != core->session) {
+        s->frames_foreign++;
+        on_foreign(core, frame, session, &ps);
+        return;
+    }
+    if (rotor_frame_table[frame].sender == ROTOR_NODE_CTRL) { /* its echo or a second controller */
         s->frames_ignored++;
         return;
     }
@@ -275,20 +400,20 @@ void ctrl_on_frame(struct ctrl_core *core, const struct rotor_can_frame *rx, dou
         s->rejected[ROTOR_REJECT_COUNTER]++;
         return;
     }
-    struct rotor_measurement m;
-    struct rotor_plant_status ps;
-    if (frame == ROTOR_MEASUREMENT) {
-        rotor_decode_measurement(rx->data, &m);
-    } else if (rotor_decode_plant_status(rx->data, &ps) != ROTOR_ACCEPT) {
-        s->rejected[ROTOR_REJECT_FORMAT]++;
-        return;
-    }
     s->lost_frames += (uint64_t)lost;
     s->frames_accepted++;
     if (frame == ROTOR_MEASUREMENT) {
         on_measurement(core, &m, now);
     } else {
-        on_plant_status(core, &ps);
+        on_plant_status(core, &ps, now);
+    }
+}
+
+void ctrl_on_frame(struct ctrl_core *core, const struct rotor_can_frame *rx, double now)
+{
+    accept_frame(core, rx, now);
+    if (core->bind_to >= 0) {
+        bind_pending(core, now);
     }
 }
 
@@ -297,6 +422,9 @@ void ctrl_on_frame(struct ctrl_core *core, const struct rotor_can_frame *rx, dou
 void ctrl_start(struct ctrl_core *core, double now)
 {
     core->tick_start = now;
+    if (core->session != 0) {
+        core->heartbeat_expires = now + core->config.heartbeat_timeout;
+    }
     send_status(core, now, ctrl_state(core));
 }
 
@@ -309,6 +437,7 @@ void ctrl_status_if_due(struct ctrl_core *core, double now)
 
 void ctrl_housekeeping(struct ctrl_core *core, double now)
 {
+    ctrl_check_heartbeat(core, now);
     watchdog_poll(core, now);
     ctrl_status_if_due(core, now);
 }
@@ -316,6 +445,9 @@ void ctrl_housekeeping(struct ctrl_core *core, double now)
 double ctrl_next_deadline(const struct ctrl_core *core)
 {
     double expires = core->watchdog == CTRL_WD_OK ? core->last_feed + core->config.watchdog_timeout : INFINITY;
+    if (core->heartbeat_expires < expires) {
+        expires = core->heartbeat_expires;
+    }
     return expires < core->next_status ? expires : core->next_status;
 }
 
@@ -371,23 +503,28 @@ void ctrl_write_stats_json(const struct ctrl_core *core, FILE *out)
     }
     double d1 = s->commands_sent ? (double)s->saturated[0] / (double)s->commands_sent : 0.0;
     double d2 = s->commands_sent ? (double)s->saturated[1] / (double)s->commands_sent : 0.0;
+    char session[16] = "unbound";
+    if (core->session != 0) {
+        snprintf(session, sizeof session, "0x%04X", (unsigned)core->session);
+    }
     fprintf(out,
             "{\"commands_sent\": %llu, \"control_samples\": %llu, \"deadline_misses\": %llu, "
-            "\"failsafe_commands\": %llu, \"frames_accepted\": %llu, \"frames_ignored\": %llu, "
-            "\"frames_received\": %llu, \"frames_sent\": %llu, \"last_sample_index\": %lu, "
+            "\"failsafe_commands\": %llu, \"frames_accepted\": %llu, \"frames_foreign\": %llu, "
+            "\"frames_ignored\": %llu, \"frames_received\": %llu, \"frames_sent\": %llu, \"last_sample_index\": %lu, "
             "\"lost_frames\": %llu, \"rejected\": {\"counter\": %llu, \"crc\": %llu, \"dlc\": %llu, "
             "\"format\": %llu, \"unknown_id\": %llu}, \"rejected_total\": %llu, "
-            "\"saturated_commands\": [%llu, %llu], \"saturation_duty\": [%.17g, %.17g], \"status_sent\": %llu, "
-            "\"stop_reason\": \"%s\", \"watchdog_recoveries\": %llu, \"watchdog_trips\": %llu}\n",
+            "\"saturated_commands\": [%llu, %llu], \"saturation_duty\": [%.17g, %.17g], \"session\": \"%s\", "
+            "\"status_sent\": %llu, \"stop_reason\": \"%s\", \"watchdog_recoveries\": %llu, \"watchdog_trips\": %llu}\n",
             (unsigned long long)s->commands_sent, (unsigned long long)s->control_samples,
             (unsigned long long)s->deadline_misses, (unsigned long long)s->failsafe_commands,
-            (unsigned long long)s->frames_accepted, (unsigned long long)s->frames_ignored,
+            (unsigned long long)s->frames_accepted, (unsigned long long)s->frames_foreign,
+            (unsigned long long)s->frames_ignored,
             (unsigned long long)s->frames_received, (unsigned long long)(s->commands_sent + s->status_sent),
             (unsigned long)s->last_sample_index, (unsigned long long)s->lost_frames,
             (unsigned long long)s->rejected[ROTOR_REJECT_COUNTER], (unsigned long long)s->rejected[ROTOR_REJECT_CRC],
             (unsigned long long)s->rejected[ROTOR_REJECT_DLC], (unsigned long long)s->rejected[ROTOR_REJECT_FORMAT],
             (unsigned long long)s->rejected[ROTOR_REJECT_UNKNOWN_ID], (unsigned long long)rejected_total,
-            (unsigned long long)s->saturated[0], (unsigned long long)s->saturated[1], d1, d2,
+            (unsigned long long)s->saturated[0], (unsigned long long)s->saturated[1], d1, d2, session,
             (unsigned long long)s->status_sent, core->stop_reason ? core->stop_reason : "bus failure",
             (unsigned long long)s->watchdog_recoveries, (unsigned long long)s->watchdog_trips);
 }

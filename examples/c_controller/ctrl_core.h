@@ -25,7 +25,11 @@ struct ctrl_config {
     double sample_rate;      /* Hz: real time, the controller's own rate; lock-step, reported only */
     double watchdog_timeout; /* s */
     double status_period;    /* s, 0 = ControllerStatus only at start and exit */
+    uint16_t session;        /* 1..65535: bound to this master session; 0: free, pair on request */
+    double heartbeat_timeout; /* s: once bound, stop (failure) without PlantStatus of the session */
 };
+
+#define CTRL_HEARTBEAT_TIMEOUT 3.0 /* default --heartbeat-timeout [s] */
 
 struct ctrl_law_out {
     double force[2];
@@ -33,7 +37,7 @@ struct ctrl_law_out {
 };
 
 struct ctrl_stats {
-    uint64_t frames_received, frames_accepted, frames_ignored, lost_frames;
+    uint64_t frames_received, frames_accepted, frames_ignored, frames_foreign, lost_frames;
     uint64_t rejected[ROTOR_REJECT_COUNT];
     uint64_t commands_sent, status_sent, failsafe_commands, control_samples, saturated[2];
     uint64_t deadline_misses, watchdog_trips, watchdog_recoveries;
@@ -58,7 +62,14 @@ struct ctrl_core {
     double next_status;
     bool plant_rate_seen;
     bool stop_requested;
+    bool stop_failure; /* the stop is an error (lost master, contract mismatch): exit code 1 */
     const char *stop_reason;
+    char stop_text[160];
+    /* pairing (docs/bus.md, Sessions) */
+    uint16_t session;       /* bound session, 0 while free */
+    int32_t bind_to;        /* session to bind to after this frame, -1: none */
+    double heartbeat_expires; /* +inf until bound */
+    uint8_t foreign_logged[65536 / 8];
     uint64_t send_failures;
     /* real-time sampler: tick k released at tick_start + k / sample_rate */
     double tick_start;
@@ -98,6 +109,8 @@ void ctrl_status_if_due(struct ctrl_core *core, double now);
 void ctrl_finish(struct ctrl_core *core, double now);
 /* Request a clean stop (signal handler context: only sets fields). */
 void ctrl_request_stop(struct ctrl_core *core, const char *reason);
+/* Heartbeat check: a bound controller stops (failure) after heartbeat_timeout s without PlantStatus. */
+void ctrl_check_heartbeat(struct ctrl_core *core, double now);
 
 /* The statistics as one JSON object (keys sorted, those of the Python controller). */
 void ctrl_write_stats_json(const struct ctrl_core *core, FILE *out);

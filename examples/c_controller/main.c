@@ -2,9 +2,10 @@
  *
  *   rotor_ctrl --gamma G --force-limit F --sample-rate HZ [--delay-samples N] [--mode lockstep|realtime]
  *              [--watchdog-timeout S] [--status-period S] [--bus socketcan:IFNAME | --stdio]
- *              [--stats-json PATH]
+ *              [--session ID] [--heartbeat-timeout S] [--stats-json PATH]
  *
- * Exit codes: 0 clean shutdown (SIGINT, SIGTERM or PlantStatus STOP), 1 bus failure, 2 bad command line.
+ * Exit codes: 0 clean shutdown (SIGINT, SIGTERM or PlantStatus STOP), 1 bus failure, master heartbeat lost
+ * or master on another bus contract version, 2 bad command line.
  * The statistics are printed as one JSON line on stdout (on stderr with --stdio, where stdout carries
  * the frames).
  */
@@ -75,6 +76,7 @@ static int parse_args(int argc, char **argv, struct options *o)
     memset(o, 0, sizeof *o);
     o->config.mode = CTRL_LOCKSTEP;
     o->config.status_period = 0.1;
+    o->config.heartbeat_timeout = CTRL_HEARTBEAT_TIMEOUT;
     o->ifname = "vcan0";
     for (int i = 1; i < argc; i++) {
         const char *opt = argv[i];
@@ -85,7 +87,8 @@ static int parse_args(int argc, char **argv, struct options *o)
         if (strcmp(opt, "--help") == 0 || strcmp(opt, "-h") == 0) {
             printf("usage: %s --gamma G --force-limit F --sample-rate HZ [--delay-samples N] "
                    "[--mode lockstep|realtime] [--watchdog-timeout S] [--status-period S] "
-                   "[--bus socketcan:IFNAME | --stdio] [--stats-json PATH]\n", PROG);
+                   "[--bus socketcan:IFNAME | --stdio] [--session ID] [--heartbeat-timeout S] "
+                   "[--stats-json PATH]\n", PROG);
             exit(0);
         }
         if (i + 1 >= argc) {
@@ -109,6 +112,11 @@ static int parse_args(int argc, char **argv, struct options *o)
         } else if (strcmp(opt, "--watchdog-timeout") == 0) {
             rc = parse_number(opt, val, 0.0, 3600.0, 1, 0, "s", &o->config.watchdog_timeout);
             o->have_timeout = 1;
+        } else if (strcmp(opt, "--session") == 0) {
+            rc = parse_number(opt, val, 1.0, 65535.0, 0, 1, "", &v);
+            o->config.session = (uint16_t)v;
+        } else if (strcmp(opt, "--heartbeat-timeout") == 0) {
+            rc = parse_number(opt, val, 0.0, 3600.0, 1, 0, "s", &o->config.heartbeat_timeout);
         } else if (strcmp(opt, "--status-period") == 0) {
             rc = parse_number(opt, val, 0.0, 3600.0, 0, 0, "s", &o->config.status_period);
         } else if (strcmp(opt, "--mode") == 0) {
@@ -204,6 +212,7 @@ static int run_realtime(struct can_io *io, struct ctrl_core *core)
                 return -1;
             }
             ctrl_status_if_due(core, monotonic_s());
+            ctrl_check_heartbeat(core, monotonic_s());
             continue;
         }
         if (drain(io, core) < 0) { /* the freshest sample */
@@ -253,10 +262,14 @@ int main(int argc, char **argv)
     sigaction(SIGINT, &sa, NULL);
     sigaction(SIGTERM, &sa, NULL);
     signal(SIGPIPE, SIG_IGN);
-    fprintf(stderr, "%s: %s on %s, gamma=%g N/m^3, F_max=%g N, N=%u, %g Hz, watchdog %g s, contract '%s'\n", PROG,
-            o.config.mode == CTRL_LOCKSTEP ? "lockstep" : "realtime", io.description, o.config.gamma,
+    char pairing[40] = "unbound (pairs on request)";
+    if (o.config.session != 0) {
+        snprintf(pairing, sizeof pairing, "session 0x%04X", (unsigned)o.config.session);
+    }
+    fprintf(stderr, "%s: %s on %s, gamma=%g N/m^3, F_max=%g N, N=%u, %g Hz, watchdog %g s, %s, contract '%s'\n",
+            PROG, o.config.mode == CTRL_LOCKSTEP ? "lockstep" : "realtime", io.description, o.config.gamma,
             o.config.force_limit, (unsigned)o.config.delay_samples, o.config.sample_rate, o.config.watchdog_timeout,
-            ROTOR_CONTRACT_VERSION);
+            pairing, ROTOR_CONTRACT_VERSION);
     ctrl_start(&core, monotonic_s());
     int failed = (o.config.mode == CTRL_LOCKSTEP ? run_lockstep(&io, &core) : run_realtime(&io, &core)) != 0;
     if (stop_signal) {
@@ -264,6 +277,10 @@ int main(int argc, char **argv)
     }
     if (!failed) {
         ctrl_finish(&core, monotonic_s());
+        if (core.stop_failure) {
+            fprintf(stderr, "%s: %s\n", PROG, core.stop_reason);
+            failed = 1;
+        }
     } else {
         fprintf(stderr, "%s: bus failure: %s\n", PROG, o.use_stdio ? "stdin closed" : strerror(errno));
     }

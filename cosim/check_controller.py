@@ -9,7 +9,9 @@ quantised as the ActuatorCommand frame carries it.
 
 The checks, in the order they run:
 
-``handshake``          a ControllerStatus arrives (E2E valid), state not SHUTDOWN, mode LOCKSTEP; the DBC version
+``handshake``          a ControllerStatus of the checker's session arrives (E2E valid; a free controller pairs with
+                       PlantStatus INIT + PairRequest), state not SHUTDOWN, mode LOCKSTEP, CtrlContractVersion
+                       that of the DBC (a status frame of another length or version fails it in one line)
 ``sampling_delay``     the commands follow the measurements by exactly N samples (zero before, if fresh)
 ``law``                forces and flags at chosen unsaturated measurements, sign included
 ``saturation``         forces clipped to +-F_max with the saturation flags set
@@ -23,8 +25,9 @@ The checks, in the order they run:
                        FAILSAFE, and the next measurement is answered normally again
 ``shutdown``           PlantStatus STOP brings a final ControllerStatus SHUTDOWN, then silence
 
-All protocol knowledge of the checker (how to address the controller, the version, the heartbeat) sits in
-:class:`Protocol`; the rest only sends measurements and reads commands and status frames.
+All protocol knowledge of the checker (the session, the version, pairing, the PlantStatus heartbeat) sits in
+:class:`Protocol`; the rest only sends measurements and reads commands and status frames. Frames of other
+sessions are counted (``Probe.foreign_sessions``) and never judged.
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ import can
 
 from buscontract import e2e
 from buscontract.codec import Codec, FrameRejected, RejectReason
+from buscontract.endpoint import random_session
 from buscontract.messages import (
     Command,
     ControllerMode,
@@ -155,30 +159,42 @@ class Report:
 
 
 class Protocol:
-    """The master's side of the contract as the checker speaks it (rotor.dbc, contract version 1).
+    """The master's side of the contract as the checker speaks it (rotor.dbc, contract version 2).
 
-    Contract 1 carries no version, run id or heartbeat on the wire: the version is the DBC's VERSION string,
-    checked against the frame layout the controller's status frame proves it uses; the master sends
-    PlantStatus only to announce RUNNING and to ask for STOP.
+    Contract 2 (docs/bus.md, "Sessions"): every frame carries the session id of its master-controller
+    pair, and PlantStatus/ControllerStatus carry the sender's bus contract version. The checker draws a
+    session (or uses the one given), sends PlantStatus INIT with PairRequest = 1 every 100 ms until a
+    ControllerStatus of that session arrives (a free controller binds to it, a bound one must have been
+    told it), then keeps the PlantStatus heartbeat going (RUNNING) so the controller's heartbeat timeout
+    never fires, and ends with PlantStatus STOP. Frames of other sessions are counted and never judged.
     """
 
-    def __init__(self, codec: Codec) -> None:
+    def __init__(self, codec: Codec, session: int | None = None) -> None:
         self.codec = codec
         self.version = codec.contract.database.version or ""
+        self.contract_version = codec.contract.version
+        self.session = random_session() if session is None else session
         self.plant_frame_ids = {f.frame_id for f in codec.contract.frames.values() if f.sender != CONTROLLER_NODE}
         self.controller_frame_ids = {f.frame_id for f in codec.contract.frames.values()
                                      if f.sender == CONTROLLER_NODE}
         self._status_counter = e2e.RollingCounter()
+        self.heartbeat_period = codec.plant_status.cycle_time or 0.1
+        self.next_heartbeat = 0.0  # the first poll sends one at once
+        self.state = PlantState.INIT
+        self.pair_request = True
+        self.sample_index = 0
+        self.mismatch = ""  # a status frame of another contract version seen (one line)
 
     def version_check(self, status: ControllerStatus) -> tuple[bool, str, str]:
         """(ok, expected, observed) for the contract version of a controller that sent ``status``."""
-        s = self.codec.controller_status
-        layout = f"ControllerStatus id 0x{s.frame_id:X}, {s.length} bytes, E2E data id 0x{s.data_id:X}"
-        return True, f"'{self.version}' ({layout})", f"'{self.version}' (no version on the wire in contract 1)"
+        ours = f"CtrlContractVersion {self.contract_version} ('{self.version}')"
+        theirs = status.contract_version
+        shown = f"CtrlContractVersion {theirs}" + (" (unversioned: contract 1)" if theirs == 0 else "")
+        return theirs == self.contract_version, ours, shown
 
     def measurement(self, m: Measurement, counter: int) -> bytearray:
-        """A PlantMeasurement payload."""
-        return self.codec.encode_measurement(m, counter)
+        """A PlantMeasurement payload of this session."""
+        return self.codec.encode_measurement(m, counter, self.session)
 
     def message(self, frame_id: int, data: bytes | bytearray, *, fd: bool = True) -> can.Message:
         """A frame as the master puts it on the bus."""
@@ -186,19 +202,35 @@ class Protocol:
                            data=bytes(data), check=False)
 
     def plant_status(self, state: PlantState, sample_rate: float, sample_index: int) -> can.Message:
-        """A PlantStatus frame with the master's next counter."""
+        """A PlantStatus frame of this session with the master's next counter."""
         spec = self.codec.plant_status
-        data = self.codec.encode_plant_status(PlantStatus(state, sample_rate, sample_index & 0xFFFFFFFF),
-                                              self._status_counter.next())
+        status = PlantStatus(state, sample_rate, sample_index & 0xFFFFFFFF, self.session, self.contract_version,
+                             self.pair_request and state is PlantState.INIT)
+        data = self.codec.encode_plant_status(status, self._status_counter.next())
         return self.message(spec.frame_id, data)
 
+    def heartbeat(self, probe: Probe, now: float | None = None) -> None:
+        """Send the PlantStatus heartbeat if it is due."""
+        now = time.monotonic() if now is None else now
+        if now >= self.next_heartbeat:
+            self.next_heartbeat = now + self.heartbeat_period
+            probe.bus.send(self.plant_status(self.state, probe.spec.sample_rate, probe.next_index))
+
+    def heartbeat_wait(self, timeout: float) -> float:
+        """How long a receive may block without delaying the next heartbeat."""
+        return max(0.0, min(timeout, self.next_heartbeat - time.monotonic()))
+
     def announce(self, probe: Probe) -> None:
-        """What the master sends before its first measurement."""
-        probe.bus.send(self.plant_status(PlantState.RUNNING, probe.spec.sample_rate, 0))
+        """The handshake is over: the heartbeat says RUNNING from now on, no more pairing requests."""
+        self.state, self.pair_request = PlantState.RUNNING, False
+        self.next_heartbeat = 0.0
+        self.heartbeat(probe)
 
     def stop(self, probe: Probe) -> None:
-        """Ask the controller to shut down."""
-        probe.bus.send(self.plant_status(PlantState.STOP, probe.spec.sample_rate, probe.next_index))
+        """Ask the controller to shut down (and keep saying so in the heartbeat)."""
+        self.state = PlantState.STOP
+        self.next_heartbeat = 0.0
+        self.heartbeat(probe)
 
 
 def _raw(force: float) -> int:
@@ -212,11 +244,12 @@ class Probe:
     command for history entry j is the law of entry j - delay.
     """
 
-    def __init__(self, bus: can.BusABC, spec: ControllerSpec, codec: Codec | None = None) -> None:
+    def __init__(self, bus: can.BusABC, spec: ControllerSpec, codec: Codec | None = None,
+                 session: int | None = None) -> None:
         self.bus = bus
         self.spec = spec
         self.codec = codec if codec is not None else Codec()
-        self.protocol = Protocol(self.codec)
+        self.protocol = Protocol(self.codec, session)
         self.law = CubicLaw(LawParams(spec.gamma, spec.force_limit, 0))
         self.delay = spec.delay_samples
         self.fresh = False
@@ -229,6 +262,7 @@ class Probe:
         self.tx_rejected: dict[str, int] = {}
         self.tx_lost = 0
         self.foreign = 0
+        self.foreign_sessions: dict[int, int] = {}  # controller frames of other sessions, by session
         self.last_sent_at = 0.0
         self.missed_in_row = 0  # consecutive measurements without a reply
         self._monitors = {fid: e2e.CounterMonitor() for fid in self.protocol.controller_frame_ids}
@@ -240,12 +274,19 @@ class Probe:
             self.foreign += 1
             return None
         spec = self.codec.spec_for_id(fid)
+        why = self.codec.status_mismatch(msg)
+        if why is not None and not self.protocol.mismatch:
+            self.protocol.mismatch = why
         try:
             self.codec.validate(msg)
+            payload = self.codec.decode(spec, msg.data)
+            if payload.session != self.protocol.session:  # another pair's, or a free controller's
+                self.foreign += 1
+                self.foreign_sessions[payload.session] = self.foreign_sessions.get(payload.session, 0) + 1
+                return None
             lost = self._monitors[fid].check(msg.data[2])
             if lost < 0:
                 raise FrameRejected(RejectReason.COUNTER, f"{spec.name}: repeated counter")
-            payload = self.codec.decode(spec, msg.data)
         except FrameRejected as exc:
             key = f"{spec.name}.{exc.reason.value}"
             self.tx_rejected[key] = self.tx_rejected.get(key, 0) + 1
@@ -257,11 +298,14 @@ class Probe:
         """The next valid frame of the controller within ``timeout`` s, with its arrival time."""
         deadline = time.monotonic() + timeout
         while True:
+            self.protocol.heartbeat(self)
             left = deadline - time.monotonic()
-            msg = self.bus.recv(max(left, 0.0))
-            if msg is None:
-                return None
+            msg = self.bus.recv(self.protocol.heartbeat_wait(max(left, 0.0)))
             now = time.monotonic()
+            if msg is None:
+                if now >= deadline:
+                    return None
+                continue
             payload = self._accept(msg)
             if isinstance(payload, Command):
                 self.commands.append((now, payload))
@@ -308,6 +352,7 @@ class Probe:
         fid = self.codec.measurement.frame_id
         if mutate is not None:
             fid, data = mutate(data)
+        self.protocol.heartbeat(self)
         t = time.monotonic()
         self.bus.send(self.protocol.message(fid, data))
         if good:
@@ -416,6 +461,11 @@ class Checker:
                 break
             got = None
         name = "handshake"
+        if got is None and p.protocol.mismatch:
+            self.add(CheckResult(name, False, "a status frame of another bus contract version", "contract version",
+                                 f"version {p.protocol.contract_version} ('{p.protocol.version}')",
+                                 p.protocol.mismatch))
+            return False
         if got is None:
             self.add(CheckResult(name, False, "nothing answers on this bus", "ControllerStatus",
                                  f"a frame within {self.spec.startup_timeout:g} s",
@@ -433,8 +483,9 @@ class Checker:
         elif not ok_v:
             self.add(CheckResult(name, False, "", "contract version", exp_v, obs_v))
         else:
-            self.add(CheckResult(name, True, f"ControllerStatus after {got[0] - t0:.2f} s: {status.state.name}, "
-                                 f"{status.mode.name}, {status.control_samples} samples so far; contract {exp_v}"))
+            self.add(CheckResult(name, True, f"ControllerStatus of session 0x{p.protocol.session:04X} after "
+                                 f"{got[0] - t0:.2f} s: {status.state.name}, {status.mode.name}, "
+                                 f"{status.control_samples} samples so far; {exp_v}"))
         p.protocol.announce(p)
         return self.results[-1].passed
 

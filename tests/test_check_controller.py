@@ -86,7 +86,7 @@ def test_builtin_controller_passes_every_check_json(capsys):
     failed = [c for c in report["checks"] if not c["passed"]]
     assert code == 0 and report["passed"] and not failed, failed
     assert [c["name"] for c in report["checks"]] == list(Checker.ALL)
-    assert report["contract"] == "rotor-cosim bus contract 1"
+    assert report["contract"] == "rotor-cosim bus contract 2"
     assert "exit code 0" in report["checks"][-1]["summary"]
 
 

@@ -11,9 +11,12 @@ from __future__ import annotations
 import json
 import subprocess
 
+import can
 import pytest
 
 from buscontract.busconfig import open_bus
+from buscontract.endpoint import ContractMismatchError, PlantLink
+from buscontract.messages import Measurement
 from controller.launch import ControllerOptions, ControllerProcess
 from cosim.stdio_bridge import StdioBridge
 from tests import _controller_drive as drive
@@ -73,3 +76,61 @@ def test_c_controller_bad_input_exits_2_with_one_line():
     assert r.stderr == "rotor_ctrl: error: argument --force-limit: must be a number in (0, 134.217727] N, got '500'\n"
     r = subprocess.run([str(controller_binary()), "--gamma", "-8e13"], capture_output=True, text=True, timeout=10)
     assert r.returncode == 2 and "are required" in r.stderr
+
+
+# ---------------------------------------------------------------------- sessions (docs/bus.md, "Sessions")
+
+def _c_bridge(channel: str, *args: str) -> tuple[StdioBridge, can.BusABC, can.BusABC]:
+    bus, ctrl_bus = open_bus("rotorbus", channel), open_bus("rotorbus", channel)
+    law = ["--gamma", str(drive.GAMMA), "--force-limit", str(drive.FMAX), "--sample-rate", str(drive.RATE)]
+    return StdioBridge([str(controller_binary()), "--stdio", *law, *args], ctrl_bus).start(), bus, ctrl_bus
+
+
+def _finish(bridge: StdioBridge, *buses: can.BusABC, timeout: float = 10.0) -> tuple[int, list[str]]:
+    try:
+        bridge.proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        pass
+    finally:
+        code = bridge.stop()
+        for b in buses:
+            b.shutdown()
+    return code, bridge.stderr.strip().splitlines()
+
+
+def test_free_c_controller_pairs_on_request_and_counts_foreign_frames():
+    bridge, bus, ctrl_bus = _c_bridge("c-pair")
+    link, other = PlantLink(bus, session=0x1234), PlantLink(bus, session=0x4321)
+    status = link.wait_for_controller(10.0, pair=True)
+    assert (status.session, status.contract_version) == (0x1234, 2)
+    for k in range(5):  # another pair's measurements: never answered
+        other.send_measurement(Measurement(100 + k, (1e-5, 0.0), 0.0))
+    cmd = link.exchange(Measurement(0, (1e-5, -1e-5), 0.0), timeout=5.0)
+    assert cmd.session == 0x1234 and cmd.sample_index == 0 and not link.unsolicited
+    link.finish()
+    code, err = _finish(bridge, bus, ctrl_bus)
+    stats = json.loads(err[-1])
+    assert code == 0, err
+    assert stats["session"] == "0x1234" and stats["frames_foreign"] >= 5 and stats["commands_sent"] == 1
+    assert "controller: paired with master session 0x1234" in err
+    assert sum("ignoring frames of session 0x4321" in line for line in err) == 1
+
+
+def test_bound_c_controller_exits_1_when_the_heartbeat_stops():
+    bridge, bus, ctrl_bus = _c_bridge("c-heartbeat", "--session", "77", "--heartbeat-timeout", "0.3")
+    PlantLink(bus, session=77).wait_for_controller(10.0)  # heartbeats, then silence
+    code, err = _finish(bridge, bus, ctrl_bus)
+    assert code == 1
+    assert "rotor_ctrl: master heartbeat lost: no PlantStatus of session 0x004D for 0.3 s" in err
+    assert json.loads(err[-1])["stop_reason"].startswith("master heartbeat lost")
+
+
+def test_c_controller_refuses_a_master_of_another_contract_version():
+    bridge, bus, ctrl_bus = _c_bridge("c-version", "--session", "78")
+    link = PlantLink(bus, session=78)
+    link.version = 3  # a master built on contract version 3
+    with pytest.raises(ContractMismatchError, match="controller speaks bus contract version 2"):
+        link.wait_for_controller(5.0)
+    code, err = _finish(bridge, bus, ctrl_bus)
+    assert code == 1
+    assert "rotor_ctrl: the master speaks bus contract version 3, this controller version 2" in err

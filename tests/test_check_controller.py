@@ -118,3 +118,24 @@ def test_bad_input_is_one_line_and_exit_2(argv, message, capsys):
     assert main(["check-controller", *argv]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("rotor-cosim check-controller: error: ") and message in err and "\n" not in err
+
+
+def test_a_controller_of_another_contract_version_fails_the_handshake():
+    channel = "chk-version"
+    ctrl_bus, bus = open_bus("rotorbus", channel), open_bus("rotorbus", channel)
+    loop = _broken_loop("none", ctrl_bus)
+    loop.version = 3  # built on a later contract: its ControllerStatus says CtrlContractVersion 3
+    thread = threading.Thread(target=loop.run, daemon=True)
+    thread.start()
+    try:
+        report = check_controller(bus, ControllerSpec(GAMMA, FMAX, DELAY, watchdog_timeout=WATCHDOG,
+                                                      startup_timeout=1.0))
+    finally:
+        loop.stop.set("test over")
+        thread.join(5.0)
+        bus.shutdown()
+        ctrl_bus.shutdown()
+    hs = report.result("handshake")
+    assert not hs.passed and hs.frame == "contract version", hs
+    assert hs.observed == "the sender of ControllerStatus speaks bus contract version 3, this side version 2", hs
+    assert all(not r.passed and r.summary == "not run" for r in report.results[1:])

@@ -839,11 +839,16 @@ _STATUS_SIGNAL = {"rejected_crc": "RejectedCrc", "rejected_counter": "RejectedCo
                   "rejected_id": "RejectedId", "rejected_format": "RejectedFormat", "lost_frames": "LostFrames"}
 
 
-def check_controller(bus: can.BusABC, spec: ControllerSpec, bus_name: str = "") -> Report:
-    """Drive the controller listening on ``bus`` through every check; ``bus`` stays open."""
+def check_controller(bus: can.BusABC, spec: ControllerSpec, bus_name: str = "",
+                     session: int | None = None) -> Report:
+    """Drive the controller listening on ``bus`` through every check; ``bus`` stays open.
+
+    ``session``: the session of a controller started bound (``--session``); default a random one, which a
+    free controller pairs with.
+    """
     spec.validate()
     t0 = time.monotonic()
-    probe = Probe(bus, spec)
+    probe = Probe(bus, spec, session=session)
     results = Checker(probe).run()
     return Report(bus=bus_name or str(getattr(bus, "channel_info", "")), contract=probe.protocol.version, spec=spec,
                   results=results, duration_s=time.monotonic() - t0)

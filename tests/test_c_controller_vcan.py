@@ -75,7 +75,7 @@ def test_c_controller_passes_every_check_on_vcan():
     try:
         report = check_controller(bus, ControllerSpec(drive.GAMMA, drive.FMAX, drive.DELAY, drive.RATE,
                                                       watchdog_timeout=WATCHDOG_S, startup_timeout=STARTUP_S,
-                                                      reply_timeout=REPLY_S))
+                                                      reply_timeout=REPLY_S), session=drive.SESSION)
     finally:
         bus.shutdown()
         stats = _finish(proc)

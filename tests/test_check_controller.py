@@ -22,6 +22,7 @@ from controller.law import LawParams
 from controller.process import ControllerLoop, LoopConfig
 from cosim.check_controller import Checker, ControllerSpec, check_controller
 from cosim.cli import main
+from cosim.stdio_bridge import StdioBridge
 from tests._c_build import controller_binary, have_gcc
 
 GAMMA, FMAX, DELAY, WATCHDOG = -8e13, 1.0, 2, 0.4
@@ -139,3 +140,22 @@ def test_a_controller_of_another_contract_version_fails_the_handshake():
     assert not hs.passed and hs.frame == "contract version", hs
     assert hs.observed == "the sender of ControllerStatus speaks bus contract version 3, this side version 2", hs
     assert all(not r.passed and r.summary == "not run" for r in report.results[1:])
+
+
+@pytest.mark.skipif(not have_gcc(), reason="needs gcc and make")
+def test_a_bound_c_controller_passes_when_the_checker_uses_its_session():
+    channel = "chk-bound-c"
+    ctrl_bus, bus = open_bus("rotorbus", channel), open_bus("rotorbus", channel)
+    argv = [str(controller_binary()), "--stdio", "--sample-rate", "5000", *LAW_ARGS, "--session", "4660"]
+    bridge = StdioBridge(argv, ctrl_bus).start()
+    try:
+        report = check_controller(bus, ControllerSpec(GAMMA, FMAX, DELAY, watchdog_timeout=WATCHDOG,
+                                                      startup_timeout=5.0), session=4660)
+        bridge.proc.wait(timeout=5)
+    finally:
+        code = bridge.stop()
+        bus.shutdown()
+        ctrl_bus.shutdown()
+    assert report.passed, report.text()
+    assert "session 0x1234" in report.result("handshake").summary
+    assert code == 0 and '"session": "0x1234"' in bridge.stderr

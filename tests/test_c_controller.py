@@ -14,6 +14,7 @@ import subprocess
 import can
 import pytest
 
+from buscontract import e2e
 from buscontract.busconfig import open_bus
 from buscontract.endpoint import ContractMismatchError, PlantLink
 from buscontract.messages import Measurement
@@ -134,3 +135,20 @@ def test_c_controller_refuses_a_master_of_another_contract_version():
     code, err = _finish(bridge, bus, ctrl_bus)
     assert code == 1
     assert "rotor_ctrl: the master speaks bus contract version 3, this controller version 2" in err
+
+
+def test_c_controller_names_a_status_frame_of_another_length_once_like_the_builtin():
+    bridge, bus, ctrl_bus = _c_bridge("c-v1-frame", "--session", "79")
+    link = PlantLink(bus, session=79)
+    link.wait_for_controller(10.0)
+    old = e2e.apply_profile5(bytearray(12), link.endpoint.codec.plant_status.data_id)  # a 12-byte contract-1 frame
+    for _ in range(3):
+        bus.send(can.Message(arbitration_id=0x101, is_extended_id=False, is_fd=True, data=bytes(old)))
+    link.finish()
+    code, err = _finish(bridge, bus, ctrl_bus)
+    expected = ("controller: ignoring a master of another contract version: "
+                + link.endpoint.codec.status_mismatch(can.Message(arbitration_id=0x101, is_extended_id=False,
+                                                                  is_fd=True, data=bytes(old))))
+    assert code == 0, err
+    assert err.count(expected) == 1, err
+    assert json.loads(err[-1])["rejected"]["dlc"] == 3

@@ -347,6 +347,26 @@ static void bind_pending(struct ctrl_core *core, double now)
     send_status(core, now, ctrl_state(core)); /* the answer the master waits for */
 }
 
+/* A status frame with a valid CRC but another length comes from a node of another contract version. */
+static void other_contract_length(struct ctrl_core *core, const struct rotor_can_frame *rx, int frame)
+{
+    if (frame != ROTOR_PLANT_STATUS && frame != ROTOR_CONTROLLER_STATUS) {
+        return;
+    }
+    const struct rotor_frame_info *info = &rotor_frame_table[frame];
+    int which = frame == ROTOR_PLANT_STATUS ? 0 : 1;
+    if (rx->length < 4 || rx->length > ROTOR_MAX_PAYLOAD || core->length_logged[which][rx->length] ||
+        !e2e_p5_check(rx->data, rx->length, info->data_id)) {
+        return;
+    }
+    core->length_logged[which][rx->length] = 1;
+    if (core->log != NULL) {
+        fprintf(core->log, "controller: ignoring a master of another contract version: %s frame of %u bytes: the "
+                "sender speaks another bus contract version (this side: version %d, %u bytes)\n", info->name,
+                (unsigned)rx->length, ROTOR_DBC_BUS_CONTRACT_VERSION, (unsigned)info->length);
+    }
+}
+
 /* Validation, decoding, session, own kind, counter: the order of buscontract.endpoint.Endpoint.accept. */
 static void accept_frame(struct ctrl_core *core, const struct rotor_can_frame *rx, double now)
 {
@@ -356,6 +376,9 @@ static void accept_frame(struct ctrl_core *core, const struct rotor_can_frame *r
     enum rotor_reject reason = rotor_validate(rx, &frame);
     if (reason != ROTOR_ACCEPT) {
         s->rejected[reason]++;
+        if (reason == ROTOR_REJECT_DLC) {
+            other_contract_length(core, rx, frame);
+        }
         return;
     }
     struct rotor_measurement m;

@@ -70,6 +70,7 @@ struct ctrl_core {
     int32_t bind_to;        /* session to bind to after this frame, -1: none */
     double heartbeat_expires; /* +inf until bound */
     uint8_t foreign_logged[65536 / 8];
+    uint8_t length_logged[2][ROTOR_MAX_PAYLOAD + 1]; /* status frames of another length, logged once */
     uint64_t send_failures;
     /* real-time sampler: tick k released at tick_start + k / sample_rate */
     double tick_start;

@@ -42,6 +42,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                      help="wait this long for the first ControllerStatus, s (default 10)")
     chk.add_argument("--reply-timeout", type=float, default=2.0, metavar="S",
                      help="wait this long for each command, s (default 2)")
+    chk.add_argument("--session", type=int, default=None, metavar="ID",
+                     help="the session of a controller started with --session ID (1..65535; default: a random "
+                          "one, which a free controller pairs with)")
     chk.add_argument("--keep-running", action="store_true",
                      help="do not send PlantStatus STOP at the end (the shutdown check is skipped)")
     start = p.add_mutually_exclusive_group()
@@ -132,6 +135,8 @@ def run(args: argparse.Namespace) -> int:
     from cosim.check_controller import CheckResult, check_controller
 
     spec = _spec(args)
+    if args.session is not None and not 1 <= args.session <= 65535:
+        raise UserError(f"--session must be in [1, 65535], got {args.session}")
     interface, channel = _bus_choice(args)
     try:
         bus = open_bus(interface, channel)
@@ -141,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
     started = None
     try:
         started = _start(args, spec, interface, channel)
-        report = check_controller(bus, spec, bus_name=str(bus.channel_info))
+        report = check_controller(bus, spec, bus_name=str(bus.channel_info), session=args.session)
     finally:
         code = started.stop(5.0 if spec.shutdown else 0.0) if started is not None else None
         bus.shutdown()

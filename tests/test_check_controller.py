@@ -114,6 +114,7 @@ def test_nothing_listening_fails_the_handshake_and_skips_the_rest(capsys):
     (["--gamma", "-8e13", "--force-limit", "500"], "force_limit must be in (0, 134.217727] N, got 500.0"),
     (["--gamma", "1e13", "--force-limit", "1"], "gamma must be a finite number in [-1e+16, 0]"),
     (["--gamma", "-8e13", "--force-limit", "1", "--status-period", "0"], "status_period must be in (0, 10] s"),
+    (["--gamma", "-8e13", "--force-limit", "1", "--session", "0"], "--session must be in [1, 65535], got 0"),
 ])
 def test_bad_input_is_one_line_and_exit_2(argv, message, capsys):
     assert main(["check-controller", *argv]) == 2
@@ -159,3 +160,12 @@ def test_a_bound_c_controller_passes_when_the_checker_uses_its_session():
     assert report.passed, report.text()
     assert "session 0x1234" in report.result("handshake").summary
     assert code == 0 and '"session": "0x1234"' in bridge.stderr
+
+
+@pytest.mark.skipif(not have_gcc(), reason="needs gcc and make")
+def test_cli_session_option_checks_a_bound_c_controller(capsys):
+    program = f"{controller_binary()} --stdio --sample-rate 5000 --session 513 " + " ".join(LAW_ARGS)
+    code = main(["check-controller", "--controller-stdio", program, *LAW_ARGS, "--session", "513"])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "ControllerStatus of session 0x0201" in out

@@ -22,6 +22,7 @@ from controller.law import LawParams
 from controller.process import ControllerLoop, LoopConfig
 from cosim.check_controller import Checker, ControllerSpec, check_controller
 from cosim.cli import main
+from cosim.stdio_bridge import StdioBridge
 from tests._c_build import controller_binary, have_gcc
 
 GAMMA, FMAX, DELAY, WATCHDOG = -8e13, 1.0, 2, 0.4
@@ -86,7 +87,7 @@ def test_builtin_controller_passes_every_check_json(capsys):
     failed = [c for c in report["checks"] if not c["passed"]]
     assert code == 0 and report["passed"] and not failed, failed
     assert [c["name"] for c in report["checks"]] == list(Checker.ALL)
-    assert report["contract"] == "rotor-cosim bus contract 1"
+    assert report["contract"] == "rotor-cosim bus contract 2"
     assert "exit code 0" in report["checks"][-1]["summary"]
 
 
@@ -113,8 +114,58 @@ def test_nothing_listening_fails_the_handshake_and_skips_the_rest(capsys):
     (["--gamma", "-8e13", "--force-limit", "500"], "force_limit must be in (0, 134.217727] N, got 500.0"),
     (["--gamma", "1e13", "--force-limit", "1"], "gamma must be a finite number in [-1e+16, 0]"),
     (["--gamma", "-8e13", "--force-limit", "1", "--status-period", "0"], "status_period must be in (0, 10] s"),
+    (["--gamma", "-8e13", "--force-limit", "1", "--session", "0"], "--session must be in [1, 65535], got 0"),
 ])
 def test_bad_input_is_one_line_and_exit_2(argv, message, capsys):
     assert main(["check-controller", *argv]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("rotor-cosim check-controller: error: ") and message in err and "\n" not in err
+
+
+def test_a_controller_of_another_contract_version_fails_the_handshake():
+    channel = "chk-version"
+    ctrl_bus, bus = open_bus("rotorbus", channel), open_bus("rotorbus", channel)
+    loop = _broken_loop("none", ctrl_bus)
+    loop.version = 3  # built on a later contract: its ControllerStatus says CtrlContractVersion 3
+    thread = threading.Thread(target=loop.run, daemon=True)
+    thread.start()
+    try:
+        report = check_controller(bus, ControllerSpec(GAMMA, FMAX, DELAY, watchdog_timeout=WATCHDOG,
+                                                      startup_timeout=1.0))
+    finally:
+        loop.stop.set("test over")
+        thread.join(5.0)
+        bus.shutdown()
+        ctrl_bus.shutdown()
+    hs = report.result("handshake")
+    assert not hs.passed and hs.frame == "contract version", hs
+    assert hs.observed == "the sender of ControllerStatus speaks bus contract version 3, this side version 2", hs
+    assert all(not r.passed and r.summary == "not run" for r in report.results[1:])
+
+
+@pytest.mark.skipif(not have_gcc(), reason="needs gcc and make")
+def test_a_bound_c_controller_passes_when_the_checker_uses_its_session():
+    channel = "chk-bound-c"
+    ctrl_bus, bus = open_bus("rotorbus", channel), open_bus("rotorbus", channel)
+    argv = [str(controller_binary()), "--stdio", "--sample-rate", "5000", *LAW_ARGS, "--session", "4660"]
+    bridge = StdioBridge(argv, ctrl_bus).start()
+    try:
+        report = check_controller(bus, ControllerSpec(GAMMA, FMAX, DELAY, watchdog_timeout=WATCHDOG,
+                                                      startup_timeout=5.0), session=4660)
+        bridge.proc.wait(timeout=5)
+    finally:
+        code = bridge.stop()
+        bus.shutdown()
+        ctrl_bus.shutdown()
+    assert report.passed, report.text()
+    assert "session 0x1234" in report.result("handshake").summary
+    assert code == 0 and '"session": "0x1234"' in bridge.stderr
+
+
+@pytest.mark.skipif(not have_gcc(), reason="needs gcc and make")
+def test_cli_session_option_checks_a_bound_c_controller(capsys):
+    program = f"{controller_binary()} --stdio --sample-rate 5000 --session 513 " + " ".join(LAW_ARGS)
+    code = main(["check-controller", "--controller-stdio", program, *LAW_ARGS, "--session", "513"])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "ControllerStatus of session 0x0201" in out

@@ -22,9 +22,9 @@ from tests._c_build import controller_binary, have_gcc
 
 IFNAME = "vcan0"
 STARTUP_S, REPLY_S, WATCHDOG_S = 240.0, 20.0, 2.0  # the built-in controller took > 120 s to start in a loaded VM
-# The `rotor-cosim run` options that make the master use a controller already listening on the bus (issue 14's
-# HIL pattern). Empty until that option exists; then the run comparison below runs too.
-RUN_WITH_RUNNING_CONTROLLER: list[str] = []
+# The `rotor-cosim run` options that make the master pair with a controller already listening on the bus
+# (the HIL pattern: the controller is started first, free, and binds to the master's pairing request).
+RUN_WITH_RUNNING_CONTROLLER: list[str] = ["--external-controller"]
 
 
 def _vcan_reason() -> str | None:
@@ -104,7 +104,7 @@ def test_c_controller_equals_builtin_on_vcan():
 
 
 @pytest.mark.skipif(not RUN_WITH_RUNNING_CONTROLLER,
-                    reason="rotor-cosim run cannot use an already running controller yet (issue 14)")
+                    reason="no rotor-cosim run option pairs with a running controller")
 def test_run_with_the_c_controller_equals_run_with_the_builtin(tmp_path):
     common = ["--bus", f"socketcan:{IFNAME}", "--gamma", str(drive.GAMMA), "--force-limit", str(drive.FMAX),
               "--delay-samples", str(drive.DELAY), "--sample-rate", str(drive.RATE), "--duration", "0.2",

@@ -71,7 +71,7 @@ def install() -> None:
         subprocess.run([sys.executable, "-m", "pip", "install", "-q", "virtme-ng"], check=True)
 
 
-def build_fmu_on_host() -> Path:
+def build_fmu_on_host() -> tuple[Path, str]:
     """Build (or find) the FMU of the checks' run in the repository's FMU cache."""
     code = ("from pathlib import Path\n"
             "from cosim.config import RunConfig\n"
@@ -79,13 +79,18 @@ def build_fmu_on_host() -> Path:
             "from plant.model import build_model\n"
             "from plant.scenario import resolve_scenario\n"
             "sc = resolve_scenario(None, [])\n"
-            "op = RunConfig(speed_offset_rpm=5.0).operating_point(build_model(sc))\n"
+            "from plant.operating_point import rad_s_to_rpm\n"
+            "model = build_model(sc)\n"
+            "rpm = repr(rad_s_to_rpm(RunConfig(speed_offset_rpm=5.0).operating_point(model).speed_rad_s))\n"
+            "op = RunConfig(speed_rpm=float(rpm)).operating_point(model)  # as the VM's --speed-rpm run\n"
+            "print(rpm)\n"
             "print(fmu_for(sc, op, Path('logs') / '.fmu-cache'))\n")
     done = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=False,
                           env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
     if done.returncode != 0:
         raise RuntimeError(f"host FMU build failed: {done.stderr.strip().splitlines()[-1:]}")
-    return Path(done.stdout.strip().splitlines()[-1])
+    *_, speed_rpm, path = done.stdout.strip().splitlines()
+    return Path(path), speed_rpm
 
 
 def boot(scratch: Path, budget_s: float) -> int:
@@ -165,7 +170,11 @@ def main(argv: list[str] | None = None) -> int:
     scratch = Path(args.keep or tempfile.mkdtemp(prefix="rotor-vcan-")).resolve()
     scratch.mkdir(parents=True, exist_ok=True)
     try:
-        print(f"test-vcan: FMU on the host: {build_fmu_on_host()}", flush=True)
+        # the VM's runs take the host's absolute speed (--speed-rpm): omega_w found on the emulated CPU may
+        # differ in its last digits, which would move the FMU cache key and force a build on the read-only root
+        fmu, speed_rpm = build_fmu_on_host()
+        print(f"test-vcan: FMU on the host: {fmu} (speed {speed_rpm} rpm)", flush=True)
+        (scratch / "speed_rpm").write_text(speed_rpm)
     except RuntimeError as exc:
         print(f"test-vcan: {exc}", file=sys.stderr)
         print("0 passed, 1 failed")

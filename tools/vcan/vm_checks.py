@@ -241,6 +241,10 @@ def main(argv: list[str]) -> int:
     scratch = Path(argv[1]).resolve()
     os.environ.update(OPENBLAS_NUM_THREADS="1", PYTHONDONTWRITEBYTECODE="1", MPLCONFIGDIR=str(scratch / "mpl"),
                       ROTORBUS_DIR=tempfile.mkdtemp(prefix="rotorbus-vm-"))
+    speed_file = scratch / "speed_rpm"  # the host's speed: the FMU cache key must be the host's
+    if speed_file.exists():
+        i = RUN_ARGS.index("--speed-offset-rpm")
+        RUN_ARGS[i:i + 2] = ["--speed-rpm", speed_file.read_text().strip()]
     checks = Checks(scratch)
     t0 = time.monotonic()
     print(f"[vm] vcan0 up; checks start (kernel {os.uname().release})", flush=True)

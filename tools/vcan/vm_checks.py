@@ -237,10 +237,17 @@ def realtime(checks: Checks, scratch: Path) -> None:
                f"{rt['controller'].get('deadline_misses', 'n/a')}")
 
 
+def _ring_dir() -> str:
+    """A private rotorbus directory in the VM's memory: the ring is a shared mapping, which the 9p scratch
+    folder (the VM's TMPDIR) refuses with EINVAL."""
+    base = next((d for d in ("/dev/shm", "/tmp") if os.path.isdir(d) and os.access(d, os.W_OK)), None)
+    return tempfile.mkdtemp(prefix="rotorbus-vm-", dir=base)
+
+
 def main(argv: list[str]) -> int:
     scratch = Path(argv[1]).resolve()
     os.environ.update(OPENBLAS_NUM_THREADS="1", PYTHONDONTWRITEBYTECODE="1", MPLCONFIGDIR=str(scratch / "mpl"),
-                      ROTORBUS_DIR=tempfile.mkdtemp(prefix="rotorbus-vm-"))
+                      ROTORBUS_DIR=_ring_dir())
     speed_file = scratch / "speed_rpm"  # the host's speed: the FMU cache key must be the host's
     if speed_file.exists():
         i = RUN_ARGS.index("--speed-offset-rpm")

@@ -13,6 +13,7 @@ from reports._pyplot import pyplot, save_png
 from reports.case import case_label, titled
 from reports.envelope import fill_envelope
 from reports.orbit import MEASURED_COLOUR, REFERENCE_COLOUR, orbit_figure
+from reports.run_plots import force_figure
 
 PSD_DECADES = 7  # the spectrum shows this many decades below its peak
 
@@ -100,18 +101,7 @@ def plot_log(path: str | Path, out_dir: str | Path, *, keep: list | None = None)
     ax.set_title(titled("Spectrum of bearing 1's horizontal motion", case), fontsize=10)
     save(fig, "spectrum")
 
-    fig, ax = plt.subplots(figsize=(8, 3.4), layout="constrained")
-    fill_envelope(ax, cols.t, cols.force[0], period_s=period, color="tab:blue", alpha=0.6, label="actuator 1")
-    fill_envelope(ax, cols.t, cols.force[1], period_s=period, fill=False, color="tab:orange", label="actuator 2")
-    if not np.any(cols.force):
-        ax.text(0.5, 0.62, "no control force in this run (γ = 0 or the actuator off)", transform=ax.transAxes,
-                ha="center", va="bottom", fontsize=9)
-    ax.set_xlabel("simulated time (s)")
-    ax.set_ylabel("commanded control force (N)")
-    ax.set_xlim(cols.t[0], cols.t[-1])
-    fig.legend(loc="outside lower center", ncols=2, fontsize=8, frameon=False)
-    ax.set_title(titled("Actuator force", case), fontsize=10)
-    save(fig, "force")
+    save(force_figure(plt, cols.t, cols.force, period, case, "commanded control force (N)"), "force")
 
     if len(cyc):
         us = cyc * 1e6

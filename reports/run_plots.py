@@ -43,16 +43,21 @@ def plot_run(rec, ref, clearance: float, stem: Path, *, case: str = "", keep: li
                        reference_label="CMR reference" + kind)
     save(fig, "orbit")
 
+    save(force_figure(plt, rec.t, rec.force, period, case, "control force (N)"), "force")
+    return out
+
+
+def force_figure(plt, t: np.ndarray, force: np.ndarray, period_s: float | None, case: str, ylabel: str):
+    """The two actuators' force over time as envelopes (run and replay draw the same figure)."""
     fig, ax = plt.subplots(figsize=(8, 3.4), layout="constrained")
-    fill_envelope(ax, rec.t, rec.force[0], period_s=period, color="tab:blue", alpha=0.6, label="actuator 1")
-    fill_envelope(ax, rec.t, rec.force[1], period_s=period, fill=False, color="tab:orange", label="actuator 2")
-    if not np.any(rec.force):
+    fill_envelope(ax, t, force[0], period_s=period_s, color="tab:blue", alpha=0.6, label="actuator 1")
+    fill_envelope(ax, t, force[1], period_s=period_s, fill=False, color="tab:orange", label="actuator 2")
+    if not np.any(force):
         ax.text(0.5, 0.62, "no control force in this run (γ = 0 or the actuator off)", transform=ax.transAxes,
                 ha="center", va="bottom", fontsize=9)
     ax.set_xlabel("simulated time (s)")
-    ax.set_ylabel("control force (N)")
-    ax.set_xlim(rec.t[0], rec.t[-1])
+    ax.set_ylabel(ylabel)
+    ax.set_xlim(t[0], t[-1])
     fig.legend(loc="outside lower center", ncols=2, fontsize=8, frameon=False)
     ax.set_title(titled("Actuator force", case), fontsize=10)
-    save(fig, "force")
-    return out
+    return fig

@@ -79,6 +79,15 @@ def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     law.add_argument("--delay-samples", default=0, metavar="N",
                      type=_number("--delay-samples", 0, DELAY_MAX, "", integer=True),
                      help="delay in controller samples (0: answer sample k from sample k)")
+    law.add_argument("--gamma2", default=None, metavar="G",
+                     type=_number("--gamma2", GAMMA_MIN, 0.0, "N/m^3"),
+                     help="actuator slot 2's own gain (default: --gamma; the options above are slot 1's)")
+    law.add_argument("--force-limit2", default=None, metavar="F",
+                     type=_number("--force-limit2", 0.0, FORCE_LIMIT_MAX, "N", lo_open=True),
+                     help="actuator slot 2's own force limit (default: --force-limit)")
+    law.add_argument("--delay-samples2", default=None, metavar="N",
+                     type=_number("--delay-samples2", 0, DELAY_MAX, "", integer=True),
+                     help="actuator slot 2's own delay (default: --delay-samples)")
     timing = parser.add_argument_group("timing")
     timing.add_argument("--sample-rate", required=True, metavar="HZ",
                         type=_number("--sample-rate", 0.0, SAMPLE_RATE_MAX, "Hz", lo_open=True),
@@ -184,7 +193,8 @@ def run(args: argparse.Namespace) -> int:
             return _error(f"--cpu must be one of {allowed}, got {args.cpu}")
         os.sched_setaffinity(0, {args.cpu})
     try:
-        core = CoreConfig(LawParams(args.gamma, args.force_limit, args.delay_samples),
+        core = CoreConfig(LawParams(args.gamma, args.force_limit, args.delay_samples, args.gamma2,
+                                    args.force_limit2, args.delay_samples2),
                           Mode(args.mode), args.sample_rate, args.watchdog_timeout)
         config = LoopConfig(core, args.status_period, args.session, args.heartbeat_timeout)
     except ValueError as exc:
@@ -202,8 +212,11 @@ def run(args: argparse.Namespace) -> int:
     except (can.CanInterfaceNotImplementedError, ValueError) as exc:
         return _error(f"bus configuration: {exc}")
     pairing = f"session 0x{args.session:04X}" if args.session else "unbound (pairs on request)"
+    lp = config.core.law
+    slot2 = "" if (args.gamma2, args.force_limit2, args.delay_samples2) == (None, None, None) else (
+        f" (slot 2: gamma={lp.slot_gamma[1]:g} N/m^3, F_max={lp.slot_force_limit[1]:g} N, N={lp.slot_delay[1]})")
     _say(f"{PROG}: {config.core.mode.value} on {bus.channel_info}, gamma={args.gamma:g} N/m^3, "
-         f"F_max={args.force_limit:g} N, N={args.delay_samples}, {args.sample_rate:g} Hz, "
+         f"F_max={args.force_limit:g} N, N={args.delay_samples}{slot2}, {args.sample_rate:g} Hz, "
          f"watchdog {config.core.timeout:g} s, {pairing}", sys.stderr)
     loop = ControllerLoop(bus, config, stop)
     code = 0

@@ -32,6 +32,9 @@ class ControllerOptions:
     session: int | None = None  # the master's session id; None: pair on request
     heartbeat_timeout: float | None = None
     parent_pid: int | None = None  # exit when this process ends (ControllerProcess sets it)
+    gamma2: float | None = None  # actuator slot 2's own law (None: as slot 1)
+    force_limit2: float | None = None
+    delay_samples2: int | None = None
 
     def argv(self) -> list[str]:
         """The command-line arguments (without the program)."""
@@ -49,6 +52,9 @@ class ControllerOptions:
             "--bus-context": self.bus_context,
             "--stats-json": self.stats_json,
             "--cpu": self.cpu,
+            "--gamma2": None if self.gamma2 is None else repr(self.gamma2),
+            "--force-limit2": None if self.force_limit2 is None else repr(self.force_limit2),
+            "--delay-samples2": self.delay_samples2,
         }
         for flag, value in optional.items():
             if value is not None:

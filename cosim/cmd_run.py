@@ -75,18 +75,70 @@ def wants_rehearsal(args: argparse.Namespace) -> bool:
     return not args.overrides and all(getattr(args, name) is None for name in SHAPING)
 
 
-def run_gamma(args: argparse.Namespace, scenario) -> float:
-    """--gamma, else the scenario's control.gamma when the scenario or --set gives one, else the default."""
+def _gamma_set(args: argparse.Namespace) -> bool:
+    return any(o.split("=", 1)[0].strip() == "control.gamma" for o in args.overrides)
+
+
+def actuator_slots(args: argparse.Namespace, scenario) -> dict:
+    """The controller's law on the bus's two actuator slots, as RunConfig fields.
+
+    Slot s carries the scenario's actuator s (``[[actuators]]`` in order; the paper's format has one on
+    each foundation). gamma: ``--gamma`` (or ``--set control.gamma``) for every actuator, else each
+    actuator's own when the scenario gives any non-zero one, else the run default. Force limit and delay:
+    the option for every actuator, else each actuator's ``force_limit`` / ``delay`` (s, a whole number of
+    samples), else the run default. An actuator's ``sample_rate`` is the run's (``--sample-rate`` must
+    agree). A slot without an actuator takes slot 1's law; it measures 0 and its command is ignored.
+    """
+    from cosim.loop import BUS_SLOTS
+
+    acts = scenario.layout.actuators
+    if len(acts) > BUS_SLOTS:
+        raise UserError(f"actuators: the scenario has {len(acts)} actuators; a run carries at most {BUS_SLOTS} "
+                        f"(the bus contract's actuator slots, buscontract/rotor.dbc)")
+    own = [a.gamma for a in acts]
     if args.gamma is not None:
-        if any(o.split("=", 1)[0].strip() == "control.gamma" for o in args.overrides) \
-                and scenario.control.gamma != args.gamma:
-            raise UserError(f"--gamma {args.gamma:g} and --set control.gamma={scenario.control.gamma:g} disagree: "
+        if _gamma_set(args) and any(g != args.gamma for g in own):
+            raise UserError(f"--gamma {args.gamma:g} and --set control.gamma={own[0]:g} disagree: "
                             "give one (they mean the same)")
-        return args.gamma
-    if any(o.split("=", 1)[0].strip() == "control.gamma" for o in args.overrides) or \
-            (args.scenario and scenario.control.gamma != 0.0):
-        return scenario.control.gamma
-    return D["gamma"]
+        gammas = [args.gamma]
+    elif _gamma_set(args) or any(g != 0.0 for g in own):
+        gammas = own or [D["gamma"]]
+    else:
+        gammas = [D["gamma"]]
+    rates = {a.sample_rate_hz for a in acts if a.sample_rate_hz is not None}
+    if len(rates) > 1:
+        raise UserError(f"actuators: sample rates {sorted(rates)} Hz differ; the bus samples every actuator at "
+                        "one rate")
+    rate = args.sample_rate if args.sample_rate is not None else (rates.pop() if rates else D["sample_rate_hz"])
+    for i, a in enumerate(acts, 1):
+        if a.sample_rate_hz is not None and a.sample_rate_hz != rate:
+            raise UserError(f"actuators.{i}.sample_rate = {a.sample_rate_hz:g} Hz differs from --sample-rate "
+                            f"{rate:g} Hz: give one")
+    limits = [args.force_limit] if args.force_limit is not None else \
+        [D["force_limit_n"] if a.force_limit_n is None else a.force_limit_n for a in acts] or [D["force_limit_n"]]
+    if args.delay_samples is not None:
+        delays = [args.delay_samples]
+    else:
+        delays = []
+        for i, a in enumerate(acts, 1):
+            if a.delay_s is None:
+                delays.append(D["delay_samples"])
+                continue
+            n = a.delay_s * rate
+            if abs(n - round(n)) > 1e-6:
+                raise UserError(f"actuators.{i}.delay = {a.delay_s:g} s is not a whole number of samples at "
+                                f"{rate:g} Hz (the controller delays by whole samples)")
+            delays.append(int(round(n)))
+        delays = delays or [D["delay_samples"]]
+
+    def two(values):
+        return values[0], (values[1] if len(values) > 1 and values[1] != values[0] else None)
+
+    g1, g2 = two(gammas)
+    f1, f2 = two(limits)
+    d1, d2 = two(delays)
+    return {"gamma": g1, "gamma2": g2, "force_limit_n": f1, "force_limit2_n": f2, "delay_samples": d1,
+            "delay_samples2": d2, "sample_rate_hz": rate}
 
 
 def config_from_args(args: argparse.Namespace, scenario) -> RunConfig:
@@ -103,10 +155,8 @@ def config_from_args(args: argparse.Namespace, scenario) -> RunConfig:
                            given("fault_delay", 0.0), given("fault_delay_s", 0.002), given("fault_seed", 0))
         cfg = RunConfig(
             speed_offset_rpm=given("speed_offset_rpm", D["speed_offset_rpm"]), speed_rpm=args.speed_rpm,
-            duration_s=given("duration", D["duration_s"]), gamma=run_gamma(args, scenario),
-            force_limit_n=given("force_limit", D["force_limit_n"]),
-            sample_rate_hz=given("sample_rate", D["sample_rate_hz"]),
-            delay_samples=given("delay_samples", D["delay_samples"]), mode=given("mode", D["mode"]),
+            duration_s=given("duration", D["duration_s"]), **actuator_slots(args, scenario),
+            mode=given("mode", D["mode"]),
             start_amplitude=args.start_amplitude, bus_interface=iface, bus_channel=chan,
             busy_poll_us=given("busy_poll_us", D["busy_poll_us"]),
             controller_start_timeout_s=given("controller_start_timeout", D["controller_start_timeout_s"]),
@@ -173,6 +223,14 @@ def format_summary(r: dict) -> str:
     if r.get("amplitude_difference_relative") is not None:
         lines.append(f"difference         amplitude {r['amplitude_difference_relative'] * 100:+.2f} %, "
                      f"frequency {r['frequency_difference_hz'] * 1e3:+.2f} mHz")
+    bearings = r.get("bearings", [])
+    if len(bearings) > 2 or any(a["bearing"] != a["slot"] for a in r.get("actuators", [])):
+        lines.append("bearings           " + ", ".join(
+            f"{b['bearing']}: RMS {f(b['amplitude_rms'], '.5f')} c_r, eps_max {f(b['eccentricity_max'], '.4f')}"
+            for b in bearings))
+        lines.append("actuator slots     " + ", ".join(
+            f"{a['slot']} on bearing {a['bearing']} (gamma {a['gamma']:g} N/m^3, F_max {a['force_limit_n']:g} N, "
+            f"delay {a['delay_samples']})" for a in r.get("actuators", [])))
     lines += [
         f"actuator           peak {r['control_force_peak_n']:.4g} N, RMS {r['control_force_rms_n']:.4g} N, "
         f"saturation duty {r['saturation_duty'] * 100:.1f} %",

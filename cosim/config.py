@@ -34,6 +34,10 @@ class RunConfig:
     force_limit_n: float = 1.0
     sample_rate_hz: float = DEFAULT_SAMPLE_RATE_HZ
     delay_samples: int = 0
+    # the bus's actuator slot 2 (the scenario's second actuator) when its law differs; None: as slot 1
+    gamma2: float | None = None
+    force_limit2_n: float | None = None
+    delay_samples2: int | None = None
     mode: str = "lockstep"
     start_amplitude: float | None = None  # RMS/c_r on the reference cycle; None: the reference's own
     start_state: tuple[float, ...] | None = None  # a full (x, v) state; overrides start_amplitude
@@ -57,7 +61,6 @@ class RunConfig:
         import math
 
         from controller.core import CoreConfig, Mode
-        from controller.law import LawParams
 
         checks = [
             ("duration_s", 0 < self.duration_s <= 3600, "(0, 3600] s"),
@@ -75,6 +78,11 @@ class RunConfig:
         for name, ok, allowed in checks:
             if not ok:
                 raise ValueError(f"{name} = {getattr(self, name)!r} is outside its allowed range {allowed}")
+        for name, lo, hi, allowed in (("force_limit2_n", 0, 134.0, "(0, 134] N (the DBC's command range)"),
+                                      ("delay_samples2", 0, 64, "[0, 64]")):
+            v = getattr(self, name)
+            if v is not None and not (lo < v <= hi if name == "force_limit2_n" else lo <= v <= hi):
+                raise ValueError(f"{name} = {v!r} is outside its allowed range {allowed}")
         for name in ("speed_offset_rpm", "gamma"):
             if not math.isfinite(getattr(self, name)):
                 raise ValueError(f"{name} = {getattr(self, name)!r} must be a finite number")
@@ -84,8 +92,7 @@ class RunConfig:
             raise ValueError(f"start_amplitude = {self.start_amplitude!r} must be in [0, 0.9) of c_r")
         # the controller's own parameter checks, so a value the child would refuse never gets this far
         try:
-            law = LawParams(self.gamma, self.force_limit_n, self.delay_samples)
-            CoreConfig(law, Mode(self.mode), self.sample_rate_hz, self.watchdog_timeout_s)
+            CoreConfig(self.law_params(), Mode(self.mode), self.sample_rate_hz, self.watchdog_timeout_s)
         except ValueError as exc:
             raise ValueError(f"controller: {exc}") from None
         if self.log_path is not None:
@@ -95,6 +102,19 @@ class RunConfig:
             if Path(self.log_path).suffix != ".mcap":
                 raise ValueError(f"log path {str(self.log_path)!r} must end in .mcap")
         self.bus_load()
+
+    def law_params(self):
+        """The controller's law: slot 1 from gamma, force_limit_n, delay_samples; slot 2 its own where given."""
+        from controller.law import LawParams
+
+        return LawParams(self.gamma, self.force_limit_n, self.delay_samples, self.gamma2, self.force_limit2_n,
+                         self.delay_samples2)
+
+    def actuator_gamma(self, n_actuators: int):
+        """The controller's gamma on each of the model's actuators (actuator s on slot s): one float when they
+        agree (every caller of the CMR takes that), else a tuple."""
+        g = self.law_params().slot_gamma[:max(n_actuators, 1)]
+        return g[0] if len(set(g)) == 1 else tuple(g)
 
     def bus_load(self):
         """The frame plan's load at this sample rate (raises ValueError if it cannot fit on the wire)."""

@@ -25,12 +25,11 @@ def run_inprocess(scenario: Scenario, cfg: RunConfig, *, fmu_cache: str | None =
     ``omega_w_rad_s``: the scenario's instability speed when the caller already has it (a sweep computes
     it once per scenario); it skips the scan, which is most of a point's setup.
     """
-    from controller.law import LawParams
     from cosim.plant_fmu import PlantFMU
 
     t_setup = time.perf_counter()
     plan = prepare_run(scenario, cfg, omega_w_rad_s=omega_w_rad_s, fmu_cache=Path(fmu_cache) if fmu_cache else None)
-    exchange = InProcessExchange(LawParams(cfg.gamma, cfg.force_limit_n, cfg.delay_samples), cfg.sample_rate_hz)
+    exchange = InProcessExchange(cfg.law_params(), cfg.sample_rate_hz)
     n = plan.model.n_dof
     plant = PlantFMU(plan.fmu_path, instance_name="sweep")
     setup_s = time.perf_counter() - t_setup

@@ -25,7 +25,7 @@ import numpy as np
 
 from buscontract.messages import Command, ControllerStatus, Measurement
 from cosim.cdr import encode_f64_block
-from cosim.messages import PLANT, PLANT_BLOCK
+from cosim.messages import plant_type
 from cosim.plant_fmu import PlantError, PlantSample
 from cosim.tapbus import FaultPlan
 
@@ -45,15 +45,19 @@ class LoopOptions:
 
 @dataclass
 class RunRecord:
-    """What the loop measured, kept in memory for the summary (the log holds the same and more)."""
+    """What the loop measured, kept in memory for the summary (the log holds the same and more).
+
+    ``u_yf``, ``force`` and ``saturated`` are per bus slot (the DBC's two actuator slots: slot s is the
+    scenario's actuator s, a slot without an actuator stays 0); ``relative`` covers every bearing.
+    """
 
     t: np.ndarray
-    relative1: np.ndarray  # (2, n) bearing 1 journal-minus-foundation, m
-    u_yf: np.ndarray  # (2, n) foundation horizontal displacement, m
-    force: np.ndarray  # (2, n) applied actuator force, N
+    relative: np.ndarray  # (n_bearings, 2, n) journal-minus-foundation of each bearing, m
+    u_yf: np.ndarray  # (2, n) horizontal displacement of each slot's foundation, m
+    force: np.ndarray  # (2, n) applied actuator force per slot, N
     saturated: np.ndarray  # (2, n) bool
     failsafe: np.ndarray  # (n,) bool
-    eccentricity: np.ndarray  # (2, n)
+    eccentricity: np.ndarray  # (n_bearings, n)
     cycle_wall_s: np.ndarray
     fmu_wall_s: np.ndarray
     bus_wall_s: np.ndarray
@@ -65,18 +69,68 @@ class RunRecord:
     deadline_misses: int = 0
     wall_s: float = 0.0
 
+    @property
+    def relative1(self) -> np.ndarray:
+        """(2, n) bearing 1's journal-minus-foundation, m (the summary's headline bearing)."""
+        return self.relative[0]
+
+    @property
+    def n_bearings(self) -> int:
+        return self.relative.shape[0]
+
     @classmethod
-    def allocate(cls, n: int) -> RunRecord:
+    def allocate(cls, n: int, n_bearings: int = 2) -> RunRecord:
         z2 = np.zeros((2, n))
-        return cls(np.zeros(n), z2.copy(), z2.copy(), z2.copy(), np.zeros((2, n), bool), np.zeros(n, bool),
-                   z2.copy(), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n))
+        return cls(np.zeros(n), np.zeros((n_bearings, 2, n)), z2.copy(), z2.copy(), np.zeros((2, n), bool),
+                   np.zeros(n, bool), np.zeros((n_bearings, n)), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n))
 
     def trimmed(self) -> RunRecord:
         n = self.n
-        return RunRecord(self.t[:n], self.relative1[:, :n], self.u_yf[:, :n], self.force[:, :n],
+        return RunRecord(self.t[:n], self.relative[:, :, :n], self.u_yf[:, :n], self.force[:, :n],
                          self.saturated[:, :n], self.failsafe[:n], self.eccentricity[:, :n], self.cycle_wall_s[:n],
                          self.fmu_wall_s[:n], self.bus_wall_s[:n], self.log_wall_s[:n], n, self.end_reason,
                          self.end_detail, self.missed_commands, self.deadline_misses, self.wall_s)
+
+
+#: the bus contract's actuator slots (UyfBearing1/2, ForceActuator1/2 in buscontract/rotor.dbc)
+BUS_SLOTS = 2
+
+
+@dataclass(frozen=True)
+class SlotMap:
+    """Which actuator (and so which foundation) each bus slot carries.
+
+    Slot s (0-based) is the scenario's actuator s; its measured signal is the horizontal displacement
+    ``u_yf`` of the foundation that actuator sits on. A slot without an actuator sends 0 and its
+    command is ignored.
+    """
+
+    n_bearings: int
+    actuator_bearings: tuple[int, ...]  # 0-based bearing under each actuator, in scenario order
+
+    def __post_init__(self) -> None:
+        if len(self.actuator_bearings) > BUS_SLOTS:
+            raise ValueError(f"actuators: {len(self.actuator_bearings)} actuators, the bus contract carries at most "
+                             f"{BUS_SLOTS} (its actuator slots)")
+
+    @property
+    def n_actuators(self) -> int:
+        return len(self.actuator_bearings)
+
+    @property
+    def foundation_y(self) -> tuple[int, ...]:
+        """Index of each actuator's u_yf in ``PlantSample.foundation`` (y, z per bearing)."""
+        return tuple(2 * b for b in self.actuator_bearings)
+
+    def measured(self, foundation: np.ndarray) -> tuple[float, float]:
+        """The two slots' u_yf (m): each actuator's foundation, 0.0 for a slot without an actuator."""
+        u = [float(foundation[i]) for i in self.foundation_y]
+        return tuple(u + [0.0] * (BUS_SLOTS - len(u)))
+
+    @classmethod
+    def of_plant(cls, plant) -> SlotMap:
+        """The plant's layout (a plant without one, e.g. a test double, is the paper's: 2 bearings, 2 actuators)."""
+        return cls(getattr(plant, "n_bearings", 2), tuple(getattr(plant, "actuator_bearings", (0, 1))))
 
 
 class Exchange(Protocol):
@@ -212,9 +266,6 @@ class _Actuation:
         self.force, self.saturated, self.failsafe = cmd.force, cmd.saturated, cmd.failsafe
 
 
-_PLANT_FIELDS = PLANT.float_slices()
-
-
 class SampleLog:
     """One sample's rows: /plant filled by field name, /controller, /timing, and the in-memory record.
 
@@ -222,11 +273,15 @@ class SampleLog:
     critical path. ``log`` None keeps only the in-memory record (sweeps).
     """
 
-    def __init__(self, log, frames, rec: RunRecord, speed_rad_s: float, t_start: float) -> None:
+    def __init__(self, log, frames, rec: RunRecord, speed_rad_s: float, t_start: float,
+                 slots: SlotMap | None = None) -> None:
         self.log, self.frames, self.rec = log, frames, rec
         self.speed = speed_rad_s
         self.t_start = t_start
-        self.row = np.zeros(PLANT_BLOCK)
+        self.slots = slots or SlotMap(2, (0, 1))
+        self.fields = plant_type(self.slots.n_bearings, self.slots.n_actuators).float_slices()
+        self.row = np.zeros(max(s.stop for s in self.fields.values()))
+        self._na = self.slots.n_actuators
         self.pending: tuple | None = None
         self.newest_event = 0.0
 
@@ -247,7 +302,7 @@ class SampleLog:
         if log is None:
             self.rec.log_wall_s[self.rec.n - 1] = time.perf_counter() - l0
             return
-        row, S = self.row, _PLANT_FIELDS
+        row, S = self.row, self.fields
         row[S["t"]] = t1
         row[S["speed_rad_s"]] = self.speed
         row[S["journal_displacement"]] = sample.journal
@@ -257,7 +312,8 @@ class SampleLog:
         row[S["eccentricity_ratio"]] = sample.eccentricity
         row[S["bearing_force"]] = sample.bearing_force
         row[S["fmu_control_force"]] = sample.control_force
-        row[S["command_force"]] = f
+        if self._na:
+            row[S["command_force"]] = f[: self._na]
         log.write_raw("/plant", t1, encode_f64_block(row))
         rejected = 0 if st is None else (st.rejected_dlc + st.rejected_id + st.rejected_crc + st.rejected_counter
                                          + st.rejected_format)
@@ -271,10 +327,13 @@ class SampleLog:
         rec = self.rec
         i = rec.n
         rec.t[i] = t1
-        rec.relative1[:, i] = sample.journal[0:2] - sample.foundation[0:2]
-        rec.u_yf[:, i] = sample.foundation[0], sample.foundation[2]
+        rec.relative[:, :, i] = (sample.journal - sample.foundation).reshape(-1, 2)
+        rec.u_yf[:, i] = self.slots.measured(sample.foundation)
         rec.force[:, i] = f
         rec.saturated[:, i] = sat
+        if self._na < BUS_SLOTS:  # a slot without an actuator: its command is ignored
+            rec.force[self._na:, i] = 0.0
+            rec.saturated[self._na:, i] = False
         rec.failsafe[i] = fs
         rec.eccentricity[:, i] = sample.eccentricity
         rec.fmu_wall_s[i] = f1 - f0
@@ -335,14 +394,16 @@ def run_lockstep(plant, exchange: Exchange, log, *, speed_rad_s: float, duration
 
     dt = 1.0 / opts.sample_rate_hz
     n_steps = int(round(duration_s * opts.sample_rate_hz))
-    rec = RunRecord.allocate(n_steps)
+    slots = SlotMap.of_plant(plant)
+    rec = RunRecord.allocate(n_steps, slots.n_bearings)
     sample = plant.read()
+    na = slots.n_actuators
     act = _Actuation()
     consecutive_missed = 0
     open_loop = False
     t_start = time.perf_counter()
     pacer = _Pacer(opts.mode, dt, t_start)
-    slog = SampleLog(log, frames, rec, speed_rad_s, t_start)
+    slog = SampleLog(log, frames, rec, speed_rad_s, t_start, slots)
     next_progress = t_start + 0.5
     with _StopOnSignals(opts.handle_signals) as stop:
         try:
@@ -354,8 +415,7 @@ def run_lockstep(plant, exchange: Exchange, log, *, speed_rad_s: float, duration
                 c0 = pacer.wait()
                 b0 = time.perf_counter()
                 if not open_loop:
-                    meas = Measurement(k % (1 << 32), (float(sample.foundation[0]), float(sample.foundation[2])),
-                                       speed_rad_s)
+                    meas = Measurement(k % (1 << 32), slots.measured(sample.foundation), speed_rad_s)
                     try:
                         exchange.send(meas, t)
                         slog.flush()  # log the previous sample while the controller computes this one
@@ -388,7 +448,7 @@ def run_lockstep(plant, exchange: Exchange, log, *, speed_rad_s: float, duration
                     slog.flush()
                 f0 = time.perf_counter()
                 try:
-                    sample = plant.step(t, dt, act.force)
+                    sample = plant.step(t, dt, act.force[:na])
                 except PlantError as exc:
                     kind = "contact" if plant.contact() or "wall" in str(exc) or "contact" in str(exc) \
                         else "plant_error"

@@ -115,8 +115,10 @@ def versions() -> dict[str, str]:
     return out
 
 
-def open_log(path: Path, *, metadata: dict[str, dict[str, str]], attachments: dict[str, tuple[str, bytes]]) -> RunLog:
-    return RunLog(path, CHANNELS, metadata=metadata, attachments=attachments)
+def open_log(path: Path, *, metadata: dict[str, dict[str, str]], attachments: dict[str, tuple[str, bytes]],
+             types: dict | None = None) -> RunLog:
+    """The run's log; ``types``: its channels (default the paper rotor's, cosim.messages.channels(nb, na))."""
+    return RunLog(path, CHANNELS if types is None else types, metadata=metadata, attachments=attachments)
 
 
 __all__ = ["FrameLog", "LoopOptions", "RunError", "RunRecord", "attach_log", "drain", "git_revision", "open_log",

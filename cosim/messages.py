@@ -4,20 +4,30 @@ from __future__ import annotations
 
 from cosim.cdr import MessageType
 
-# one float64 block; the master fills it by field name (cosim.loop.SampleLog), replay reads it by name
-PLANT = MessageType("rotor_cosim/msg/PlantStep", (
-    ("float64", "t"),
-    ("float64", "speed_rad_s"),
-    ("float64[4]", "journal_displacement"),  # y1, z1, y2, z2 (m)
-    ("float64[4]", "foundation_displacement"),  # m
-    ("float64[4]", "journal_velocity"),  # m/s
-    ("float64[4]", "foundation_velocity"),  # m/s
-    ("float64[2]", "eccentricity_ratio"),
-    ("float64[4]", "bearing_force"),  # fy1, fz1, fy2, fz2 on the journals (N)
-    ("float64[2]", "fmu_control_force"),  # control force the FMU applied (N)
-    ("float64[2]", "command_force"),  # actuator command from the controller (N)
-))
-PLANT_BLOCK = max(s.stop for s in PLANT.float_slices().values())  # floats per /plant message
+
+def plant_type(n_bearings: int = 2, n_actuators: int = 2) -> MessageType:
+    """/plant of a rotor with ``n_bearings`` bearings and ``n_actuators`` actuators: one float64 block.
+
+    The master fills it by field name (cosim.loop.SampleLog), replay reads it by name; the array
+    sizes are in the schema, and the run's metadata records ``n_bearings`` and ``n_actuators``.
+    """
+    nb, na = int(n_bearings), int(n_actuators)
+    return MessageType("rotor_cosim/msg/PlantStep", (
+        ("float64", "t"),
+        ("float64", "speed_rad_s"),
+        (f"float64[{2 * nb}]", "journal_displacement"),  # y1, z1, y2, z2, ... per bearing (m)
+        (f"float64[{2 * nb}]", "foundation_displacement"),  # m (0 on rigid ground)
+        (f"float64[{2 * nb}]", "journal_velocity"),  # m/s
+        (f"float64[{2 * nb}]", "foundation_velocity"),  # m/s
+        (f"float64[{nb}]", "eccentricity_ratio"),
+        (f"float64[{2 * nb}]", "bearing_force"),  # fy1, fz1, fy2, fz2, ... on the journals (N)
+        (f"float64[{max(na, 1)}]", "fmu_control_force"),  # control force the FMU applied, per actuator (N)
+        (f"float64[{max(na, 1)}]", "command_force"),  # actuator command from the controller, per actuator (N)
+    ))
+
+
+PLANT = plant_type(2, 2)  # the paper's rotor (and every log written before the general geometry)
+PLANT_BLOCK = max(s.stop for s in PLANT.float_slices().values())  # floats per /plant message of PLANT
 
 CAN_FRAME = MessageType("rotor_cosim/msg/CanFrame", (
     ("float64", "t"),
@@ -77,3 +87,8 @@ CHANNELS = {
     "/events": EVENT,
     "/reference": REFERENCE,
 }
+
+
+def channels(n_bearings: int = 2, n_actuators: int = 2) -> dict[str, MessageType]:
+    """The run log's channels for a rotor of this layout (only /plant depends on it)."""
+    return {**CHANNELS, "/plant": plant_type(n_bearings, n_actuators)}

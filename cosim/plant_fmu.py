@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -12,9 +12,8 @@ import numpy as np
 from fmu_export import variables as V
 from fmu_export.stepper import FMUStepError, PlantStepper, initialize
 
-# every real output, in one getReal call: 16 motions, 2 eccentricities, 4 bearing forces, 2 control forces
-OUT_VRS = (*V.VR_OUTPUTS, *V.VR_EPS, *V.VR_FB, *V.VR_FCTL)
-N_OUT = len(OUT_VRS)
+_PAPER = V.ValueReferences(2, 2)
+_PAPER_SLICES = _PAPER.sample_slices()
 
 
 class PlantError(RuntimeError):
@@ -23,37 +22,41 @@ class PlantError(RuntimeError):
 
 @dataclass(frozen=True)
 class PlantSample:
-    """Views into one getReal of all outputs (SI units)."""
+    """Views into one getReal of all outputs (SI units), laid out by the FMU's ``sample_slices()``.
 
-    raw: np.ndarray  # (N_OUT,)
+    ``slices`` default: the two-bearing, two-actuator layout of the paper's rotor.
+    """
+
+    raw: np.ndarray  # (len(sample_outputs),)
+    slices: dict = field(default_factory=lambda: _PAPER_SLICES)
 
     @property
-    def journal(self) -> np.ndarray:  # y1, z1, y2, z2
-        return self.raw[0:4]
+    def journal(self) -> np.ndarray:  # y1, z1, y2, z2, ... per bearing
+        return self.raw[self.slices["journal"]]
 
     @property
-    def foundation(self) -> np.ndarray:
-        return self.raw[4:8]
+    def foundation(self) -> np.ndarray:  # y, z per bearing (0 on rigid ground)
+        return self.raw[self.slices["foundation"]]
 
     @property
     def journal_velocity(self) -> np.ndarray:
-        return self.raw[8:12]
+        return self.raw[self.slices["journal_velocity"]]
 
     @property
     def foundation_velocity(self) -> np.ndarray:
-        return self.raw[12:16]
+        return self.raw[self.slices["foundation_velocity"]]
 
     @property
-    def eccentricity(self) -> np.ndarray:
-        return self.raw[16:18]
+    def eccentricity(self) -> np.ndarray:  # one per bearing
+        return self.raw[self.slices["eccentricity"]]
 
     @property
     def bearing_force(self) -> np.ndarray:
-        return self.raw[18:22]
+        return self.raw[self.slices["bearing_force"]]
 
     @property
-    def control_force(self) -> np.ndarray:
-        return self.raw[22:24]
+    def control_force(self) -> np.ndarray:  # one per actuator
+        return self.raw[self.slices["control_force"]]
 
 
 class PlantFMU:
@@ -72,7 +75,10 @@ class PlantFMU:
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance_name)
         self._callbacks = self._make_callbacks()  # kept alive as long as the instance
         self.fmu.instantiate(loggingOn=True, callbacks=self._callbacks)
-        self._stepper = PlantStepper(self.fmu, inputs=V.VR_FC, outputs=OUT_VRS)
+        self.layout = V.ValueReferences.of_model_description(self.md)
+        self.slices = self.layout.sample_slices()
+        self.actuator_bearings = actuator_bearings(self.md)
+        self._stepper = PlantStepper(self.fmu, inputs=self.layout.fc, outputs=self.layout.sample_outputs)
         self._contact_vr = (ctypes.c_uint * 1)(V.VRB_CONTACT)
         self._contact = (ctypes.c_int * 1)()
         self.guid = self.md.guid
@@ -117,19 +123,28 @@ class PlantFMU:
             raise PlantError(self._why(exc)) from None
         return self.read()
 
-    def step(self, t: float, dt: float, force: tuple[float, float]) -> PlantSample:
-        """Apply the actuator forces (N) and advance by dt; returns the outputs at t + dt."""
+    @property
+    def n_bearings(self) -> int:
+        return self.layout.n_bearings
+
+    @property
+    def n_actuators(self) -> int:
+        return self.layout.n_actuators
+
+    def step(self, t: float, dt: float, force) -> PlantSample:
+        """Apply the actuator forces (N, one per actuator) and advance by dt; returns the outputs at t + dt."""
         st = self._stepper
-        st.inputs[0], st.inputs[1] = force
+        for a in range(self.layout.n_actuators):
+            st.inputs[a] = force[a]
         try:
-            return PlantSample(st.step(t, dt).copy())
+            return PlantSample(st.step(t, dt).copy(), self.slices)
         except FMUStepError as exc:
             raise PlantError(self._why(exc)) from None
 
     def read(self) -> PlantSample:
         """The outputs now (one getReal of all of them)."""
         try:
-            return PlantSample(self._stepper.read().copy())
+            return PlantSample(self._stepper.read().copy(), self.slices)
         except FMUStepError as exc:
             raise PlantError(self._why(exc)) from None
 
@@ -149,3 +164,8 @@ class PlantFMU:
             self.fmu.terminate()
         self.fmu.freeInstance()
         shutil.rmtree(self.unzipdir, ignore_errors=True)
+
+
+def actuator_bearings(md) -> tuple[int, ...]:
+    """The 0-based bearing under each actuator, in input order (inputs ``Fc<b>``, b the bearing number)."""
+    return tuple(int(v.name[2:]) - 1 for v in md.modelVariables if v.causality == "input" and v.name.startswith("Fc"))

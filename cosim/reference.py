@@ -45,5 +45,6 @@ def reference_message(ref: Reference) -> tuple:
     if c is None:
         return (0.0, np.nan, np.nan, 0.0, 0.0, 0.0, False, [], [], [])
     rel = c.relative[0]
-    return (0.0, c.speed_rad_s, c.gamma, c.amplitude_rms(0), c.eccentricity_max(0), c.frequency_hz, c.stable,
+    gamma = float(np.ravel(c.gamma)[0])  # one per actuator when they differ: the first's (slot 1)
+    return (0.0, c.speed_rad_s, gamma, c.amplitude_rms(0), c.eccentricity_max(0), c.frequency_hz, c.stable,
             rel[0], rel[1], c.foundation[0, 0])

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim.errors import UserError
-from cosim.messages import PLANT, TIMING
+from cosim.messages import TIMING
 from cosim.runlog import (
     LogFormatError,
     check_log,
@@ -73,10 +73,42 @@ def require_channel(path: str | Path, topic: str) -> None:
 @dataclass
 class PlantColumns:
     t: np.ndarray
-    relative1: np.ndarray  # (2, n) bearing 1 journal-minus-foundation, m
-    eps1: np.ndarray
-    force: np.ndarray  # (2, n) commanded actuator force, N
+    relative: np.ndarray  # (n_bearings, 2, n) journal-minus-foundation of each bearing, m
+    eps: np.ndarray  # (n_bearings, n)
+    force: np.ndarray  # (n_actuators, n) commanded actuator force, N
     speed_rad_s: float
+
+    @property
+    def relative1(self) -> np.ndarray:
+        """(2, n) bearing 1's journal-minus-foundation, m."""
+        return self.relative[0]
+
+    @property
+    def eps1(self) -> np.ndarray:
+        return self.eps[0]
+
+    @property
+    def n_bearings(self) -> int:
+        return self.relative.shape[0]
+
+
+def log_plant_type(path: str | Path):
+    """The /plant message type of a log: its layout from the run metadata (logs without it: two bearings)."""
+    from cosim.messages import plant_type
+
+    run = read_metadata(path).get("run", {})
+    try:
+        return plant_type(int(run.get("n_bearings", 2)), int(run.get("n_actuators", 2)))
+    except ValueError:
+        raise ReplayError(f"{path}: metadata n_bearings/n_actuators are not integers") from None
+
+
+def clearances(meta: dict, n_bearings: int) -> np.ndarray:
+    """Each bearing's radial clearance (m) as the run recorded it (older logs: the paper format's one)."""
+    text = meta.get("run", {}).get("radial_clearance_m")
+    if text:
+        return np.array([float(v) for v in text.split()])
+    return np.full(n_bearings, float(meta.get("scenario", {}).get("bearing.radial_clearance", "9e-05")))
 
 
 def plant_columns(path: str | Path) -> PlantColumns:
@@ -86,13 +118,15 @@ def plant_columns(path: str | Path) -> PlantColumns:
 
 def plant_and_timing(path: str | Path) -> tuple[PlantColumns, np.ndarray]:
     """One pass over the file: the /plant columns (by field name) and the /timing cycle wall times."""
-    tables = read_tables(open_log_checked(path), {"/plant": PLANT, "/timing": TIMING})
+    tables = read_tables(open_log_checked(path), {"/plant": log_plant_type(path), "/timing": TIMING})
     p = tables["/plant"]
     if not len(p):
         raise ReplayError(f"{path}: no /plant messages")
-    journal, foundation = p["journal_displacement"], p["foundation_displacement"]
-    cols = PlantColumns(p["t"], (journal[:, 0:2] - foundation[:, 0:2]).T, p["eccentricity_ratio"][:, 0],
-                        p["command_force"].T, float(p["speed_rad_s"][0]))
+    rel = p["journal_displacement"] - p["foundation_displacement"]  # (n, 2 n_b)
+    n = len(p)
+    cols = PlantColumns(p["t"], np.ascontiguousarray(rel.reshape(n, -1, 2).transpose(1, 2, 0)),
+                        np.ascontiguousarray(p["eccentricity_ratio"].reshape(n, -1).T),
+                        np.ascontiguousarray(p["command_force"].reshape(n, -1).T), float(p["speed_rad_s"][0]))
     return cols, np.ascontiguousarray(tables["/timing"]["cycle_wall_s"])
 
 
@@ -123,11 +157,12 @@ def _ended_in_contact(path: str | Path) -> bool:
 
 def measured_summary(path: str | Path) -> dict:
     """Amplitude, frequency, growth, outcome and force recomputed from the log by the run's own definitions."""
-    from cosim.summary import motion_summary
+    from cosim.summary import bearing_summaries, motion_summary
 
     cols, cyc = plant_and_timing(path)
     meta = read_metadata(path)
-    c = float(meta.get("scenario", {}).get("bearing.radial_clearance", "9e-05"))
+    cs = clearances(meta, cols.n_bearings)
+    c = float(cs[0])
     ref = reference_orbit(path)
     r_e, source = equilibrium_offset(path, meta, cols, ref)
     reference = None
@@ -138,6 +173,10 @@ def measured_summary(path: str | Path) -> dict:
            "equilibrium_offset": source}
     out.update(motion_summary(cols.t, cols.relative1, r_e, c, force=cols.force, contact=_ended_in_contact(path),
                               reference=reference))
+    eq = meta.get("run", {}).get("equilibrium_relative_m")
+    if eq:
+        out["bearings"] = bearing_summaries(cols.t, cols.relative, np.array([float(v) for v in eq.split()]).reshape(
+            -1, 2), cs)
     if len(cyc):
         out["cycle_median_us"] = float(np.median(cyc) * 1e6)
         out["cycle_p99_us"] = float(np.percentile(cyc, 99) * 1e6)
@@ -168,8 +207,13 @@ def replay_controller(path: str | Path) -> dict:
 
     path = open_log_checked(path)
     meta = read_metadata(path).get("run", {})
+    def optional(key, kind):
+        v = meta.get(key, "None")
+        return None if v == "None" else kind(v)
+
     try:
-        law = LawParams(float(meta["gamma"]), float(meta["force_limit_n"]), int(meta["delay_samples"]))
+        law = LawParams(float(meta["gamma"]), float(meta["force_limit_n"]), int(meta["delay_samples"]),
+                        optional("gamma2", float), optional("force_limit2_n", float), optional("delay_samples2", int))
         rate = float(meta["sample_rate_hz"])
     except KeyError as exc:
         raise ReplayError(f"{path}: metadata lacks {exc} (not a rotor-cosim run log?)") from None
@@ -247,11 +291,12 @@ def export_log(path: str | Path, fmt: str, out_dir: str | Path) -> list[str]:
             import pyarrow  # noqa: F401
         except ImportError:
             raise ReplayError("--export parquet needs pyarrow (pip install pyarrow); csv works without it") from None
+    plant = log_plant_type(path)
     plant_names = []
-    for typ, name in PLANT.fields:  # one column per scalar, arrays as name_0, name_1, ...
+    for typ, name in plant.fields:  # one column per scalar, arrays as name_0, name_1, ...
         n = int(typ.split("[")[1][:-1]) if "[" in typ else 0
         plant_names += [f"{name}_{i}" for i in range(n)] if n else [name]
-    table = read_tables(open_log_checked(path), {"/plant": PLANT})["/plant"]
+    table = read_tables(open_log_checked(path), {"/plant": plant})["/plant"]
     from numpy.lib.recfunctions import structured_to_unstructured
 
     rows = structured_to_unstructured(table)  # the fields in schema order, arrays flattened

@@ -22,10 +22,11 @@ from pathlib import Path
 import numpy as np
 
 from cosim.config import RunConfig
-from cosim.loop import LoopOptions, RunRecord
+from cosim.loop import LoopOptions, RunRecord, SlotMap
 from cosim.master import RunError, attach_log, drain, git_revision, open_log, run_loop, versions
+from cosim.messages import channels
 from cosim.reference import Reference, reference_cycle
-from cosim.summary import motion_summary
+from cosim.summary import bearing_summaries, motion_summary
 from cosim.tapbus import TapBus
 from plant.model import RotorModel, build_model
 from plant.operating_point import OperatingPoint, rad_s_to_rpm
@@ -91,7 +92,9 @@ def prepare_run(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | No
         model = build_model(scenario)
         op = cfg.operating_point(model, omega_w_rad_s)
     model = op.model
-    ref = reference_cycle(op, cfg.gamma, order=cfg.reference_order)
+    SlotMap(model.n_bearings, model.actuator_bearings)  # more actuators than the bus's slots: ValueError
+    gamma = cfg.actuator_gamma(model.n_actuators)
+    ref = reference_cycle(op, gamma, order=cfg.reference_order)
     if cfg.start_state is not None:
         w0, desc = np.asarray(cfg.start_state, dtype=float), "given state"
     else:
@@ -99,7 +102,7 @@ def prepare_run(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | No
         if amp is None:
             amp = ref.cycle.amplitude_rms(0) if ref.cycle is not None else 0.03
         kind = "cycle" if ref.cycle is not None else "perturbed"
-        w0, _ = start_state_at(op, kind, amp, gamma=cfg.gamma, order=cfg.reference_order)
+        w0, _ = start_state_at(op, kind, amp, gamma=gamma, order=cfg.reference_order)
         desc = f"{kind} at RMS {amp:.4g} c_r"
     fmu_path = fmu_for(scenario, op, fmu_cache or cfg.log_dir / ".fmu-cache")
     return RunPlan(scenario, model, op, ref, w0, desc, fmu_path)
@@ -174,6 +177,10 @@ def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None
                 "name": cfg.name, "speed_rad_s": repr(speed), "speed_rpm": repr(rad_s_to_rpm(speed)),
                 "instability_speed_rad_s": repr(op.omega_w_rad_s), "start": plan.start_description,
                 "equilibrium_relative_y_m": repr(float(r_e[0])), "equilibrium_relative_z_m": repr(float(r_e[1])),
+                "n_bearings": str(model.n_bearings), "n_actuators": str(model.n_actuators),
+                "actuator_bearings": " ".join(str(b + 1) for b in model.actuator_bearings),
+                "equilibrium_relative_m": " ".join(repr(float(v)) for v in op.relative_offset_m.ravel()),
+                "radial_clearance_m": " ".join(repr(float(b.radial_clearance)) for b in model.layout.bearings),
                 "git_revision": git_revision(), "fmu_guid": plant.guid, "fmu_path": str(plan.fmu_path)},
         "scenario": _flatten(scenario.to_dict()),
         "versions": versions(),
@@ -198,14 +205,16 @@ def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None
         print(f"rotor-cosim run: warning: {line}", file=sys.stderr)
         warnings.append(line)
     ctrl_opts = ControllerOptions(gamma=cfg.gamma, force_limit=cfg.force_limit_n, sample_rate=cfg.sample_rate_hz,
-                                  delay_samples=cfg.delay_samples, mode=cfg.mode,
+                                  delay_samples=cfg.delay_samples, gamma2=cfg.gamma2,
+                                  force_limit2=cfg.force_limit2_n, delay_samples2=cfg.delay_samples2, mode=cfg.mode,
                                   watchdog_timeout=cfg.watchdog_timeout_s, bus_interface=bus_plan.interface,
                                   bus_channel=bus_plan.channel, session=link.session)
     controller = None if cfg.external_controller else ControllerProcess(ctrl_opts, env=ctrl_env)
     stats: dict = {}
     rec: RunRecord | None = None
     try:
-        with open_log(log_path, metadata=metadata, attachments=attachments) as log:
+        with open_log(log_path, metadata=metadata, attachments=attachments,
+                      types=channels(model.n_bearings, model.n_actuators)) as log:
             frames = attach_log(log, tap, ref, f"speed_rad_s={speed!r} mode={cfg.mode} start={plan.start_description}")
             try:
                 if controller is not None:
@@ -246,7 +255,8 @@ def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None
 
         case = case_label(bearing_length_m=model.bearing.length, speed_rad_s=speed, omega_w_rad_s=op.omega_w_rad_s,
                           gamma=cfg.gamma)
-        summary["plots"] = plot_run(rec.trimmed(), ref, model.bearing.clearance, log_path.with_suffix(""), case=case)
+        summary["plots"] = plot_run(rec.trimmed(), ref, model.bearing.clearance, log_path.with_suffix(""), case=case,
+                                    clearances=[b.radial_clearance for b in model.layout.bearings])
         files += summary["plots"]
     json_path = log_path.with_suffix(".json")
     summary["files"] = [*files, str(json_path)]
@@ -345,6 +355,13 @@ def summarize(plan: RunPlan, rec: RunRecord, cfg: RunConfig, stats: dict, tap: T
     m = motion_summary(rec.t, rec.relative1, plan.r_e, c, force=rec.force, contact=rec.end_reason == "contact",
                        reference=ref.summary_dict())
     out.update(m)
+    model = plan.model
+    clearances = [b.radial_clearance for b in model.layout.bearings]
+    out["bearings"] = bearing_summaries(rec.t, rec.relative, plan.op.relative_offset_m, clearances)
+    law = cfg.law_params()
+    out["actuators"] = [{"slot": s + 1, "bearing": b + 1, "gamma": law.slot_gamma[s],
+                         "force_limit_n": law.slot_force_limit[s], "delay_samples": law.slot_delay[s]}
+                        for s, b in enumerate(model.actuator_bearings)]
     rc = ref.cycle
     out["reference_amplitude_rms_bearing1"] = rc.amplitude_rms(0) if rc else None
     out["reference_frequency_hz"] = rc.frequency_hz if rc else None
@@ -397,12 +414,13 @@ def rehearsal(scenario: Scenario, base: RunConfig) -> list[dict]:
 
     base.validate()
     op = base.operating_point(build_model(scenario))
-    ref = reference_cycle(op, base.gamma, order=base.reference_order)
+    gamma = base.actuator_gamma(op.model.n_actuators)
+    ref = reference_cycle(op, gamma, order=base.reference_order)
     if ref.cycle is None:
         raise RunError(f"no predicted cycle for gamma = {base.gamma:g} at this speed: choose another gamma or speed")
-    w0, _ = start_state_at(op, "cycle", ref.cycle.amplitude_rms(0), gamma=base.gamma, order=base.reference_order)
+    w0, _ = start_state_at(op, "cycle", ref.cycle.amplitude_rms(0), gamma=gamma, order=base.reference_order)
     runs = []
-    for name, gamma in (("uncontrolled", 0.0), ("controlled", base.gamma)):
-        cfg = replace(base, name=name, gamma=gamma, start_state=tuple(w0))
+    for name, cfg in (("uncontrolled", replace(base, gamma=0.0, gamma2=None)), ("controlled", base)):
+        cfg = replace(cfg, name=name, start_state=tuple(w0))
         runs.append(run_cosim(scenario, cfg, plan=prepare_run(scenario, cfg, op=op)))
     return runs

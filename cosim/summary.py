@@ -50,3 +50,21 @@ def motion_summary(t: np.ndarray, relative1: np.ndarray, r_e: np.ndarray, cleara
         out["control_force_peak_n"] = float(np.max(np.abs(f))) if n else 0.0
         out["control_force_rms_n"] = float(np.sqrt(np.mean(f * f))) if n else 0.0
     return out
+
+
+def bearing_summaries(t: np.ndarray, relative: np.ndarray, r_e: np.ndarray, clearances) -> list[dict]:
+    """Per bearing: RMS amplitude about its equilibrium over the last whole periods (of c_r, None when the record
+    has too few periods) and the largest eccentricity ratio; ``relative`` (n_bearings, 2, n), ``r_e``
+    (n_bearings, 2), m."""
+    out = []
+    for k in range(relative.shape[0]):
+        c = float(clearances[k])
+        amp = None
+        if len(t) > 10:
+            try:
+                amp = measure_cycle(t, relative[k], r_e[k], c).amplitude_rms_bearing1
+            except ValueError:
+                amp = None
+        out.append({"bearing": k + 1, "amplitude_rms": amp,
+                    "eccentricity_max": float(np.max(np.hypot(*relative[k])) / c) if len(t) else None})
+    return out

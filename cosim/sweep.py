@@ -201,6 +201,14 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, workers: int | None = Non
     out = Path(out_dir)
     cache = out / "cache"
     cache.mkdir(parents=True, exist_ok=True)
+    from cosim.loop import SlotMap
+    from plant.scenario import resolve_scenario
+
+    try:
+        scenario = resolve_scenario(spec.scenario, spec.overrides)
+        SlotMap(len(scenario.layout.bearings), tuple(a.bearing for a in scenario.layout.actuators))
+    except ValueError as exc:
+        raise SweepError(f"sweep scenario: {exc}") from None
     points = spec.points()
     todo, rows_by_key = [], {}
     for p in points:
@@ -224,10 +232,9 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, workers: int | None = Non
     res = SweepResult(rows, csv_path, pq_path, out, cached=cached)
     res.recommendation = recommend(rows, spec.target_amplitude)
     (out / "recommendation.json").write_text(json.dumps(res.recommendation, indent=2, default=float))
-    from plant.scenario import resolve_scenario
     from reports.sweep_plots import plot_sweep
 
-    res.plots = plot_sweep(rows, spec.target_amplitude, out, scenario=resolve_scenario(spec.scenario, spec.overrides))
+    res.plots = plot_sweep(rows, spec.target_amplitude, out, scenario=scenario)
     return res
 
 

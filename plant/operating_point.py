@@ -71,10 +71,12 @@ class OperatingPoint:
         return self.model.relative(self.equilibrium.x)
 
     def reduction(self, gamma: float | None = None, order: int = 11):
-        """The CMR at this speed for ``gamma`` (None: the scenario's control.gamma), memoized."""
+        """The CMR at this speed for ``gamma`` (None: the scenario's control.gamma; one value for every
+        actuator or one per actuator), memoized."""
         from plant.rotor_cmr import reduce_rotor
 
-        g = self.model.gamma if gamma is None else float(gamma)
+        g = self.model.gamma if gamma is None else gamma
+        g = float(g) if np.ndim(g) == 0 else tuple(float(v) for v in np.ravel(g))
         key = (g, int(order))
         red = self._reductions.get(key)
         if red is None:

@@ -55,3 +55,45 @@ def orbit_figure(measured: np.ndarray, reference: np.ndarray | None, clearance_m
     fig.legend(handles=handles, loc="outside lower center", ncols=len(handles), fontsize=8, frameon=False)
     fig.suptitle(title, fontsize=10)
     return fig
+
+
+def bearings_figure(measured: np.ndarray, references: np.ndarray | None, clearances_m, title: str, *,
+                    reference_label: str = "CMR reference"):
+    """One panel per bearing: its relative orbit in units of its own c_r (zoomed on the orbit).
+
+    ``measured``: (n_bearings, 2, n) relative displacements, m; ``references``: (n_bearings, 2, m) closed
+    cycles or None.
+    """
+    plt = pyplot()
+    nb = measured.shape[0]
+    cols = min(nb, 4)
+    rows = -(-nb // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols + 0.6, 3.3 * rows + 0.8), layout="constrained",
+                             squeeze=False)
+    for k, ax in enumerate(axes.ravel()):
+        if k >= nb:
+            ax.set_visible(False)
+            continue
+        c = float(clearances_m[k])
+        m = measured[k] / c
+        ax.plot(m[0], m[1], color=MEASURED_COLOUR, lw=0.6)
+        pts = [m]
+        if references is not None and references[k].size:
+            r = np.column_stack([references[k], references[k][:, :1]]) / c
+            ax.plot(r[0], r[1], "--", color=REFERENCE_COLOUR, lw=1.2)
+            pts.append(r)
+        p = np.concatenate(pts, axis=1)
+        lo, hi = p.min(axis=1), p.max(axis=1)
+        centre, half = 0.5 * (lo + hi), 0.5 * max(float(np.max(hi - lo)), 1e-3) * 1.15
+        ax.set_xlim(centre[0] - half, centre[0] + half)
+        ax.set_ylim(centre[1] - half, centre[1] + half)
+        ax.set_aspect("equal")
+        ax.set_title(f"bearing {k + 1} (c_r = {c * 1e6:.0f} µm)", fontsize=9)
+        ax.set_xlabel("y / c_r (horizontal, -)")
+        ax.set_ylabel("z / c_r (vertical, -)")
+    handles = [plt.Line2D([], [], color=MEASURED_COLOUR, lw=0.8, label="measured, last 20 %")]
+    if references is not None:
+        handles.append(plt.Line2D([], [], color=REFERENCE_COLOUR, ls="--", lw=1.2, label=reference_label))
+    fig.legend(handles=handles, loc="outside lower center", ncols=len(handles), fontsize=8, frameon=False)
+    fig.suptitle(title, fontsize=10)
+    return fig

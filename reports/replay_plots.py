@@ -7,12 +7,12 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.replay import measured_summary, plant_and_timing, reference_orbit
+from cosim.replay import clearances, measured_summary, plant_and_timing, reference_orbit
 from cosim.runlog import read_metadata
 from reports._pyplot import pyplot, save_png
 from reports.case import case_label, titled
 from reports.envelope import fill_envelope
-from reports.orbit import MEASURED_COLOUR, REFERENCE_COLOUR, orbit_figure
+from reports.orbit import MEASURED_COLOUR, REFERENCE_COLOUR, bearings_figure, orbit_figure
 from reports.run_plots import force_figure
 
 PSD_DECADES = 7  # the spectrum shows this many decades below its peak
@@ -53,7 +53,8 @@ def plot_log(path: str | Path, out_dir: str | Path, *, keep: list | None = None)
     stem = path.stem
     cols, cyc = plant_and_timing(path)
     meta = read_metadata(path)
-    c = float(meta.get("scenario", {}).get("bearing.radial_clearance", "9e-05"))
+    cs = clearances(meta, cols.n_bearings)
+    c = float(cs[0])
     ref = reference_orbit(path)
     has_ref = ref is not None and len(ref["orbit_y"]) > 0
     f_whirl, f_source = whirl_frequency(path)
@@ -81,6 +82,8 @@ def plot_log(path: str | Path, out_dir: str | Path, *, keep: list | None = None)
     k0 = max(0, n - n // 5)
     ref_orbit = np.array([ref["orbit_y"], ref["orbit_z"]]) if has_ref else None
     save(orbit_figure(cols.relative1[:, k0:], ref_orbit, c, titled(f"Bearing 1 orbit: {path.name}", case)), "orbit")
+    save(bearings_figure(cols.relative[:, :, k0:], None, cs,
+                         titled(f"Orbits at the {cols.n_bearings} bearings: {path.name}", case)), "bearings")
 
     fs = 1.0 / (cols.t[1] - cols.t[0])
     f, p = welch((cols.relative1[0] - cols.relative1[0].mean()) * 1e6, fs=fs, nperseg=min(n, 1 << 14))

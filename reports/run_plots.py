@@ -9,11 +9,14 @@ import numpy as np
 from reports._pyplot import pyplot, save_png
 from reports.case import titled
 from reports.envelope import fill_envelope
-from reports.orbit import MEASURED_COLOUR, REFERENCE_COLOUR, orbit_figure
+from reports.orbit import MEASURED_COLOUR, REFERENCE_COLOUR, bearings_figure, orbit_figure
 
 
-def plot_run(rec, ref, clearance: float, stem: Path, *, case: str = "", keep: list | None = None) -> list[str]:
-    """``<stem>-time.png``, ``<stem>-orbit.png``, ``<stem>-force.png``; ``case`` (see reports.case) goes in titles."""
+def plot_run(rec, ref, clearance: float, stem: Path, *, case: str = "", keep: list | None = None,
+             clearances=None) -> list[str]:
+    """``<stem>-time.png``, ``<stem>-orbit.png``, ``<stem>-bearings.png`` (every bearing's orbit),
+    ``<stem>-force.png``; ``case`` (see reports.case) goes in titles; ``clearances``: each bearing's c_r
+    (default: ``clearance`` for all)."""
     plt = pyplot()
     c = clearance
     cycle = ref.cycle if ref is not None else None
@@ -43,15 +46,22 @@ def plot_run(rec, ref, clearance: float, stem: Path, *, case: str = "", keep: li
                        reference_label="CMR reference" + kind)
     save(fig, "orbit")
 
+    cs = [clearance] * rec.n_bearings if clearances is None else clearances
+    refs = None if cycle is None else cycle.relative
+    fig = bearings_figure(rec.relative[:, :, k0:], refs, cs, titled(f"Orbits at the {rec.n_bearings} bearings", case),
+                          reference_label="CMR reference" + kind)
+    save(fig, "bearings")
+
     save(force_figure(plt, rec.t, rec.force, period, case, "control force (N)"), "force")
     return out
 
 
 def force_figure(plt, t: np.ndarray, force: np.ndarray, period_s: float | None, case: str, ylabel: str):
-    """The two actuators' force over time as envelopes (run and replay draw the same figure)."""
+    """Each actuator's force over time as envelopes (run and replay draw the same figure)."""
     fig, ax = plt.subplots(figsize=(8, 3.4), layout="constrained")
-    fill_envelope(ax, t, force[0], period_s=period_s, color="tab:blue", alpha=0.6, label="actuator 1")
-    fill_envelope(ax, t, force[1], period_s=period_s, fill=False, color="tab:orange", label="actuator 2")
+    for k, row in enumerate(force):  # actuator k on bus slot k
+        style = {"alpha": 0.6} if k == 0 else {"fill": False}
+        fill_envelope(ax, t, row, period_s=period_s, color=f"C{k}", label=f"actuator {k + 1}", **style)
     if not np.any(force):
         ax.text(0.5, 0.62, "no control force in this run (γ = 0 or the actuator off)", transform=ax.transAxes,
                 ha="center", va="bottom", fontsize=9)

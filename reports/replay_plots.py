@@ -82,8 +82,6 @@ def plot_log(path: str | Path, out_dir: str | Path, *, keep: list | None = None)
     k0 = max(0, n - n // 5)
     ref_orbit = np.array([ref["orbit_y"], ref["orbit_z"]]) if has_ref else None
     save(orbit_figure(cols.relative1[:, k0:], ref_orbit, c, titled(f"Bearing 1 orbit: {path.name}", case)), "orbit")
-    save(bearings_figure(cols.relative[:, :, k0:], None, cs,
-                         titled(f"Orbits at the {cols.n_bearings} bearings: {path.name}", case)), "bearings")
 
     fs = 1.0 / (cols.t[1] - cols.t[0])
     f, p = welch((cols.relative1[0] - cols.relative1[0].mean()) * 1e6, fs=fs, nperseg=min(n, 1 << 14))
@@ -118,4 +116,6 @@ def plot_log(path: str | Path, out_dir: str | Path, *, keep: list | None = None)
         fig.legend(loc="outside right upper", fontsize=8, frameon=False)
         ax.set_title(titled("Co-simulation cycle time", case), fontsize=10)
         save(fig, "timing")
+    save(bearings_figure(cols.relative[:, :, k0:], None, cs,
+                         titled(f"Orbits at the {cols.n_bearings} bearings: {path.name}", case)), "bearings")
     return out

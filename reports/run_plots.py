@@ -14,8 +14,8 @@ from reports.orbit import MEASURED_COLOUR, REFERENCE_COLOUR, bearings_figure, or
 
 def plot_run(rec, ref, clearance: float, stem: Path, *, case: str = "", keep: list | None = None,
              clearances=None) -> list[str]:
-    """``<stem>-time.png``, ``<stem>-orbit.png``, ``<stem>-bearings.png`` (every bearing's orbit),
-    ``<stem>-force.png``; ``case`` (see reports.case) goes in titles; ``clearances``: each bearing's c_r
+    """``<stem>-time.png``, ``<stem>-orbit.png``, ``<stem>-force.png``, ``<stem>-bearings.png`` (every
+    bearing's orbit); ``case`` (see reports.case) goes in titles; ``clearances``: each bearing's c_r
     (default: ``clearance`` for all)."""
     plt = pyplot()
     c = clearance
@@ -46,13 +46,13 @@ def plot_run(rec, ref, clearance: float, stem: Path, *, case: str = "", keep: li
                        reference_label="CMR reference" + kind)
     save(fig, "orbit")
 
+    save(force_figure(plt, rec.t, rec.force, period, case, "control force (N)"), "force")
+
     cs = [clearance] * rec.n_bearings if clearances is None else clearances
     refs = None if cycle is None else cycle.relative
     fig = bearings_figure(rec.relative[:, :, k0:], refs, cs, titled(f"Orbits at the {rec.n_bearings} bearings", case),
                           reference_label="CMR reference" + kind)
     save(fig, "bearings")
-
-    save(force_figure(plt, rec.t, rec.force, period, case, "control force (N)"), "force")
     return out
 
 

@@ -146,7 +146,8 @@ def test_run_figures_zoom_on_the_orbit(tmp_path):
     case = case_label(bearing_length_m=0.02, speed_rad_s=263.7, omega_w_rad_s=263.15, gamma=-8e13)
     keep: list = []
     paths = plot_run(_record(c), Reference(_cycle(c), [], 11), c, tmp_path / "run", case=case, keep=keep)
-    assert [Path(p).name for p in paths] == ["run-time.png", "run-orbit.png", "run-force.png"]
+    assert [Path(p).name for p in paths] == ["run-time.png", "run-orbit.png", "run-force.png", "run-bearings.png"]
+    assert len([a for a in keep[3].axes if a.get_visible()]) == 2  # one orbit panel per bearing
     for fig, p in zip(keep, paths, strict=True):
         assert_figure(fig, p, "L_b = 20 mm", "γ = -8e+13 N/m³", "ω_w +5.3 rpm")
     context, zoom = keep[1].axes

@@ -209,3 +209,20 @@ def test_three_bearing_run_matches_direct_integration_at_every_bearing(tmp_path)
     files = plot_log(bus["log_path"], tmp_path / "replay", keep=keep)
     assert Path(files[-1]).name.endswith("-bearings.png")
     assert len([a for a in keep[-1].axes if a.get_visible()]) == 3
+
+
+@pytest.mark.slow
+def test_sweep_on_the_three_bearing_example(tmp_path):
+    """Oracle: the CMR prediction of each point (a stable cycle, RMS within 2 %: the runs start on it and stay);
+    the stronger gamma gives the smaller orbit. (0.6 s is too short for the outcome label, not checked.)"""
+    from cosim.sweep import load_sweep, run_sweep
+
+    f = tmp_path / "s.toml"
+    f.write_text(f'[sweep]\nmethod = "grid"\nduration = 0.6\nscenario = "{EXAMPLES / "two_disk_three_bearings.toml"}"\n'
+                 "[axes]\ngamma = [-8e13, -2e14]\nspeed_offset_rpm = [5.0]\n")
+    res = run_sweep(load_sweep(f), tmp_path / "out", workers=1)
+    assert len(res.rows) == 2 and all(r.get("error") is None for r in res.rows), res.rows
+    for r in res.rows:
+        assert r["cmr_stable"]
+        assert r["amplitude_rms_bearing1"] == pytest.approx(r["cmr_amplitude_rms_bearing1"], rel=0.02)
+    assert res.rows[1]["amplitude_rms_bearing1"] < res.rows[0]["amplitude_rms_bearing1"]

@@ -16,7 +16,7 @@ import numpy as np
 from plant.continuation import CycleSeed, PeriodicOptions, continue_periodic_orbits
 from plant.continuation import floquet as fl
 from plant.equilibrium import solve_equilibrium
-from plant.linear import instability_speed
+from plant.linear import critical_eigenvalue, eigenvalues, instability_speed
 from plant.model import RotorModel
 from plant.rotor_cmr import RPM, reduce_rotor
 
@@ -69,10 +69,15 @@ class ContinuationError(RuntimeError):
 
 def _cmr_seeds(model: RotorModel, omega_w: float, sr: ScaledRotor, offsets_rpm: list[float], gamma: float,
                order: int) -> list[CycleSeed]:
-    """The smallest valid CMR cycle at each offset that has one, as a seed in scaled coordinates."""
+    """The smallest valid CMR cycle at each offset that has one, as a seed in scaled coordinates.
+
+    Each reduction follows the critical pair from the Hopf point (eigenvalue i omega at omega_w): off
+    omega_w another, nearly undamped pair (e.g. a stiff overhang's 1e5 rad/s modes) can have the larger
+    real part, and the reduction must not pick it."""
     seeds = []
+    lam_hopf = critical_eigenvalue(eigenvalues(model, solve_equilibrium(model, omega_w), gamma=gamma))
     for off in offsets_rpm:
-        red = reduce_rotor(model, omega_w + off / RPM, order=order, gamma=gamma)
+        red = reduce_rotor(model, omega_w + off / RPM, order=order, gamma=gamma, sigma=1j * lam_hopf.imag)
         cycles = sorted(red.cycles(), key=lambda c: c.a)
         if not cycles:
             continue

@@ -81,24 +81,35 @@ def cli(*args: str, timeout: float = 1200) -> subprocess.CompletedProcess:
 @pytest.mark.slow
 @pytest.mark.parametrize("example", ["paper_rotor.toml", "overhung_rotor.toml", "two_disk_three_bearings.toml"])
 def test_every_example_runs_through_the_commands(example, tmp_path):
-    """Oracle: the done-when of the general geometry: stability, cmr, continue and build-fmu exit 0 on
-    every example (continue: where the CMR predicts a cycle to seed from), and agree on omega_w."""
+    """Oracle: the done-when of the general geometry: stability, cmr, continue, build-fmu and a short lock-step
+    run exit 0 on every example and agree on omega_w; the continued branch agrees with the CMR (order 11) at
+    -5 rpm (overhung: strongly subcritical, seeded where the CMR follows the whirl pair from the Hopf point)."""
     sc = str(EXAMPLES / example)
     st = cli("stability", "--scenario", sc, "--json", "--plot", str(tmp_path))
     assert st.returncode == 0, st.stderr
     w = json.loads(st.stdout)["instability_speed_rad_s"]
     assert (tmp_path / "mode_shape.png").stat().st_size > 1000
-    cmr = cli("cmr", "--scenario", sc, "--order", "5", "--speed-offsets-rpm=-2,2", "--json")
+    cmr = cli("cmr", "--scenario", sc, "--order", "11", "--speed-offsets-rpm=-5,5", "--json")
     assert cmr.returncode == 0, cmr.stderr
-    assert np.isclose(json.loads(cmr.stdout)["instability_speed_rad_s"], w, rtol=1e-9)
-    cont = cli("continue", "--scenario", sc, "--max-cycles", "4", "--ntst", "20", "--json")
-    if example == "overhung_rotor.toml":
-        # strongly subcritical (c1 ~ 2e3 1/s, bearing 1 nearly unloaded): the order-11 CMR predicts no
-        # cycle near omega_w to seed from, which continue reports in one line
-        assert cont.returncode == 2 and "predicts no cycle" in cont.stderr and "Traceback" not in cont.stderr
-    else:
-        assert cont.returncode == 0, cont.stderr
-        assert len(json.loads(cont.stdout)["branch"]) >= 2
+    d = json.loads(cmr.stdout)
+    assert np.isclose(d["instability_speed_rad_s"], w, rtol=1e-9)
+    cont = cli("continue", "--scenario", sc, "--max-cycles", "12", "--ntst", "20", "--range-rpm=-6:6", "--json")
+    assert cont.returncode == 0, cont.stderr
+    branch = json.loads(cont.stdout)["branch"]
+    assert len(branch) >= 2
+    side = [c for c in d["branch"] if c["speed_offset_rpm"] * branch[-1]["speed_offset_rpm"] > 0 and c["valid"]]
+    p = [b["speed_offset_rpm"] for b in branch]
+    if side and min(p) <= side[0]["speed_offset_rpm"] <= max(p):
+        order = np.argsort(p)
+        cont_rms = np.interp(side[0]["speed_offset_rpm"], np.array(p)[order],
+                             np.array([b["amplitude_rms_bearing1"] for b in branch])[order])
+        assert cont_rms == pytest.approx(side[0]["amplitude_rms_bearing1"], rel=0.03)
     fmu = cli("build-fmu", "--scenario", sc, "-o", str(tmp_path / "x.fmu"), "--json")
     assert fmu.returncode == 0, fmu.stderr
     assert np.isclose(json.loads(fmu.stdout)["instability_speed_rad_s"], w, rtol=1e-9)
+    run = cli("run", "--scenario", sc, "--duration", "0.05", "--no-plots", "--json", "--log",
+              str(tmp_path / "run.mcap"))
+    assert run.returncode == 0, run.stderr
+    r = json.loads(run.stdout)
+    assert r["end_reason"] in ("completed", "contact") and r["timing"]["cycles"] > 0
+    assert len(r["bearings"]) == len(json.loads(st.stdout)["bearings"])

@@ -123,13 +123,51 @@ def test_trajectory_of_three_bearing_rotor_matches_python_model(fmu_path, model)
     assert np.abs(got[100:, 27:33] - ref_fb[100:]).max() < 2e-3 * np.abs(ref_fb).max()
 
 
-def test_a_100_element_shaft_on_4_bearings_fits_the_fmu():
-    """Oracle: the DOF count (4 per node, 2 per foundation mass) against the FMU's MAX_DOF."""
+def _hundred_elements_on_four_bearings():
     steel = {"youngs_modulus": 210e9, "poisson_ratio": 0.3, "density": 7800.0}
     bearing = {"length": 0.02, "radial_clearance": 9e-5, "viscosity": 0.028, "journal_diameter": 0.031,
                "sleeve_length": 0.02, "foundation": {"mass": 0.3, "stiffness": 1e5, "damping": 15.0}}
     d = {"materials": {"steel": steel},
          "sections": [{"length": 1.2, "outer_diameter": 0.012, "material": "steel", "elements": 100}],
-         "bearings": [dict(bearing, position=x) for x in (0.0, 0.396, 0.804, 1.2)]}
-    m = build_model(scenario_from_dict(d))
+         "bearings": [dict(bearing, position=x) for x in (0.0, 0.396, 0.804, 1.2)],
+         "actuators": [{"bearing": 1}, {"bearing": 4}]}
+    return scenario_from_dict(d)
+
+
+def test_a_100_element_shaft_on_4_bearings_fits_the_fmu():
+    """Oracle: the DOF count (4 per node, 2 per foundation mass) against the FMU's MAX_DOF."""
+    m = build_model(_hundred_elements_on_four_bearings())
     assert m.n_nodes == 101 and m.n_dof == 4 * 101 + 8 <= MAX_DOF
+
+
+@pytest.mark.slow
+def test_the_100_element_4_bearing_fmu_builds_and_holds_its_equilibrium(tmp_path):
+    """Oracle: the Python model's static equilibrium (plant.equilibrium, Newton on plant.model's forces): the
+    FMU's C vector field vanishes there, so 200 steps (20 ms) at 0.9 omega_w (stable) started on it stay within
+    1e-4 c_r at every one of the 4 bearings; the layout read back from the FMU has 412 DOFs, 4 bearings and 2
+    actuators. Prints the build time."""
+    import time
+
+    from cosim.plant_fmu import PlantFMU
+
+    sc = _hundred_elements_on_four_bearings()
+    m = build_model(sc)
+    from plant.linear import instability_speed
+
+    speed = 0.9 * instability_speed(m).speed_rad_s
+    t0 = time.perf_counter()
+    path = build_fmu(sc, tmp_path / "r100.fmu", speed_rad_s=speed)
+    build_s = time.perf_counter() - t0
+    print(f"100 elements, 4 bearings: {m.n_dof} DOFs, FMU built in {build_s:.1f} s")
+    eq = solve_equilibrium(m, speed)
+    plant = PlantFMU(path)
+    try:
+        assert (plant.n_dof, plant.n_bearings, plant.n_actuators, plant.actuator_bearings) == (412, 4, 2, (0, 3))
+        plant.initialize(speed, eq.x, np.zeros(m.n_dof))
+        for k in range(200):
+            sample = plant.step(k * H, H, (0.0, 0.0))
+    finally:
+        plant.close()
+    want = m.relative(eq.x)
+    got = (sample.journal - sample.foundation).reshape(-1, 2)
+    assert np.abs(got - want).max() / m.bearing.clearance < 1e-4

@@ -85,8 +85,9 @@ def test_lockstep_answers_n_frames_with_exactly_n_commands(bus_dir: Path) -> Non
     assert stats["commands_sent"] == n and stats["control_samples"] == n
     # every frame the master sent: n measurements and its heartbeats, the first of them (the
     # pairing request) foreign to the still unbound controller
-    # (heartbeats sent before the controller's bus was open reached no one)
-    assert n < stats["frames_accepted"] <= stats["frames_accepted"] + stats["frames_foreign"] \
+    # (heartbeats sent before the controller's bus was open reached no one, and on a quiet machine
+    # the n exchanges can end before the next 100-ms heartbeat: none after the pairing is accepted)
+    assert n <= stats["frames_accepted"] <= stats["frames_accepted"] + stats["frames_foreign"] \
         <= n + link.heartbeats
     assert stats["frames_foreign"] >= 1 and stats["rejected_total"] == 0
     assert stats["session"] == f"0x{link.session:04X}"

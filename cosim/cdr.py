@@ -23,9 +23,13 @@ class MessageType:
     _fixed: struct.Struct | None = field(default=None, compare=False, repr=False)
     _prefix: tuple | None = field(default=None, compare=False, repr=False)  # (struct, n_fields, tail_code)
     _layout: tuple = field(default=(), compare=False, repr=False)
+    _array_fields: tuple = field(default=(), compare=False, repr=False)
+    _has_arrays: bool = field(default=False, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_layout", tuple(_parse(t) for t, _ in self.fields))
+        object.__setattr__(self, "_array_fields", tuple("[" in t for t, _ in self.fields))
+        object.__setattr__(self, "_has_arrays", any(self._array_fields))
         fmt, offset = "<", 0
         for i, (base, count) in enumerate(self._layout):
             if base == "string" or count is None:
@@ -74,12 +78,16 @@ class MessageType:
     def encode(self, *values) -> bytes:
         """Encode field values in declaration order (arrays as sequences/ndarrays)."""
         if self._fixed is not None:
+            if not self._has_arrays:
+                return _HEADER + self._fixed.pack(*values)
             flat = []
-            for (typ, _), v in zip(self.fields, values, strict=True):
-                if "[" in typ:
-                    flat.extend(np.asarray(v).ravel().tolist())
-                else:
+            for is_array, v in zip(self._array_fields, values, strict=True):
+                if not is_array:
                     flat.append(v)
+                elif isinstance(v, tuple | list):
+                    flat.extend(v)
+                else:
+                    flat.extend(np.asarray(v).ravel().tolist())
             return _HEADER + self._fixed.pack(*flat)
         if self._prefix is not None:
             st, n_fixed, code, size, end = self._prefix

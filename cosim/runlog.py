@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 from mcap.reader import NonSeekingReader, make_reader
-from mcap.writer import CompressionType, Writer
 
 from cosim.cdr import MessageType, parse_schema
+from cosim.mcap_writer import ChunkedWriter
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -45,7 +45,7 @@ class RunLog:
         if not self.path.parent.is_dir():
             raise FileNotFoundError(f"log folder {str(self.path.parent)!r} does not exist")
         self._fh = open(self.path, "wb")  # noqa: SIM115 - closed in close()
-        self._w = Writer(self._fh, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._w = ChunkedWriter(self._fh, chunk_size=chunk_size)
         self._w.start(profile="ros2", library="rotor-cosim")
         for name, data in metadata.items():
             self._w.add_metadata(name, {k: str(v) for k, v in data.items()})
@@ -315,7 +315,7 @@ def recover(src: str | Path, dst: str | Path) -> int:
     schemas, channels, metadata, attachments = {}, {}, {}, []
     count = 0
     with open(dst, "wb") as out_fh:
-        w = Writer(out_fh, compression=CompressionType.ZSTD)
+        w = ChunkedWriter(out_fh)
         w.start(profile="ros2", library="rotor-cosim log-recover")
         id_map: dict[int, int] = {}
         schema_map: dict[int, int] = {}

@@ -91,3 +91,41 @@ def test_killed_writer_is_salvaged_and_recovered(tmp_path):
     with open(out, "rb") as fh:
         assert make_reader(fh).get_summary().statistics.message_count == len(got)
     assert read_metadata(out)["run"] == {"k": "v"}
+
+
+def _write_sample_file(writer) -> None:
+    """The same calls a run log makes: metadata, an attachment, schemas and channels, messages, a flush."""
+    import random
+
+    writer.start(profile="ros2", library="rotor-cosim")
+    writer.add_metadata("scenario", {"bearing.length": "0.0175"})
+    writer.add_attachment(5, 0, "scenario.toml", "application/toml", b"[bearing]\nlength = 0.0175\n")
+    sid = writer.register_schema("rotor_cosim/msg/Blob", "ros2msg", b"uint8[] data")
+    channels = [writer.register_channel(t, "cdr", sid) for t in ("/plant", "/can", "/events")]
+    rng = random.Random(7)
+    for i in range(20000):
+        data = rng.randbytes(rng.randrange(1, 80))
+        writer.add_message(channels[i % 3 if i % 7 else 2], i * 200_000, data, i * 200_000, i)
+        if i in (10, 5000):
+            writer.flush()
+    writer.finish()
+
+
+def test_fast_chunked_writer_is_byte_identical_to_the_mcap_package_writer():
+    """Oracle: ``mcap.writer.Writer`` (zstd chunks, all indexes, statistics, summary CRC) given the
+    same calls writes the same bytes; the mcap reader validates the CRCs and returns every message."""
+    import io
+
+    from mcap.writer import CompressionType, Writer
+
+    from cosim.mcap_writer import ChunkedWriter
+
+    ours, theirs = io.BytesIO(), io.BytesIO()
+    _write_sample_file(ChunkedWriter(ours, chunk_size=1 << 16))
+    _write_sample_file(Writer(theirs, chunk_size=1 << 16, compression=CompressionType.ZSTD))
+    assert ours.getvalue() == theirs.getvalue()
+    ours.seek(0)
+    reader = make_reader(ours, validate_crcs=True)
+    summary = reader.get_summary()
+    assert summary.statistics.message_count == 20000 and summary.statistics.chunk_count > 3
+    assert sum(1 for _ in reader.iter_messages()) == 20000

@@ -69,26 +69,28 @@ def test_lockstep_runs_are_deterministic(base, tmp_path):
 
 def test_killing_the_controller_stops_the_run_with_an_event(base, tmp_path):
     """Oracle: the fault contract. A SIGKILLed controller is detected, the run stops, the log says why."""
-    import threading
-
     import controller.launch as launch
+    import cosim.loop as loop
 
-    started = []
-    original = launch.ControllerProcess.start
+    started, flushes = [], []
+    original, original_flush = launch.ControllerProcess.start, loop.SampleLog.flush
 
     def start_and_remember(self):
         out = original(self)
         started.append(self.proc.pid)
         return out
 
-    launch.ControllerProcess.start = start_and_remember
+    def flush_and_kill_once_running(self):  # the kill lands in the loop, however slow the start-up was
+        original_flush(self)
+        flushes.append(1)
+        if len(flushes) == 200 and started:
+            os.kill(started[0], signal.SIGKILL)
+
+    launch.ControllerProcess.start, loop.SampleLog.flush = start_and_remember, flush_and_kill_once_running
     try:
-        killer = threading.Timer(2.5, lambda: started and os.kill(started[0], signal.SIGKILL))
-        killer.start()
         r = run_cosim(SUPER, replace(base, duration_s=30.0, log_path=tmp_path / "k.mcap"))
-        killer.cancel()
     finally:
-        launch.ControllerProcess.start = original
+        launch.ControllerProcess.start, loop.SampleLog.flush = original, original_flush
     assert r["end_reason"] == "controller_failure"
     assert r["simulated_s"] < 30.0
     kinds = [m.data["kind"] for m in read_messages(r["log_path"], topics=["/events"])]

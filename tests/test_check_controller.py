@@ -46,7 +46,7 @@ def _broken_loop(flaw: str, bus: can.BusABC) -> ControllerLoop:
     config = LoopConfig(CoreConfig(LawParams(GAMMA, FMAX, DELAY), Mode.LOCKSTEP, 5000.0, WATCHDOG), 0.1)
     loop = ControllerLoop(bus, config, codec=_CrcBlindCodec() if flaw == "ignores-crc" else None)
     if flaw == "wrong-sign":
-        loop.core.law._gamma = -GAMMA
+        loop.core.law._g1 = loop.core.law._g2 = -GAMMA  # both actuator slots
     elif flaw == "no-watchdog":
         loop.core.poll_watchdog = lambda now: None
     return loop

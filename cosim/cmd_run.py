@@ -228,9 +228,9 @@ def format_summary(r: dict) -> str:
         lines.append("bearings           " + ", ".join(
             f"{b['bearing']}: RMS {f(b['amplitude_rms'], '.5f')} c_r, eps_max {f(b['eccentricity_max'], '.4f')}"
             for b in bearings))
-        lines.append("actuator slots     " + ", ".join(
+        lines.append("actuator slots     " + (", ".join(
             f"{a['slot']} on bearing {a['bearing']} (gamma {a['gamma']:g} N/m^3, F_max {a['force_limit_n']:g} N, "
-            f"delay {a['delay_samples']})" for a in r.get("actuators", [])))
+            f"delay {a['delay_samples']})" for a in r.get("actuators", [])) or "none (no actuator: both send 0)"))
     lines += [
         f"actuator           peak {r['control_force_peak_n']:.4g} N, RMS {r['control_force_rms_n']:.4g} N, "
         f"saturation duty {r['saturation_duty'] * 100:.1f} %",

@@ -311,8 +311,8 @@ class SampleLog:
         row[S["foundation_velocity"]] = sample.foundation_velocity
         row[S["eccentricity_ratio"]] = sample.eccentricity
         row[S["bearing_force"]] = sample.bearing_force
-        row[S["fmu_control_force"]] = sample.control_force
-        if self._na:
+        if self._na:  # without actuators both fields keep one entry, 0
+            row[S["fmu_control_force"]] = sample.control_force
             row[S["command_force"]] = f[: self._na]
         log.write_raw("/plant", t1, encode_f64_block(row))
         rejected = 0 if st is None else (st.rejected_dlc + st.rejected_id + st.rejected_crc + st.rejected_counter

@@ -255,7 +255,9 @@ class PredictedCycle:
         return g * self.foundation[list(self.actuator_bearings), 0] ** 3
 
     def peak_control_force_n(self) -> float:
-        return float(np.max(np.abs(self.control_force())))
+        """The largest |gamma u_yf^3| over the cycle and the actuators, N (0 without actuators)."""
+        f = self.control_force()
+        return float(np.max(np.abs(f))) if f.size else 0.0
 
     def to_dict(self) -> dict:
         return {

@@ -72,11 +72,11 @@ class _Recording(InProcessExchange):
         super().send(meas, t)
 
 
-@pytest.mark.parametrize("bearings, actuators", [(3, (0, 2)), (3, (1,)), (4, (3, 1))])
+@pytest.mark.parametrize("bearings, actuators", [(3, (0, 2)), (3, (1,)), (4, (3, 1)), (2, ())])
 def test_slots_carry_each_actuators_foundation(bearings, actuators, tmp_path):
     """Oracle: the slot map. Slot s measures u_yf of actuator s's foundation ((b + 1) um here) and its command
-    drives that actuator; an empty slot measures 0 and its command is ignored. The log and replay keep every
-    bearing (journal minus foundation = 2 um horizontally at each)."""
+    drives that actuator; an empty slot measures 0 and its command is ignored (also with no actuator at all).
+    The log and replay keep every bearing (journal minus foundation = 2 um horizontally at each)."""
     from cosim.master import open_log
     from cosim.messages import channels
     from cosim.replay import plant_columns
@@ -99,7 +99,8 @@ def test_slots_carry_each_actuators_foundation(bearings, actuators, tmp_path):
         assert not rec.force[1].any()
     cols = plant_columns(path)
     assert cols.relative.shape == (bearings, 2, 5) and np.allclose(cols.relative[:, 0], 2e-6)
-    assert cols.force.shape == (len(actuators), 5)
+    assert cols.force.shape == (max(len(actuators), 1), 5)  # without actuators: one entry, 0
+    assert not cols.force[len(actuators):].any()
 
 
 def test_more_actuators_than_bus_slots_is_refused(tmp_path):

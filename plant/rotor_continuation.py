@@ -104,7 +104,8 @@ class ContinuedBranch:
 def continue_rotor_cycles(model: RotorModel, *, gamma: float | None = None, omega_w: float | None = None,
                           seed_offset_rpm: float | None = None, p_range_rpm: tuple[float, float] = (-20.0, 20.0),
                           max_steps: int = 100, wall: float = 0.9, ntst: int = 80, order: int = 11,
-                          direction: int | None = None, step: float = 0.1) -> ContinuedBranch:
+                          direction: int | None = None, step: float = 0.1,
+                          eliminate_positions: bool = True) -> ContinuedBranch:
     """Continue the limit cycles born at omega_w, from the CMR cycle at ``seed_offset_rpm``.
 
     The seed defaults to +/-1 rpm on the side where the CMR predicts cycles. ``direction`` (default:
@@ -112,7 +113,8 @@ def continue_rotor_cycles(model: RotorModel, *, gamma: float | None = None, omeg
     branch stops at ``max_steps``, at the ends of ``p_range_rpm``, or when a journal's eccentricity
     reaches ``wall``. A seed Newton cannot correct is retried on a mesh twice as fine, then from the
     next seed closer to omega_w (0.5 and 0.25 of the offset); :class:`ContinuationError` names every
-    attempt when all fail.
+    attempt when all fail. ``eliminate_positions`` condenses the exact rows q' = v out of the
+    collocation blocks before their LUs (``PeriodicOptions.n_kinematic``; False: the general solver).
     """
     gamma = model.gamma if gamma is None else float(gamma)
     if omega_w is None:
@@ -146,7 +148,8 @@ def continue_rotor_cycles(model: RotorModel, *, gamma: float | None = None, omeg
             continue
         dirn = direction if direction is not None else (1 if seed.p >= 0 else -1)
         opts = PeriodicOptions(ntst=mesh, p_min=p_range_rpm[0], p_max=p_range_rpm[1], max_steps=max_steps,
-                               direction=dirn, step=step, step_max=10 * step, hopf_amplitude=0.01)
+                               direction=dirn, step=step, step_max=10 * step, hopf_amplitude=0.01,
+                               n_kinematic=n if eliminate_positions else 0)
         try:
             branch = continue_periodic_orbits(sr.f, sr.jac, seed, f_batch=sr.f_batch, jac_batch=sr.jac_batch,
                                               callback=near_wall, options=opts)

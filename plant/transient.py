@@ -103,7 +103,8 @@ def measure_cycle(t: np.ndarray, r: np.ndarray, r_e: np.ndarray, clearance: floa
     Periods come from upward zero crossings of r_y - r_ey (linear interpolation); the amplitude is
     the RMS of |r - r_e| over whole periods, so it is comparable with the CMR and continuation.
     The growth rate is the least-squares slope of ln(RMS per period) over the second half of the
-    periods, with the 95 % confidence half width of that slope (Student t, residual scatter).
+    periods, with the 95 % confidence half width of that slope from blocks of whole periods
+    (:func:`_slope_with_ci`).
     """
     dy = r[0] - r_e[0]
     idx = np.flatnonzero((dy[:-1] < 0) & (dy[1:] >= 0))
@@ -135,8 +136,28 @@ def measure_cycle(t: np.ndarray, r: np.ndarray, r_e: np.ndarray, clearance: floa
     return CycleMeasurement(rms, ecc, freq, growth, k, ci, span, change, change_ci)
 
 
+def _ar1_factor(resid: np.ndarray) -> float:
+    """Variance inflation (1 + rho) / (1 - rho) for residuals with lag-1 autocorrelation rho > 0 (else 1).
+
+    The per-period amplitudes of a run approaching its cycle lie on a smooth curve, so the residuals of a
+    straight-line fit are correlated and the plain least-squares interval is far too narrow; the AR(1)
+    correction (e.g. Santer et al., J. Geophys. Res. 105 (2000) 7337) widens it and shrinks the effective
+    number of periods to n / factor.
+    """
+    den = float(resid @ resid)
+    if den <= 0.0 or resid.size < 3:
+        return 1.0
+    rho = float(resid[1:] @ resid[:-1]) / den
+    if rho <= 0.0:
+        return 1.0
+    if rho >= 0.999:
+        return float("inf")
+    return (1.0 + rho) / (1.0 - rho)
+
+
 def _curvature_with_ci(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
-    """d(slope)/dx of a quadratic least-squares fit, and its 95 % half width (inf with fewer than 5 points)."""
+    """d(slope)/dx of a quadratic least-squares fit, and its 95 % half width (AR(1)-corrected; inf with
+    fewer than 5 effective points)."""
     n = len(x)
     if n < 5:
         return 0.0, float("inf")
@@ -147,26 +168,44 @@ def _curvature_with_ci(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     X = np.column_stack([np.ones(n), xc, xc * xc])
     coef, *_ = np.linalg.lstsq(X, y, rcond=None)
     resid = y - X @ coef
-    var_c2 = float(np.linalg.inv(X.T @ X)[2, 2]) * float(resid @ resid) / (n - 3)
+    factor = _ar1_factor(resid)
+    n_eff = n / factor
+    if n_eff < 5:
+        return float(coef[2] * 2.0 / span**2), float("inf")
+    var_c2 = float(np.linalg.inv(X.T @ X)[2, 2]) * float(resid @ resid) / (n - 3) * factor
     to_x = 2.0 / span**2
-    return float(coef[2] * to_x), float(student_t.ppf(0.975, n - 3) * np.sqrt(var_c2) * to_x)
+    return float(coef[2] * to_x), float(student_t.ppf(0.975, n_eff - 3) * np.sqrt(var_c2) * to_x)
+
+
+GROWTH_BLOCKS = 4  # the growth rate's interval comes from this many consecutive blocks of whole periods
 
 
 def _slope_with_ci(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
-    """Least-squares slope and its 95 % confidence half width (inf with fewer than 4 points)."""
+    """Least-squares slope of y(x) and its 95 % half width from batch means (inf with fewer than 4 points).
+
+    The points (one per whole period) are split into up to :data:`GROWTH_BLOCKS` consecutive blocks of at
+    least two; the half width is Student's t times the standard error of the blocks' own slopes. Periods
+    next to each other are correlated (a run approaching its cycle traces a smooth curve, a sampled
+    actuator adds ripple), so the scatter about one straight line understates the uncertainty; blocks
+    see both the ripple and a rate that changes over the window.
+    """
     n = len(x)
     if n < 3:
         return 0.0, float("inf")
     xc = x - x.mean()
-    sxx = float(xc @ xc)
-    slope = float(xc @ (y - y.mean()) / sxx)
-    if n < 4:
+    slope = float(xc @ (y - y.mean()) / float(xc @ xc))
+    blocks = min(GROWTH_BLOCKS, n // 2)
+    if blocks < 2:
         return slope, float("inf")
     from scipy.stats import t as student_t
 
-    resid = y - y.mean() - slope * xc
-    se = float(np.sqrt((resid @ resid) / (n - 2) / sxx))
-    return slope, float(student_t.ppf(0.975, n - 2) * se)
+    rates = []
+    for idx in np.array_split(np.arange(n), blocks):
+        xb, yb = x[idx], y[idx]
+        xbc = xb - xb.mean()
+        rates.append(float(xbc @ (yb - yb.mean()) / float(xbc @ xbc)))
+    se = float(np.std(rates, ddof=1) / np.sqrt(blocks))
+    return slope, float(student_t.ppf(0.975, blocks - 1) * se)
 
 
 #: |growth| below this (1/s) counts as a steady cycle; linear rates near omega_w are ~1e-2 1/s
@@ -195,8 +234,10 @@ def label_outcome(m: CycleMeasurement | None, *, duration_s: float, contact: boo
     Evidence, in order: contact with the wall; a decayed amplitude; a run ending within
     ``ON_REFERENCE_TOLERANCE`` of a stable reference cycle that is not significantly growing, or
     whose growth is significantly slowing down (converging on a cycle next to the reference, as a
-    sampled actuator's does; a run-away whip speeds up instead); then
-    the growth rate's 95 % interval against +-``threshold_per_s``: wholly above is whip, wholly below
+    sampled actuator's does; a run-away whip speeds up instead); a run in that band that grows but
+    would need longer than the record to leave it is "undetermined" (it cannot yet be told from one
+    converging on the attracting cycle); then the growth rate's 95 % interval (over whole periods,
+    widened for correlated periods) against +-``threshold_per_s``: wholly above is whip, wholly below
     is decay, wholly inside is a steady cycle (whirl). An interval that straddles a threshold says
     "undetermined" with the duration at which it would not (the half width shrinks as T^-3/2).
     """
@@ -209,14 +250,22 @@ def label_outcome(m: CycleMeasurement | None, *, duration_s: float, contact: boo
     if m.amplitude_rms_bearing1 < DECAYED_AMPLITUDE:
         return Outcome("decay", "decay", f"RMS {m.amplitude_rms_bearing1:.2g} c_r < {DECAYED_AMPLITUDE:g} c_r")
     g, h, G = m.growth_rate_per_s, m.growth_rate_ci95_per_s, threshold_per_s
-    interval = f"growth {g:+.2e} +- {h:.1e} 1/s (95 %)"
+    interval = _interval_text(g, h)
     if reference_stable and reference_amplitude:
         off = m.amplitude_rms_bearing1 / reference_amplitude - 1.0
         slowing = m.growth_change_per_s2 + m.growth_change_ci95_per_s2 < 0 and g > 0
-        if abs(off) <= ON_REFERENCE_TOLERANCE and (g - h <= G or slowing):
-            why = "" if g - h <= G else f", slowing by {-m.growth_change_per_s2:.1e} 1/s^2"
-            return Outcome("limit cycle (whirl)", "whirl",
-                           f"{off * 100:+.2f} % from the stable reference cycle; {interval}{why}")
+        where = f"{off * 100:+.2f} % from the stable reference cycle"
+        if abs(off) <= ON_REFERENCE_TOLERANCE:
+            if g - h <= G or slowing:
+                why = "" if g - h <= G else f", slowing by {-m.growth_change_per_s2:.1e} 1/s^2"
+                return Outcome("limit cycle (whirl)", "whirl", f"{where}; {interval}{why}")
+            # growing and not yet visibly slowing, but next to an attracting cycle: a run converging on it
+            # (or on a cycle beside it) slows down within a few of its time constants, a whip leaves the band
+            t_exit = float(np.log((1.0 + ON_REFERENCE_TOLERANCE) / (1.0 + off)) / g)
+            if t_exit > duration_s:
+                return Outcome(f"undetermined: run longer than {_nice(min(2.0 * duration_s, t_exit))} s",
+                               "undetermined", f"{where}; {interval}, not yet slowing; at this rate it "
+                               f"would leave the {ON_REFERENCE_TOLERANCE:.0%} band after {_nice(t_exit)} s")
     if g - h > G:
         return Outcome("growing (whip)", "whip", f"{interval} > {G:g}")
     if g + h < -G:
@@ -226,8 +275,16 @@ def label_outcome(m: CycleMeasurement | None, *, duration_s: float, contact: boo
     # the fit spans the second half of the record, so its window grows with the duration
     needed = abs(abs(g) - G)
     factor = 4.0 if needed <= 0 or not np.isfinite(h) else float(np.clip((h / needed) ** (2 / 3), 1.5, 100.0))
+    tell = "cannot be told from" if not np.isfinite(h) else "straddles"
     return Outcome(f"undetermined: run longer than {_nice(duration_s * factor)} s", "undetermined",
-                   f"{interval} straddles +-{G:g}")
+                   f"{interval} {tell} +-{G:g}")
+
+
+def _interval_text(g: float, h: float) -> str:
+    """The growth rate and its interval in words (no '+- inf' when there are too few periods)."""
+    if not np.isfinite(h):
+        return f"growth {g:+.2e} 1/s (too few independent periods for a 95 % interval)"
+    return f"growth {g:+.2e} +- {h:.1e} 1/s (95 %)"
 
 
 def _nice(seconds: float) -> str:

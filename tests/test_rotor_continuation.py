@@ -35,6 +35,15 @@ def test_cmr_agreement_tightens_as_speed_approaches_onset(whip):
     assert errs[0][0] < errs[1][0] < errs[2][0]
 
 
+def test_the_20mm_seed_converges_on_its_own_mesh(whip):
+    """Oracle: Newton's quadratic convergence: the CMR seed at -1 rpm is corrected on NTST 80 itself. It
+    used to need the retry at NTST 160: at the rounding floor the damped Newton backtracked on residual
+    noise, skipped the convergence test and then declared divergence."""
+    _, _, br = whip
+    assert br.ntst == 80 and br.seed_offset_rpm == -1.0
+    assert br.attempts == []
+
+
 def test_trivial_floquet_multiplier_and_period(whip):
     """Oracle: autonomous-system theory (a multiplier equal to 1) and the CMR frequency near onset."""
     m, w, br = whip
@@ -123,3 +132,24 @@ def test_cli_continue_every_case_of_the_paper(length, gamma):
     if (length, gamma) in FOLDS:
         folds = [sp for sp in d["special_points"] if sp["type"] == "fold"]
         assert folds and folds[0]["speed_offset_rpm"] == pytest.approx(FOLDS[length, gamma], abs=2e-3)
+
+
+@pytest.mark.slow
+def test_eliminating_the_positions_keeps_the_17_5mm_fold():
+    """Oracle: the general collocation solver (full 320 x 320 interval LUs) on the same branch: the fold of
+    cycles and the amplitudes agree to rounding (1e-6 rpm, 1e-9 c_r)."""
+    from plant.model import build_model
+    from plant.scenario import resolve_scenario
+
+    m = build_model(resolve_scenario(None, ["bearing.length=0.0175"]))
+    w = instability_speed(m).speed_rad_s
+    out = {elim: continue_rotor_cycles(m, omega_w=w, max_steps=16, ntst=60, p_range_rpm=(-20.0, 20.0),
+                                       eliminate_positions=elim) for elim in (False, True)}
+    folds = {k: [sp["speed_offset_rpm"] for sp in v.special_points if sp["type"] == "fold"] for k, v in out.items()}
+    assert len(folds[False]) == len(folds[True]) == 1
+    assert folds[True][0] == pytest.approx(folds[False][0], abs=1e-6)
+    assert folds[True][0] == pytest.approx(5.770, abs=2e-3)
+    a = [p["amplitude_rms_bearing1"] for p in out[False].points]
+    b = [p["amplitude_rms_bearing1"] for p in out[True].points]
+    assert len(a) == len(b)
+    np.testing.assert_allclose(b, a, atol=1e-9)

@@ -314,10 +314,37 @@ def test_realtime_with_most_deadlines_missed_is_not_meaningful():
     assert realtime_verdict("lockstep", 5000, 5000, 5000.0) is None
 
 
-def test_controlled_default_job_is_not_whip_after_2_s(tmp_path):
-    """Done-when of the outcome test: the 2 s controlled default job (20 mm, +5 rpm) on its reference."""
+def _relative_offset(cfg: RunConfig) -> np.ndarray:
+    from plant.model import build_model
+
+    return cfg.operating_point(build_model(load_scenario())).relative_offset_m[0]
+
+
+def test_controlled_default_job_is_not_whip_after_1_or_2_s(tmp_path):
+    """Done-when of the outcome test: the controlled default job (20 mm, +5 rpm) on its stable reference is
+    not whip after 2 s (whirl: its growth slows) nor after its first second (the same record cut at 1 s,
+    whose growth cannot yet be told from convergence on the attracting cycle)."""
     from cosim.inprocess import run_inprocess
+    from cosim.summary import motion_summary
 
     cfg = replace(RunConfig(), name="two", duration_s=2.0, log_dir=tmp_path, plots=False)
-    s, _ = run_inprocess(load_scenario(), cfg)
+    s, rec = run_inprocess(load_scenario(), cfg)
     assert s["outcome_kind"] == "whirl", (s["outcome"], s["outcome_reason"])
+    ref = {"amplitude_rms_bearing1": s["reference_amplitude_rms_bearing1"], "stable": s["reference_stable"],
+           "frequency_hz": s["reference_frequency_hz"]}
+    first = rec.t <= 1.0
+    one = motion_summary(rec.t[first], rec.relative1[:, first], _relative_offset(cfg), 9e-5, reference=ref)
+    assert one["outcome_kind"] in ("whirl", "undetermined"), (one["outcome"], one["outcome_reason"])
+    assert "inf" not in one["outcome_reason"]
+
+
+@pytest.mark.parametrize(("offset_rpm", "start", "kind"), [(5.0, None, "whip"), (-5.0, 0.01, "decay")])
+def test_uncontrolled_whip_is_whip_and_a_decaying_run_is_decay(tmp_path, offset_rpm, start, kind):
+    """Oracle: linear stability of the 20 mm (sub-critical) rotor: past omega_w the uncontrolled rotor
+    whips (growth ~ +0.04 1/s), below omega_w a start inside the unstable cycle decays, in 2 s."""
+    from cosim.inprocess import run_inprocess
+
+    cfg = replace(RunConfig(), name=kind, duration_s=2.0, gamma=0.0, speed_offset_rpm=offset_rpm,
+                  start_amplitude=start, log_dir=tmp_path, plots=False)
+    s, _ = run_inprocess(load_scenario(), cfg)
+    assert s["outcome_kind"] == kind, (s["outcome"], s["outcome_reason"])

@@ -160,7 +160,9 @@ def correct(
         if not np.all(np.isfinite(du)):
             return None
         lam = 1.0
-        if settings.damped:
+        # a correction already inside the tolerance is taken whole: near the solution the residual is
+        # rounding noise, and backtracking on it would damp the step and skip the convergence test
+        if settings.damped and not problem.converged(u + du, du):
             lam = _backtrack(problem, u, du, float(np.linalg.norm(F)))
             du = lam * du
         u = u + du

@@ -43,6 +43,7 @@ from .arclength import (
 from .collocation import MAX_NCOL, Collocation, adapt_mesh, uniform_mesh
 from .cyclic import CyclicReduction
 from .equilibria import HopfPoint
+from .kinematic import KinematicIntervals, kinematic_coupling
 from .options import check_choice, check_int, check_nonneg, check_positive
 
 __all__ = [
@@ -250,6 +251,11 @@ class PeriodicOptions:
     ``blas_threads``: OpenBLAS threads for the calling thread during the call
     (thread-local, restored afterwards; ``None`` leaves BLAS alone).  The default 1
     is much faster for the small collocation blocks.
+    ``n_kinematic``: for a mechanical system ``x = (q, v)`` whose first ``n_kinematic`` equations
+    are ``q' = K v`` with ``K`` constant, the condensed solver eliminates the position unknowns of
+    every interval in closed form before the dense LUs (:mod:`.kinematic`; the same solution, about
+    8x less LU work for ``n_kinematic = n/2``).  The structure is checked on every Jacobian.
+    ``0``: a general system.
     """
 
     ntst: int = 40
@@ -279,6 +285,7 @@ class PeriodicOptions:
     store_orbits: bool = True
     fd_step: float = 1e-7
     blas_threads: int | None = 1
+    n_kinematic: int = 0
 
     def __post_init__(self) -> None:
         check_int("ntst", self.ntst, 2)
@@ -311,6 +318,7 @@ class PeriodicOptions:
         check_choice("linear_solver", self.linear_solver, ("auto", "condensed", "sparse"))
         if self.blas_threads is not None:
             check_int("blas_threads", self.blas_threads, 1)
+        check_int("n_kinematic", self.n_kinematic, 0)
         check_nonneg("max_amplitude", self.max_amplitude)
         if self.max_amplitude == 0:
             raise ValueError("max_amplitude must be > 0 (inf: no bound)")
@@ -369,21 +377,15 @@ def _as_blockdiag(A: Any, M: int, n: int) -> sp.coo_matrix:
 class _CondensedLin:
     """Collocation Jacobian with the interior nodes eliminated per interval.
 
-    ``lu``: LAPACK LU factors of the interval blocks acting on nodes ``1..m`` of
-    each interval; ``S = Cz^{-1} C0`` and ``e = Cz^{-1} E`` (Doedel's condensation).
+    ``local_solve(rc)``: ``Cz_j^{-1} rc_j`` for every interval ``j`` (``Cz``: the interval block
+    acting on nodes ``1..m``); ``S = Cz^{-1} C0`` and ``e = Cz^{-1} E`` (Doedel's condensation).
     The remaining system in the mesh values is solved by :class:`CyclicReduction`.
     """
 
-    def __init__(self, prob: _PeriodicProblem, lu: list[tuple[np.ndarray, np.ndarray]],
+    def __init__(self, prob: _PeriodicProblem, local_solve: Callable[[np.ndarray], np.ndarray],
                  S: np.ndarray, e: np.ndarray):
-        self.prob, self.lu, self.S, self.e = prob, lu, S, e
+        self.prob, self._local_solve, self.S, self.e = prob, local_solve, S, e
         self._bf = BorderedFactor(self._factor)
-
-    def _local_solve(self, rc: np.ndarray) -> np.ndarray:
-        out = np.empty_like(rc)
-        for j, (lu, piv) in enumerate(self.lu):
-            out[j] = _getrs(lu, piv, rc[j])[0]
-        return out
 
     def _factor(self, R: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
         pr = self.prob
@@ -589,6 +591,18 @@ class _PeriodicProblem:
     def _condensed(self, A: np.ndarray, hT: np.ndarray, Eb: np.ndarray) -> _CondensedLin:
         coll, n = self.coll, self.n
         N, m = coll.ntst, coll.ncol
+        nq = self.opts.n_kinematic
+        if nq:
+            K = kinematic_coupling(A, nq)
+            if K is None:
+                raise ValueError(f"n_kinematic={nq}: the Jacobian's first {nq} rows are not [0, K] "
+                                 "with K constant (q' = K v)")
+            # node-0 columns C0 (k, a; b) = D[k,0] delta_ab - hT L[k,0] A_k[a,b]
+            C0 = -(hT[:, None, None, None] * coll.L[None, :, 0, None, None]) * A
+            C0 += coll.D[:, 0, None, None] * np.eye(n)[None]
+            ki = KinematicIntervals(coll.D, coll.L, A, hT, nq, K)
+            sol = ki.solve(np.concatenate([C0.reshape(N, m * n, n), Eb], axis=2))
+            return _CondensedLin(self, ki.solve, sol[:, :, :n], sol[:, :, n:])
         # block (k, a; i, b) of interval j: D[k,i] delta_ab - h_j T L[k,i] A_jk[a,b]
         Bl = np.multiply(A[:, :, :, None, :],
                          -(hT[:, None, None, None, None] * coll.L[None, :, None, :, None]))
@@ -602,7 +616,14 @@ class _PeriodicProblem:
             lus.append((lu, piv))
             sol = _getrs(lu, piv, np.concatenate([Bl[j, :, :n], Eb[j]], axis=1))[0]
             S[j], e[j] = sol[:, :n], sol[:, n:]
-        return _CondensedLin(self, lus, S, e)
+
+        def local_solve(rc: np.ndarray) -> np.ndarray:
+            out = np.empty_like(rc)
+            for j, (lu, piv) in enumerate(lus):
+                out[j] = _getrs(lu, piv, rc[j])[0]
+            return out
+
+        return _CondensedLin(self, local_solve, S, e)
 
     def _sparse(self, A: Any, hT: np.ndarray, Eb: np.ndarray, dense: bool) -> _SparseLin:
         coll, n = self.coll, self.n
@@ -767,6 +788,8 @@ def _setup(f: RHS, jac: Jacobian | None, seed: Any, f_batch: BatchRHS | None,
                         f"got {type(seed).__name__}")
     fb = _batch_f(f, f_batch)
     jb = _batch_jac(jac, jac_batch, fb, opts.fd_step)
+    if opts.n_kinematic >= n:
+        raise ValueError(f"n_kinematic must be < the state dimension {n}, got {opts.n_kinematic}")
     prob = _PeriodicProblem(fb, jb, n, coll, mesh, opts)
     u0 = prob.pack(X0, T0, p0)
     prob.set_reference(u0)

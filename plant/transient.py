@@ -79,7 +79,7 @@ class CycleMeasurement:
     periods: int
     growth_rate_ci95_per_s: float = float("inf")  # half width of the growth rate's 95 % confidence interval
     growth_window_s: float = 0.0  # the span of whole periods the growth rate was fitted over
-    growth_change_per_s2: float = 0.0  # d(growth)/dt over the window (quadratic fit of ln RMS)
+    growth_change_per_s2: float = 0.0  # d(growth)/dt over the window (a line through block growth rates)
     growth_change_ci95_per_s2: float = float("inf")
 
     def to_dict(self) -> dict:
@@ -136,48 +136,37 @@ def measure_cycle(t: np.ndarray, r: np.ndarray, r_e: np.ndarray, clearance: floa
     return CycleMeasurement(rms, ecc, freq, growth, k, ci, span, change, change_ci)
 
 
-def _ar1_factor(resid: np.ndarray) -> float:
-    """Variance inflation (1 + rho) / (1 - rho) for residuals with lag-1 autocorrelation rho > 0 (else 1).
+GROWTH_BLOCKS = 4  # the growth rate's interval comes from this many consecutive blocks of whole periods
+CHANGE_BLOCKS = 6  # d(growth)/dt: a straight line through the growth rates of up to this many blocks
 
-    The per-period amplitudes of a run approaching its cycle lie on a smooth curve, so the residuals of a
-    straight-line fit are correlated and the plain least-squares interval is far too narrow; the AR(1)
-    correction (e.g. Santer et al., J. Geophys. Res. 105 (2000) 7337) widens it and shrinks the effective
-    number of periods to n / factor.
-    """
-    den = float(resid @ resid)
-    if den <= 0.0 or resid.size < 3:
-        return 1.0
-    rho = float(resid[1:] @ resid[:-1]) / den
-    if rho <= 0.0:
-        return 1.0
-    if rho >= 0.999:
-        return float("inf")
-    return (1.0 + rho) / (1.0 - rho)
+
+def _block_rates(x: np.ndarray, y: np.ndarray, blocks: int) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares slopes of y(x) over ``blocks`` consecutive blocks of points, and the blocks' centres."""
+    rates, centres = [], []
+    for idx in np.array_split(np.arange(len(x)), blocks):
+        xb, yb = x[idx], y[idx]
+        xbc = xb - xb.mean()
+        rates.append(float(xbc @ (yb - yb.mean()) / float(xbc @ xbc)))
+        centres.append(float(xb.mean()))
+    return np.array(rates), np.array(centres)
 
 
 def _curvature_with_ci(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
-    """d(slope)/dx of a quadratic least-squares fit, and its 95 % half width (AR(1)-corrected; inf with
-    fewer than 5 effective points)."""
-    n = len(x)
-    if n < 5:
+    """d(slope)/dx and its 95 % half width: a straight line through the slopes of consecutive blocks of
+    points (:data:`CHANGE_BLOCKS`, two points or more each), Student t on its residuals (inf with fewer
+    than four blocks)."""
+    blocks = min(CHANGE_BLOCKS, len(x) // 2)
+    if blocks < 4:
         return 0.0, float("inf")
     from scipy.stats import t as student_t
 
-    span = max(float(np.ptp(x)), 1e-300)
-    xc = (x - x.mean()) / span  # y = c0 + c1 xc + c2 xc^2, so d2y/dx2 = 2 c2 / span^2
-    X = np.column_stack([np.ones(n), xc, xc * xc])
-    coef, *_ = np.linalg.lstsq(X, y, rcond=None)
-    resid = y - X @ coef
-    factor = _ar1_factor(resid)
-    n_eff = n / factor
-    if n_eff < 5:
-        return float(coef[2] * 2.0 / span**2), float("inf")
-    var_c2 = float(np.linalg.inv(X.T @ X)[2, 2]) * float(resid @ resid) / (n - 3) * factor
-    to_x = 2.0 / span**2
-    return float(coef[2] * to_x), float(student_t.ppf(0.975, n_eff - 3) * np.sqrt(var_c2) * to_x)
-
-
-GROWTH_BLOCKS = 4  # the growth rate's interval comes from this many consecutive blocks of whole periods
+    rates, centres = _block_rates(x, y, blocks)
+    cc = centres - centres.mean()
+    sxx = float(cc @ cc)
+    change = float(cc @ (rates - rates.mean()) / sxx)
+    resid = rates - rates.mean() - change * cc
+    se = float(np.sqrt((resid @ resid) / (blocks - 2) / sxx))
+    return change, float(student_t.ppf(0.975, blocks - 2) * se)
 
 
 def _slope_with_ci(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
@@ -199,11 +188,7 @@ def _slope_with_ci(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
         return slope, float("inf")
     from scipy.stats import t as student_t
 
-    rates = []
-    for idx in np.array_split(np.arange(n), blocks):
-        xb, yb = x[idx], y[idx]
-        xbc = xb - xb.mean()
-        rates.append(float(xbc @ (yb - yb.mean()) / float(xbc @ xbc)))
+    rates, _ = _block_rates(x, y, blocks)
     se = float(np.std(rates, ddof=1) / np.sqrt(blocks))
     return slope, float(student_t.ppf(0.975, blocks - 1) * se)
 

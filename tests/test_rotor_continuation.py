@@ -122,11 +122,17 @@ def test_cli_continue_every_case_of_the_paper(length, gamma):
     equilibrium branch), and the fold of cycles of the CMR at P = 25 where there is one."""
     import json
     import subprocess
+    import time
 
+    t0 = time.perf_counter()
     p = subprocess.run([str(CLI), "continue", "--set", f"bearing.length={length}", "--gamma", str(gamma),
                         "--json"], capture_output=True, text=True, timeout=3000)
     assert p.returncode == 0, p.stderr
     d = json.loads(p.stdout)
+    folds = [f"{sp['speed_offset_rpm']:+.4f}" for sp in d["special_points"] if sp["type"] == "fold"]
+    print(f"\ncontinue L_b={length} gamma={gamma:g}: {time.perf_counter() - t0:.0f} s wall, {len(d['branch'])} cycles "
+          f"({d['status']}), NTST {d['ntst']}, seed {d['seed_offset_rpm']:+g} rpm, folds {folds or 'none'}, "
+          f"special {[sp['type'] for sp in d['special_points']]}")
     assert [sp["type"] for sp in d["special_points"]].count("hopf") == 1
     assert len(d["branch"]) > 10
     if (length, gamma) in FOLDS:

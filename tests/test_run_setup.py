@@ -103,6 +103,30 @@ def test_short_or_ambiguous_runs_are_undetermined():
     assert out.kind == "undetermined" and out.label.startswith("undetermined: run longer than")
 
 
+def test_too_few_periods_is_said_in_words():
+    """Oracle: the output contract: no '+- inf' in a reason a user reads."""
+    m = CycleMeasurement(0.02, 0.2, 20.0, 2.5e-3, 4, float("inf"), 0.1)
+    out = label_outcome(m, duration_s=0.3)
+    assert out.kind == "undetermined" and "inf" not in out.reason and "too few independent periods" in out.reason
+
+
+def test_approach_to_a_stable_cycle_is_not_whip_and_a_whip_through_its_band_is():
+    """Oracle: closed forms. A = 1.02 A_ref (1 - 0.04 exp(-0.1 t)) converges on a stable cycle 2 % above
+    the reference (growth ~ +4e-3 1/s, slowing): never whip. ln A = ln A0 + 0.04 t passes through the
+    reference's 5 % band in 1.2 s: whip over 4 s."""
+    fs = 5000.0
+    for dur in (1.0, 2.0):
+        t = np.arange(int(dur * fs)) / fs
+        m, d = _measure(0.0335 * 1.02 * (1 - 0.04 * np.exp(-0.1 * t)))
+        assert m.growth_rate_per_s - m.growth_rate_ci95_per_s > 2e-3  # the growth test alone would say whip
+        out = label_outcome(m, duration_s=d, reference_amplitude=0.0335, reference_stable=True)
+        assert out.kind in ("whirl", "undetermined"), out
+    t = np.arange(int(4 * fs)) / fs
+    m, d = _measure(0.0335 * np.exp(0.04 * (t - 3.5)))
+    out = label_outcome(m, duration_s=d, reference_amplitude=0.0335, reference_stable=True)
+    assert out.kind == "whip", out
+
+
 def test_on_a_stable_reference_is_whirl_not_whip():
     """The issue's case: growth +0.0021 1/s, 0.4 % from its stable reference, is a limit cycle."""
     m = CycleMeasurement(0.0337, 0.3, 20.8, 2.1e-3, 4, 5e-4, 1.0)

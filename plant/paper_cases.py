@@ -20,6 +20,8 @@ def cmr_vs_continuation(model: RotorModel, omega_w: float, max_cycles: int) -> d
     """Fig. 3: the continued branch, the CMR (P = 11) at a dozen of its speeds, folds, and their agreement.
 
     ``agree`` rows: (|dOmega| rpm, relative amplitude error, same stability, within the series radius).
+    Each continued point is matched with the CMR cycle of its own stability when the CMR has one
+    (else the nearest, and the row counts as a stability disagreement).
     """
     br = continue_rotor_cycles(model, omega_w=omega_w, max_steps=max_cycles, p_range_rpm=(-15.0, 15.0))
     cmr_rows, agree = [], []
@@ -30,7 +32,9 @@ def cmr_vs_continuation(model: RotorModel, omega_w: float, max_cycles: int) -> d
         cyc = red.cycles()
         if not cyc:
             continue
-        c = min(cyc, key=lambda c: abs(c.amplitude_rms(0) - q["amplitude_rms_bearing1"]))
+        # the CMR cycle on the continued point's branch: the same stability first, then the nearest amplitude
+        same = [c for c in cyc if c.stable == q["stable"]] or cyc
+        c = min(same, key=lambda c: abs(c.amplitude_rms(0) - q["amplitude_rms_bearing1"]))
         cmr_rows.append((q["speed_offset_rpm"], c.amplitude_rms(0), c.eccentricity_max(0), c.stable))
         agree.append((abs(q["speed_offset_rpm"]), abs(c.amplitude_rms(0) / q["amplitude_rms_bearing1"] - 1),
                       c.stable == q["stable"], c.within_series_radius is not False))

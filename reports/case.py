@@ -9,7 +9,7 @@ RPM_PER_RAD_S = 30.0 / math.pi
 
 def case_label(*, bearing_length_m: float | None = None, speed_rad_s: float | None = None,
                omega_w_rad_s: float | None = None, gamma: float | None = None) -> str:
-    """E.g. 'L_b = 20 mm, 2517.9 rpm (ω_w +5.0 rpm), γ = -8e+13 N/m³'; unknown parts are left out."""
+    """E.g. 'L_b = 20 mm, 2517.9 rpm (ω_w +5.0 rpm), γ = −8e13 N/m³'; unknown parts are left out."""
     parts = []
     if bearing_length_m is not None and math.isfinite(bearing_length_m):
         parts.append(f"L_b = {bearing_length_m * 1e3:g} mm")
@@ -19,8 +19,15 @@ def case_label(*, bearing_length_m: float | None = None, speed_rad_s: float | No
             s += f" (ω_w {(speed_rad_s - omega_w_rad_s) * RPM_PER_RAD_S:+.1f} rpm)"
         parts.append(s)
     if gamma is not None:
-        parts.append(f"γ = {gamma:.3g} N/m³")
+        parts.append(gamma_label(gamma))
     return ", ".join(parts)
+
+
+def gamma_label(gamma: float) -> str:
+    """A control gain for titles and legends: 'γ = 0 N/m³' or 'γ = −8e13 N/m³' (typeset minus)."""
+    if gamma == 0:
+        return "γ = 0 N/m³"
+    return f"γ = {gamma:.3g}".replace("e+", "e").replace("-", "−") + " N/m³"
 
 
 def titled(what: str, case: str) -> str:

@@ -15,9 +15,11 @@ from plant.paper_cases import cmr_vs_continuation, control_branch, cycle_forces,
 from plant.scenario import Scenario, apply_overrides
 from reports._pyplot import pyplot as _pyplot
 from reports._pyplot import save_png
+from reports.case import gamma_label
 from reports.envelope import fill_envelope
 
 LENGTHS_MM = (17.5, 18.75, 20.0)
+
 
 
 def _write_csv(path: Path, header: list[str], rows) -> None:
@@ -55,8 +57,9 @@ def fig3(base: Scenario, out: Path, report: dict, max_cycles: int, *, keep: list
         ax.set_title(f"L_b = {mm:g} mm", fontsize=9)
         ax.set_xlabel("dΩ = Ω - ω_w (rpm)")
         ax.set_ylabel("max eccentricity ε_max, bearing 1 (-)")
-        near = [a for a in agree if a[0] <= 2.0 and a[3]]
-        inside = [a for a in agree if a[3]]
+        # amplitude errors over pairs on the same branch (same stability); the rest count in stability agreement
+        near = [a for a in agree if a[0] <= 2.0 and a[3] and a[2]]
+        inside = [a for a in agree if a[3] and a[2]]
         report["fig3"][f"{mm}"] = {
             "classification": onset.classification(),
             "c1": onset.normal_form()["c1"], "d1": onset.normal_form().get("d1"),
@@ -64,7 +67,7 @@ def fig3(base: Scenario, out: Path, report: dict, max_cycles: int, *, keep: list
             "cmr_fold": case["cmr_fold_rpm"],
             "max_rel_amplitude_error_within_2rpm": max((a[1] for a in near), default=None),
             "max_rel_amplitude_error_within_series_radius": max((a[1] for a in inside), default=None),
-            "max_rel_amplitude_error_all": max((a[1] for a in agree), default=None),
+            "max_rel_amplitude_error_all": max((a[1] for a in agree if a[2]), default=None),
             "stability_agreement": f"{sum(a[2] for a in agree)}/{len(agree)}",
             "cycles": len(br.points),
         }
@@ -150,9 +153,10 @@ def fig6(base: Scenario, out: Path, report: dict, *, keep: list | None = None) -
             branch = control_branch(m, w, g, offs)
             pts = branch["points"]
             rows += [[mm, g, *p] for p in pts]
-            ax.plot([p[0] for p in pts if p[3]], [p[1] for p in pts if p[3]], "o", ms=3, label=f"gamma {g:g}, stable")
+            ax.plot([p[0] for p in pts if p[3]], [p[1] for p in pts if p[3]], "o", ms=3,
+                    label=f"{gamma_label(g)}, stable")
             ax.plot([p[0] for p in pts if not p[3]], [p[1] for p in pts if not p[3]], "x", ms=3,
-                    label=f"gamma {g:g}, unstable")
+                    label=f"{gamma_label(g)}, unstable")
             report["fig6"][f"{mm}"][f"{g:g}"] = {"classification": branch["classification"], "c1": branch["c1"]}
         ax.set_title(f"L_b = {mm:g} mm", fontsize=9)
         ax.set_xlabel("dΩ = Ω - ω_w (rpm)")
@@ -180,10 +184,10 @@ def figs78(base: Scenario, out: Path, report: dict, *, keep: list | None = None)
         if cyc is None:
             continue
         tt, fc, fz = cyc["t"], cyc["control_force_n"], cyc["vertical_bearing_force_n"]
-        a1.plot(tt, fc, label=f"gamma {g:g}")
-        a2.plot(tt, fz, label=f"gamma {g:g}")
-        b1.plot(tt, cyc["foundation_y1_m"] * 1e6, label=f"gamma {g:g}")
-        b2.plot(tt, cyc["journal_z1_m"] * 1e6, label=f"gamma {g:g}")
+        a1.plot(tt, fc, label=gamma_label(g))
+        a2.plot(tt, fz, label=gamma_label(g))
+        b1.plot(tt, cyc["foundation_y1_m"] * 1e6, label=gamma_label(g))
+        b2.plot(tt, cyc["journal_z1_m"] * 1e6, label=gamma_label(g))
         rows += [list(r) for r in zip(np.full(len(tt), g), tt, fc, fz, cyc["foundation_y1_m"], cyc["journal_z1_m"],
                                       strict=True)]
         report["figs78"][f"{g:g}"] = {k: cyc[k] for k in ("peak_control_force_n", "vertical_bearing_force_range_n",
@@ -253,8 +257,8 @@ def markdown_report(r: dict) -> str:
              "NTST 80) and transients (Radau).", "",
              "## Fig. 3: type of bifurcation and CMR vs continuation", "",
              "| L_b (mm) | CMR type | c1 (1/s) | d1 (1/s) | CMR fold (rpm) | continuation fold (rpm) | "
-             "max RMS error, within 2 rpm and the series radius | within the series radius | over the whole branch "
-             "| stability agreement |",
+             "max RMS error (same branch), within 2 rpm and the series radius | within the series radius | over the "
+             "whole branch | stability agreement (CMR cycles of the continued point's stability) |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for mm, d in r["fig3"].items():
         def pct(x):

@@ -16,7 +16,7 @@ def test_case_label_names_length_speed_and_gamma():
     """Oracle: hand-written strings for one case (SI in, mm and rpm out)."""
     w = 2512.941 * np.pi / 30
     s = case_label(bearing_length_m=0.0175, speed_rad_s=w + 5 * np.pi / 30, omega_w_rad_s=w, gamma=-8e13)
-    assert s == "L_b = 17.5 mm, 2517.9 rpm (ω_w +5.0 rpm), γ = -8e+13 N/m³"
+    assert s == "L_b = 17.5 mm, 2517.9 rpm (ω_w +5.0 rpm), γ = −8e13 N/m³"
     assert case_label(bearing_length_m=float("nan"), gamma=0.0) == "γ = 0 N/m³"
 
 
@@ -148,7 +148,7 @@ def test_run_figures_zoom_on_the_orbit(tmp_path):
     paths = plot_run(_record(c), Reference(_cycle(c), [], 11), c, tmp_path / "run", case=case, keep=keep)
     assert [Path(p).name for p in paths] == ["run-time.png", "run-orbit.png", "run-force.png"]
     for fig, p in zip(keep, paths, strict=True):
-        assert_figure(fig, p, "L_b = 20 mm", "γ = -8e+13 N/m³", "ω_w +5.3 rpm")
+        assert_figure(fig, p, "L_b = 20 mm", "γ = −8e13 N/m³", "ω_w +5.3 rpm")
     context, zoom = keep[1].axes
     assert context.get_xlim()[1] >= 1.0 and zoom.get_xlim()[1] - zoom.get_xlim()[0] < 0.1
     lo, hi = zoom.get_xlim()

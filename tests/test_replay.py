@@ -74,7 +74,7 @@ def test_plot_writes_pngs(logs, tmp_path):
     files = plot_log(a["log_path"], tmp_path, keep=keep)
     assert [Path(f).stem.rsplit("-", 1)[1] for f in files] == ["time", "orbit", "spectrum", "force", "timing"]
     for fig, f in zip(keep, files, strict=True):
-        assert_figure(fig, f, "L_b = 17.5 mm", "ω_w +2.0 rpm", "γ = -8e+13 N/m³")
+        assert_figure(fig, f, "L_b = 17.5 mm", "ω_w +2.0 rpm", "γ = −8e13 N/m³")
     spectrum = [t.get_text() for leg in keep[2].legends for t in leg.get_texts()]
     assert f"whirl {a['frequency_hz']:.3f} Hz (run summary)" in spectrum
     assert keep[2].axes[0].get_ylim()[0] > 1e-8 * keep[2].axes[0].get_ylim()[1]

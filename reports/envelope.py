@@ -18,6 +18,8 @@ def envelope(t: np.ndarray, y: np.ndarray, window_s: float) -> tuple[np.ndarray,
     edges = t[0] + window_s * np.arange(int(np.floor((t[-1] - t[0]) / window_s)) + 1)
     starts = np.unique(np.searchsorted(t, edges, side="left"))
     starts = starts[starts < len(t)]
+    if len(starts) > 1 and t[-1] - t[starts[-1]] < 0.9 * window_s:
+        starts = starts[:-1]  # a partial last window joins the one before: its min/max would dip at the end
     lo = np.minimum.reduceat(y, starts)
     hi = np.maximum.reduceat(y, starts)
     ends = np.append(starts[1:], len(t)) - 1

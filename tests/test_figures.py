@@ -100,16 +100,20 @@ def test_campbell_and_stability_map_figures(onset, tmp_path):
 
 
 def test_envelope_keeps_every_sample_inside_its_window():
-    """Oracle: brute force per window on an uneven time grid (what an implicit integrator returns)."""
+    """Oracle: brute force per window on an uneven time grid (what an implicit integrator returns);
+    a partial last window (here 0.3 of a period) joins the window before it, so the band does not
+    dip at the end, and still holds every sample."""
     from reports.envelope import envelope
 
-    t = np.sort(np.random.default_rng(1).uniform(0, 5, 4000))
-    y = np.sin(2 * np.pi * 7 * t) * np.exp(0.2 * t)
-    tm, lo, hi = envelope(t, y, 1 / 7)
-    edges = t[0] + np.arange(len(tm) + 1) / 7
-    for j in range(len(tm)):
-        sel = (t >= edges[j]) & (t < edges[j + 1]) if j < len(tm) - 1 else t >= edges[j]
-        assert lo[j] == y[sel].min() and hi[j] == y[sel].max()
+    for span in (5.0, 5.0 + 0.3 / 7):
+        t = np.sort(np.random.default_rng(1).uniform(0, span, 4000))
+        y = np.sin(2 * np.pi * 7 * t) * np.exp(0.2 * t)
+        tm, lo, hi = envelope(t, y, 1 / 7)
+        edges = t[0] + np.arange(len(tm) + 1) / 7
+        assert len(tm) == int((t[-1] - t[0]) * 7 + 0.1)  # whole periods only
+        for j in range(len(tm)):
+            sel = (t >= edges[j]) & (t < edges[j + 1]) if j < len(tm) - 1 else t >= edges[j]
+            assert lo[j] == y[sel].min() and hi[j] == y[sel].max()
 
 
 def _cycle(clearance, amp=0.03, centre=(0.13, -0.02), f_hz=20.9, stable=True):

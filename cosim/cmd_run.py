@@ -39,6 +39,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sample-rate", type=float, help=f"controller sample rate, Hz (default {D['sample_rate_hz']:g})")
     p.add_argument("--delay-samples", type=int, help=f"controller sampling delay, samples (default "
                    f"{D['delay_samples']})")
+    p.add_argument("--no-delay-in-reference", action="store_true",
+                   help="compare with the continuous-actuator CMR cycle instead of the default reference, which "
+                   "includes the controller's zero-order hold and --delay-samples delay at --sample-rate")
     p.add_argument("--mode", choices=["lockstep", "realtime"], help=f"default {D['mode']}")
     p.add_argument("--bus", metavar="INTERFACE[:CHANNEL]",
                    help="python-can bus, e.g. socketcan:vcan0 (default: python-can config, else rotorbus)")
@@ -115,6 +118,7 @@ def config_from_args(args: argparse.Namespace, scenario) -> RunConfig:
             log_path=Path(args.log) if args.log else None, faults=faults,
             on_controller_failure=given("on_controller_failure", D["on_controller_failure"]),
             plots=not args.no_plots, progress=progress_wanted(args),
+            reference_delay=not args.no_delay_in_reference,
         )
         cfg.validate()
     except ValueError as exc:
@@ -147,6 +151,18 @@ def run(args: argparse.Namespace) -> int:
     return 0 if all(r["end_reason"] in ("completed", "contact", "sensor_out_of_range") for r in results) else 1
 
 
+def _reference_how(r: dict) -> str:
+    """How the reference was computed: its actuator model, order and whether it is converged."""
+    if "reference_model" not in r:
+        return ""
+    conv = {True: ", converged", False: ", NOT converged in its time budget", None: ""}[r.get("reference_converged")]
+    err = r.get("reference_error_rms_estimate")
+    est = "" if err is None or not r.get("reference_amplitude_rms_bearing1") else \
+        f" (est. error {err / r['reference_amplitude_rms_bearing1'] * 100:.2g} %)"
+    return (f"\n  computed with     {r['reference_model']}, P = {r['reference_order']}{conv}{est}, "
+            f"{r.get('reference_cpu_s', 0.0):.2f} s CPU")
+
+
 def format_summary(r: dict) -> str:
     from plant.operating_point import rad_s_to_rpm
 
@@ -168,7 +184,8 @@ def format_summary(r: dict) -> str:
         f"eps_max {f(r['eccentricity_max_bearing1'], '.4f')}",
         f"CMR reference      RMS {f(r['reference_amplitude_rms_bearing1'], '.5f')} c_r, "
         f"f = {f(r['reference_frequency_hz'], '.4f')} Hz"
-        + ("" if r["reference_stable"] is None else f" ({'stable' if r['reference_stable'] else 'unstable'})"),
+        + ("" if r["reference_stable"] is None else f" ({'stable' if r['reference_stable'] else 'unstable'})")
+        + _reference_how(r),
     ]
     if r.get("amplitude_difference_relative") is not None:
         lines.append(f"difference         amplitude {r['amplitude_difference_relative'] * 100:+.2f} %, "

@@ -48,7 +48,8 @@ class RunConfig:
     command_timeout_s: float = 0.25
     controller_start_timeout_s: float = 60.0  # a slow target or an emulated kernel takes tens of seconds
     external_controller: bool = False  # pair with a controller already on the bus instead of starting one
-    reference_order: int = 11
+    reference_order: int | None = None  # None: adaptive, converged (cosim.reference.REFERENCE_CONTROL)
+    reference_delay: bool = True  # the reference includes the controller's ZOH + N-sample delay
     plots: bool = True
     progress: bool = False  # a progress line on stderr (the CLI sets it for a terminal)
 
@@ -69,8 +70,8 @@ class RunConfig:
             ("command_timeout_s", 0 < self.command_timeout_s <= 10, "(0, 10] s"),
             ("controller_start_timeout_s", 0 < self.controller_start_timeout_s <= 3600, "(0, 3600] s"),
             ("busy_poll_us", 0 <= self.busy_poll_us <= 100_000, "[0, 100000] us"),
-            ("reference_order", self.reference_order in (3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25),
-             "odd, 3 .. 25"),
+            ("reference_order", self.reference_order is None or self.reference_order in range(3, 32, 2),
+             "odd, 3 .. 31, or None (adaptive)"),
         ]
         for name, ok, allowed in checks:
             if not ok:
@@ -121,6 +122,13 @@ class RunConfig:
             warnings.simplefilter("always", BusLoadWarning)
             check_contract(self.sample_rate_hz, BusTiming(CAN_NOMINAL_BITRATE, CAN_DATA_BITRATE))
         return [str(c.message) for c in caught]
+
+    @property
+    def reference_actuator(self):
+        """The sampled actuator the reference's reduction includes (None: the continuous reference)."""
+        from plant.sampled_control import SampledActuator
+
+        return SampledActuator(float(self.sample_rate_hz), int(self.delay_samples)) if self.reference_delay else None
 
     @property
     def speed_offset_rad_s(self) -> float:

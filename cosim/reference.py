@@ -1,13 +1,28 @@
-"""The CMR reference limit cycle for a run's speed and gamma (the co-simulation's yardstick)."""
+"""The CMR reference limit cycle for a run's speed, gamma and sampled actuator (the co-simulation's yardstick).
+
+The run's controller samples u_yf at f_s and applies gamma u_yf^3 through a zero-order hold N samples
+late, so by default the reference is the reduction with that hold and delay in the cubic force
+(plant.sampled_control; Eqs. 10, 23a): the continuous reduction ignores the lag and misses the 1 kHz
+default job by 23 %. The order is chosen so that the reference cycle is converged
+(plant.cmr_convergence, :data:`REFERENCE_CONTROL`): near the fold the delayed series converges slowly
+(P >= 15 for 1 %).
+"""
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
 
+from plant.cmr import OrderControl
 from plant.operating_point import OperatingPoint
-from plant.rotor_cmr import PredictedCycle
+from plant.rotor_cmr import PredictedCycle, RotorReduction
+from plant.sampled_control import SampledActuator
+
+#: the reference's adaptive order: every valid cycle's RMS to 1e-4 c_r (0.25 % of the default job's
+#: cycle), orders 11, 15, ... within 20 s of CPU time
+REFERENCE_CONTROL = OrderControl(amplitude_tol=1e-4, first_order=11, order_step=4, max_order=31, time_budget_s=20.0)
 
 
 @dataclass(frozen=True)
@@ -15,13 +30,46 @@ class Reference:
     cycle: PredictedCycle | None  # None: no cycle predicted at this speed (stable equilibrium, no whip cycle)
     all_cycles: list[PredictedCycle]
     order: int
+    actuator: SampledActuator | None = None  # the hold and delay in the reduction (None: continuous force)
+    gamma: float = 0.0
+    converged: bool | None = None  # None: a fixed order, not checked
+    error_rms: float | None = None  # the chosen cycle's estimated truncation error, c_r
+    seconds: float = 0.0  # CPU time of the reduction(s)
+    reduction: RotorReduction | None = None
+
+    @property
+    def model_description(self) -> str:
+        """What the reference includes, in words (summary, log metadata)."""
+        a = self.actuator
+        if self.gamma == 0.0:
+            return "no control force (gamma = 0)"
+        if a is None:
+            return "continuous cubic force (no hold, no delay)"
+        return (f"ZOH + {a.delay_samples}-sample delay at {a.sample_rate_hz:g} Hz "
+                f"(lag {a.lag_s * 1e3:.3g} ms) in the cubic force")
 
     def to_dict(self) -> dict:
         return {
             "order": self.order,
+            "model": self.model_description,
+            "delay_in_reference": self.actuator is not None and self.gamma != 0.0,
+            "actuator": None if self.actuator is None else self.actuator.to_dict(),
+            "converged": self.converged,
+            "error_rms_estimate": self.error_rms,
+            "seconds": self.seconds,
             "cycle": None if self.cycle is None else self.cycle.to_dict(),
             "cycles": [c.to_dict() for c in self.all_cycles],
         }
+
+    def metadata(self) -> dict[str, str]:
+        """The log's "reference" metadata record: the chosen cycle and how it was computed."""
+        out = {k: str(v) for k, v in (self.cycle.to_dict() if self.cycle else {"cycle": "none"}).items()}
+        out.update(reference_model=self.model_description, reference_order=str(self.order),
+                   delay_in_reference=str(self.actuator is not None and self.gamma != 0.0),
+                   reference_converged=str(self.converged),
+                   reference_sample_rate_hz="" if self.actuator is None else repr(self.actuator.sample_rate_hz),
+                   reference_delay_samples="" if self.actuator is None else str(self.actuator.delay_samples))
+        return out
 
     def summary_dict(self) -> dict | None:
         """What the outcome test needs of the reference: amplitude, frequency, stability (None: no cycle)."""
@@ -30,13 +78,42 @@ class Reference:
             return None
         return {"amplitude_rms_bearing1": c.amplitude_rms(0), "frequency_hz": c.frequency_hz, "stable": c.stable}
 
+    def start_state(self, amplitude: float) -> np.ndarray:
+        """The state on this reference's cycle family whose bearing-1 RMS is ``amplitude`` (fraction of c_r)."""
+        from scipy.optimize import brentq
 
-def reference_cycle(op: OperatingPoint, gamma: float, *, order: int = 11) -> Reference:
-    """The stable predicted cycle if there is one (what a run should settle on), else the unstable one."""
-    cycles = op.reduction(gamma, order).cycles()
+        red = self.reduction
+        if red is None:
+            raise ValueError("this reference keeps no reduction to start from")
+        a = brentq(lambda s: red.cycle(s).amplitude_rms(0) - amplitude, 1e-9, max(3 * amplitude, 1e-6), xtol=1e-12)
+        return red.equilibrium.state + red.param.evaluate(np.array([a + 0j]))[:, 0]
+
+
+def _choose(cycles: list[PredictedCycle]) -> PredictedCycle | None:
+    """The stable predicted cycle if there is one (what a run should settle on), else the smallest one."""
     stable = [c for c in cycles if c.stable]
-    chosen = min(stable, key=lambda c: c.a) if stable else (min(cycles, key=lambda c: c.a) if cycles else None)
-    return Reference(chosen, cycles, order)
+    return min(stable, key=lambda c: c.a) if stable else (min(cycles, key=lambda c: c.a) if cycles else None)
+
+
+def reference_cycle(op: OperatingPoint, gamma: float, *, order: int | None = 11,
+                    actuator: SampledActuator | None = None, control: OrderControl | None = None) -> Reference:
+    """The reference at ``op`` for ``gamma`` through ``actuator`` (None: a continuous force).
+
+    ``order=None``: the adaptive order (``control``, default :data:`REFERENCE_CONTROL`); the reductions
+    use ``op``'s equilibrium (nothing is re-solved) and are memoized on ``op``.
+    """
+    gamma = float(gamma)
+    act = actuator if gamma != 0.0 else None  # no force: the hold and delay act on nothing
+    t0 = time.process_time()
+    if order is None:
+        found = op.converged_reduction(gamma, control or REFERENCE_CONTROL, act)
+        red, converged = found.reduction, found.converged
+    else:
+        red, converged = op.reduction(gamma, order, act), None
+    cycles = red.cycles()
+    chosen = _choose(cycles)
+    err = None if chosen is None else chosen.error_rms
+    return Reference(chosen, cycles, red.order, actuator, gamma, converged, err, time.process_time() - t0, red)
 
 
 def reference_message(ref: Reference) -> tuple:

@@ -81,6 +81,11 @@ class RunPlan:
         return self.op.relative_offset_m[0]
 
 
+def run_reference(op: OperatingPoint, cfg: RunConfig) -> Reference:
+    """The run's reference: the CMR with the run's own ZOH + N-sample delay (unless cfg.reference_delay is off)."""
+    return reference_cycle(op, cfg.gamma, order=cfg.reference_order, actuator=cfg.reference_actuator)
+
+
 def prepare_run(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None = None,
                 op: OperatingPoint | None = None, fmu_cache: Path | None = None) -> RunPlan:
     """Model, operating point, reference cycle, start state and FMU of a run (cfg validated first)."""
@@ -91,16 +96,18 @@ def prepare_run(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | No
         model = build_model(scenario)
         op = cfg.operating_point(model, omega_w_rad_s)
     model = op.model
-    ref = reference_cycle(op, cfg.gamma, order=cfg.reference_order)
+    ref = run_reference(op, cfg)
     if cfg.start_state is not None:
         w0, desc = np.asarray(cfg.start_state, dtype=float), "given state"
     else:
         amp = cfg.start_amplitude
         if amp is None:
             amp = ref.cycle.amplitude_rms(0) if ref.cycle is not None else 0.03
-        kind = "cycle" if ref.cycle is not None else "perturbed"
-        w0, _ = start_state_at(op, kind, amp, gamma=cfg.gamma, order=cfg.reference_order)
-        desc = f"{kind} at RMS {amp:.4g} c_r"
+        if ref.cycle is not None and amp > 0.0:
+            w0, desc = ref.start_state(amp), f"cycle at RMS {amp:.4g} c_r"
+        else:
+            w0, _ = start_state_at(op, "perturbed", amp, gamma=cfg.gamma)
+            desc = f"perturbed at RMS {amp:.4g} c_r"
     fmu_path = fmu_for(scenario, op, fmu_cache or cfg.log_dir / ".fmu-cache")
     return RunPlan(scenario, model, op, ref, w0, desc, fmu_path)
 
@@ -177,7 +184,7 @@ def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None
                 "git_revision": git_revision(), "fmu_guid": plant.guid, "fmu_path": str(plan.fmu_path)},
         "scenario": _flatten(scenario.to_dict()),
         "versions": versions(),
-        "reference": {k: str(v) for k, v in (ref.cycle.to_dict() if ref.cycle else {"cycle": "none"}).items()},
+        "reference": ref.metadata(),
     }
     import buscontract
 
@@ -349,6 +356,12 @@ def summarize(plan: RunPlan, rec: RunRecord, cfg: RunConfig, stats: dict, tap: T
     out["reference_amplitude_rms_bearing1"] = rc.amplitude_rms(0) if rc else None
     out["reference_frequency_hz"] = rc.frequency_hz if rc else None
     out["reference_stable"] = rc.stable if rc else None
+    out["reference_model"] = ref.model_description
+    out["reference_includes_delay"] = ref.actuator is not None and ref.gamma != 0.0
+    out["reference_order"] = ref.order
+    out["reference_converged"] = ref.converged
+    out["reference_error_rms_estimate"] = ref.error_rms
+    out["reference_cpu_s"] = ref.seconds
     if m["amplitude_rms_bearing1"] is not None and rc:
         out["amplitude_difference_relative"] = m["amplitude_rms_bearing1"] / rc.amplitude_rms(0) - 1
         out["frequency_difference_hz"] = m["frequency_hz"] - rc.frequency_hz
@@ -393,14 +406,12 @@ def rehearsal(scenario: Scenario, base: RunConfig) -> list[dict]:
     that without the actuator the orbit grows (whip) and with it the orbit stays on its reference (whirl).
     One operating point serves both runs (one omega_w, one equilibrium, one reduction per gamma).
     """
-    from plant.transient import start_state_at
-
     base.validate()
     op = base.operating_point(build_model(scenario))
-    ref = reference_cycle(op, base.gamma, order=base.reference_order)
+    ref = run_reference(op, base)
     if ref.cycle is None:
         raise RunError(f"no predicted cycle for gamma = {base.gamma:g} at this speed: choose another gamma or speed")
-    w0, _ = start_state_at(op, "cycle", ref.cycle.amplitude_rms(0), gamma=base.gamma, order=base.reference_order)
+    w0 = ref.start_state(ref.cycle.amplitude_rms(0))
     runs = []
     for name, gamma in (("uncontrolled", 0.0), ("controlled", base.gamma)):
         cfg = replace(base, name=name, gamma=gamma, start_state=tuple(w0))

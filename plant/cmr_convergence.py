@@ -63,18 +63,20 @@ def _next_order(order: int, control: OrderControl, steps: int | None, last_secon
 
 def converged_reduction(model: RotorModel, speed_rad_s: float, *, gamma: float, control: OrderControl,
                         x0: np.ndarray | None = None, sigma: complex | None = None,
-                        deadline: float | None = None) -> ConvergedReduction:
+                        deadline: float | None = None, equilibrium=None, actuator=None) -> ConvergedReduction:
     """The reduction at ``speed_rad_s`` at the lowest order whose plausible cycles are converged.
 
     Plausible: not excluded by the series radius, the bearing wall or the frequency (a root that is
-    an artefact of the truncation is not chased to higher orders).
+    an artefact of the truncation is not chased to higher orders). ``equilibrium``: the one at this speed,
+    if known (then nothing is re-solved); ``actuator``: the sampled actuator of the cubic force.
     """
     start = time.process_time()
     deadline = start + control.time_budget_s if deadline is None else deadline
     order = control.first_order
     while True:
         t0 = time.process_time()
-        red = reduce_rotor(model, speed_rad_s, order=order, gamma=gamma, x0=x0, sigma=sigma)
+        red = reduce_rotor(model, speed_rad_s, order=order, gamma=gamma, x0=x0, sigma=sigma,
+                           equilibrium=equilibrium, actuator=actuator)
         seconds = time.process_time() - t0
         cycles = red.cycles(include_invalid=True)
         plausible = [c for c in cycles if c.plausible]
@@ -98,7 +100,7 @@ def _fold_history_rpm(red: RotorReduction, speed: float, slope: float, omega_w: 
 
 
 def converged_fold(model: RotorModel, omega_w: float, onset: RotorReduction, *, gamma: float,
-                   control: OrderControl, deadline: float | None = None) -> dict | None:
+                   control: OrderControl, deadline: float | None = None, actuator=None) -> dict | None:
     """The fold of cycles at the lowest order whose estimated error is <= ``control.fold_tol_rpm``.
 
     The dict is :func:`plant.rotor_cmr.locate_fold`'s plus ``order``, ``error_rpm`` and ``converged``.
@@ -108,7 +110,7 @@ def converged_fold(model: RotorModel, omega_w: float, onset: RotorReduction, *, 
     order, speed0 = control.first_order, None
     while True:
         t0 = time.process_time()
-        found = fold_reduction(model, omega_w, onset, order=order, gamma=gamma, speed0=speed0)
+        found = fold_reduction(model, omega_w, onset, order=order, gamma=gamma, speed0=speed0, actuator=actuator)
         seconds = time.process_time() - t0
         if found is None:
             return None
@@ -127,13 +129,13 @@ def converged_fold(model: RotorModel, omega_w: float, onset: RotorReduction, *, 
 
 
 def adaptive_study(model: RotorModel, omega_w: float, offsets_rpm: np.ndarray, *, gamma: float,
-                   control: OrderControl) -> CMRStudy:
+                   control: OrderControl, actuator=None) -> CMRStudy:
     """:func:`plant.rotor_cmr.cmr_study` with the order adapted: the fold first (half the time budget at
     most), then each speed of the branch on its own, each with an equal share of the time left."""
     start = time.process_time()
-    onset = reduce_rotor(model, omega_w, order=control.first_order, gamma=gamma)
+    onset = reduce_rotor(model, omega_w, order=control.first_order, gamma=gamma, actuator=actuator)
     fold = converged_fold(model, omega_w, onset, gamma=gamma, control=control,
-                          deadline=start + 0.5 * control.time_budget_s)
+                          deadline=start + 0.5 * control.time_budget_s, actuator=actuator)
     deadline = start + control.time_budget_s
     branch: list[tuple[float, PredictedCycle]] = []
     reports: list[ConvergedReduction] = []
@@ -142,7 +144,7 @@ def adaptive_study(model: RotorModel, omega_w: float, offsets_rpm: np.ndarray, *
     for i, off in enumerate(offsets):
         share = time.process_time() + (deadline - time.process_time()) / (offsets.size - i)  # fair share
         cr = converged_reduction(model, omega_w + off / RPM, gamma=gamma, control=control, x0=x0, sigma=sigma,
-                                 deadline=share)
+                                 deadline=share, actuator=actuator)
         x0, sigma = cr.reduction.equilibrium.x, cr.reduction.param.lam
         branch.extend((float(off), c) for c in cr.cycles)
         reports.append(cr)

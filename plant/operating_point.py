@@ -70,14 +70,38 @@ class OperatingPoint:
         """Equilibrium journal-minus-foundation displacement (y, z) of each bearing, shape (n_bearings, 2), m."""
         return self.model.relative(self.equilibrium.x)
 
-    def reduction(self, gamma: float | None = None, order: int = 11):
-        """The CMR at this speed for ``gamma`` (None: the scenario's control.gamma), memoized."""
+    def reduction(self, gamma: float | None = None, order: int = 11, actuator=None):
+        """The CMR at this speed for ``gamma`` (None: the scenario's control.gamma), memoized.
+
+        ``actuator``: a :class:`plant.sampled_control.SampledActuator` the cubic force goes through
+        (None: the continuous force of Eq. 10).
+        """
         from plant.rotor_cmr import reduce_rotor
 
         g = self.model.gamma if gamma is None else float(gamma)
-        key = (g, int(order))
+        key = (g, int(order)) if actuator is None else (g, int(order), actuator)
         red = self._reductions.get(key)
         if red is None:
             red = self._reductions[key] = reduce_rotor(self.model, self.speed_rad_s, order=int(order), gamma=g,
-                                                       equilibrium=self.equilibrium)
+                                                       equilibrium=self.equilibrium, actuator=actuator)
         return red
+
+    def converged_reduction(self, gamma: float | None = None, control=None, actuator=None):
+        """The CMR at the lowest order whose cycles are converged (plant.cmr_convergence), memoized.
+
+        ``control``: a :class:`plant.cmr.OrderControl` (tolerances, CPU-time budget). Returns the
+        :class:`plant.cmr_convergence.ConvergedReduction`; its reduction is memoized under its order too.
+        """
+        from plant.cmr import OrderControl
+        from plant.cmr_convergence import converged_reduction
+
+        g = self.model.gamma if gamma is None else float(gamma)
+        control = control or OrderControl()
+        key = ("converged", g, control, actuator)
+        found = self._reductions.get(key)
+        if found is None:
+            found = self._reductions[key] = converged_reduction(self.model, self.speed_rad_s, gamma=g, control=control,
+                                                                equilibrium=self.equilibrium, actuator=actuator)
+            red = found.reduction
+            self._reductions.setdefault((g, red.order) if actuator is None else (g, red.order, actuator), red)
+        return found

@@ -36,8 +36,16 @@ FREQUENCY_TOLERANCE = 0.25  # |f / f_whirl - 1| beyond this: a series artefact, 
 UNCONVERGED_FRACTION = 0.1  # an estimated truncation error beyond this fraction of the RMS: not a prediction
 
 
-def rotor_nonlinearity(model: RotorModel, eq: Equilibrium, gamma: float) -> callable:
-    """F(W(p)) of Eq. (3) as jets: bearing forces on the relative motion (Eq. 6) and gamma u_yf^3."""
+def rotor_nonlinearity(model: RotorModel, eq: Equilibrium, gamma: float, *, actuator=None,
+                       lam: complex | None = None) -> callable:
+    """F(W(p)) of Eq. (3) as jets: bearing forces on the relative motion (Eq. 6) and gamma u_yf^3.
+
+    ``actuator`` (a :class:`plant.sampled_control.SampledActuator`): the cubic force goes through its
+    zero-order hold and N-sample delay, each monomial of it weighted by H(Lambda_k) at the critical
+    eigenvalue ``lam`` (plant.sampled_control); None: a continuous actuator.
+    """
+    if actuator is not None and lam is None:
+        raise ValueError("a sampled actuator needs the critical eigenvalue lam")
     n, nb = model.n_dof, model.n_bearings
     jd, fd = model.journal_dofs, model.foundation_dofs
     r_e = model.relative(eq.x)  # (n_bearings, 2)
@@ -67,8 +75,12 @@ def rotor_nonlinearity(model: RotorModel, eq: Equilibrium, gamma: float) -> call
         if np.any(g != 0.0):
             u = Jet(space, w[fy_dofs].T.copy())
             u.coef[0] = eq.x[fy_dofs]
-            fc = (u * u * u) * g
-            out[n + fy_dofs] += fc.coef.T
+            fc = ((u * u * u) * g).coef
+            if actuator is not None:
+                from plant.sampled_control import monomial_transfer
+
+                fc = fc * monomial_transfer(actuator, space, lam)[:, None]
+            out[n + fy_dofs] += fc.T
         out[:, 0] = 0.0
         return out
 
@@ -83,6 +95,7 @@ class RotorReduction:
     equilibrium: Equilibrium
     gamma: float
     param: Parameterization
+    actuator: object = None  # the SampledActuator the cubic force went through (None: continuous)
 
     @property
     def speed_rad_s(self) -> float:
@@ -94,7 +107,7 @@ class RotorReduction:
 
     def truncated(self, order: int) -> RotorReduction:
         """This reduction cut at a lower odd ``order`` (identical to reducing at that order, no cost)."""
-        return RotorReduction(self.model, self.equilibrium, self.gamma, self.param.truncated(order))
+        return RotorReduction(self.model, self.equilibrium, self.gamma, self.param.truncated(order), self.actuator)
 
     def normal_form(self) -> dict[str, float]:
         a, ph = self.param.amplitude_coefficients, self.param.phase_coefficients
@@ -293,9 +306,10 @@ def _sigma_guess(model: RotorModel, eq: Equilibrium, gamma: float) -> complex:
 
 def reduce_rotor(model: RotorModel, speed_rad_s: float, *, order: int | None = 5, gamma: float | None = None,
                  x0: np.ndarray | None = None, sigma: complex | None = None,
-                 equilibrium: Equilibrium | None = None, control: OrderControl | None = None) -> RotorReduction:
+                 equilibrium: Equilibrium | None = None, control: OrderControl | None = None,
+                 actuator=None) -> RotorReduction:
     """The CMR of the rotor at ``speed_rad_s`` (Eqs. 11-24) at a fixed ``order``; ``equilibrium``: the one
-    there, if known.
+    there, if known; ``actuator``: the sampled actuator of the cubic force (None: continuous, Eq. 10).
 
     ``order=None``: the lowest order (from ``control.first_order`` up) at which every valid predicted cycle's
     amplitude moves less than ``control.amplitude_tol`` (:func:`plant.cmr_convergence.converged_reduction`);
@@ -305,9 +319,8 @@ def reduce_rotor(model: RotorModel, speed_rad_s: float, *, order: int | None = 5
     if order is None:
         from plant.cmr_convergence import converged_reduction
 
-        x0 = equilibrium.x if equilibrium is not None and x0 is None else x0
         return converged_reduction(model, speed_rad_s, gamma=gamma, control=control or OrderControl(),
-                                   x0=x0, sigma=sigma).reduction
+                                   x0=x0, sigma=sigma, equilibrium=equilibrium, actuator=actuator).reduction
     eq = solve_equilibrium(model, speed_rad_s, x0) if equilibrium is None else equilibrium
     A, B = first_order_pencil(model, eq, gamma)
     if sigma is None:
@@ -315,8 +328,8 @@ def reduce_rotor(model: RotorModel, speed_rad_s: float, *, order: int | None = 5
     lam, phi, psi = critical_eigentriplet(A, B, sigma * (1 + 1e-7) + 1e-9j)
     phi_n = normalize_mode(model, phi)
     psi = psi / np.conj(np.conj(psi) @ (B @ phi_n))  # keep psi^H B phi = 1 after rescaling phi
-    problem = HopfProblem(A, B, rotor_nonlinearity(model, eq, gamma), lam, phi_n, psi)
-    return RotorReduction(model, eq, gamma, solve_invariance(problem, order))
+    problem = HopfProblem(A, B, rotor_nonlinearity(model, eq, gamma, actuator=actuator, lam=lam), lam, phi_n, psi)
+    return RotorReduction(model, eq, gamma, solve_invariance(problem, order), actuator)
 
 
 @dataclass
@@ -350,36 +363,38 @@ class CMRStudy:
 
 
 def predicted_branch(model: RotorModel, omega_w: float, offsets_rpm: np.ndarray, *, order: int, gamma: float,
-                     x0: np.ndarray | None = None) -> list[tuple[float, PredictedCycle]]:
+                     x0: np.ndarray | None = None, actuator=None) -> list[tuple[float, PredictedCycle]]:
     """Predicted cycles at each speed offset, recomputing the reduction at every speed (invalid ones flagged)."""
     out = []
     sigma = None
     for off in offsets_rpm:
-        red = reduce_rotor(model, omega_w + off / RPM, order=order, gamma=gamma, x0=x0, sigma=sigma)
+        red = reduce_rotor(model, omega_w + off / RPM, order=order, gamma=gamma, x0=x0, sigma=sigma,
+                           actuator=actuator)
         x0, sigma = red.equilibrium.x, red.param.lam
         out.extend((float(off), c) for c in red.cycles(include_invalid=True))
     return out
 
 
 def locate_fold(model: RotorModel, omega_w: float, onset: RotorReduction, *, order: int, gamma: float,
-                iterations: int = 4, speed0: float | None = None) -> dict | None:
+                iterations: int = 4, speed0: float | None = None, actuator=None) -> dict | None:
     """Fold of cycles: where the amplitude equation turns (g'(s) = 0), refined at the fold's own speed.
 
     ``speed0``: a first guess of the fold's speed (e.g. the fold at a lower order); the iteration then
     starts with a reduction there instead of at ``onset``.
     """
     found = fold_reduction(model, omega_w, onset, order=order, gamma=gamma, iterations=iterations,
-                           speed0=speed0)
+                           speed0=speed0, actuator=actuator)
     return None if found is None else found[0]
 
 
 def fold_reduction(model: RotorModel, omega_w: float, onset: RotorReduction, *, order: int, gamma: float,
                    iterations: int = 4, speed0: float | None = None,
-                   tol_rad_s: float = 1e-8) -> tuple[dict, RotorReduction, float] | None:
+                   tol_rad_s: float = 1e-8, actuator=None) -> tuple[dict, RotorReduction, float] | None:
     """:func:`locate_fold` plus the reduction at the fold's speed and d Re(lambda_1)/d Omega there."""
     red = onset
     if speed0 is not None:
-        red = reduce_rotor(model, speed0, order=order, gamma=gamma, x0=onset.equilibrium.x, sigma=onset.param.lam)
+        red = reduce_rotor(model, speed0, order=order, gamma=gamma, x0=onset.equilibrium.x, sigma=onset.param.lam,
+                           actuator=actuator)
     fold = fold_of_cycles(red.param.amplitude_coefficients)
     if fold is None:
         return None
@@ -392,7 +407,8 @@ def fold_reduction(model: RotorModel, omega_w: float, onset: RotorReduction, *, 
         if not np.isfinite(speed_new) or speed_new <= 0 or abs(speed_new - omega_w) > 0.5 * omega_w:
             return None
         step, speed = abs(speed_new - speed), speed_new
-        red = reduce_rotor(model, speed, order=order, gamma=gamma, x0=red.equilibrium.x, sigma=red.param.lam)
+        red = reduce_rotor(model, speed, order=order, gamma=gamma, x0=red.equilibrium.x, sigma=red.param.lam,
+                           actuator=actuator)
         fold = fold_of_cycles(red.param.amplitude_coefficients)
         if fold is None:
             return None
@@ -422,11 +438,12 @@ def _b1_slope(model: RotorModel, speed: float, gamma: float, red: RotorReduction
 
 def cmr_study(model: RotorModel, *, order: int | None = None, gamma: float | None = None,
               offsets_rpm: np.ndarray | None = None, omega_w: float | None = None,
-              control: OrderControl | None = None) -> CMRStudy:
+              control: OrderControl | None = None, actuator=None) -> CMRStudy:
     """The CMR at omega_w, the predicted branch over ``offsets_rpm`` and the fold of cycles.
 
     ``order=None`` (default) adapts the order to the fold and to every cycle until they stop moving
     (:mod:`plant.cmr_convergence`, tolerances and time budget in ``control``); an integer fixes it.
+    ``actuator``: the cubic force through a sampled, delayed actuator (plant.sampled_control).
     """
     gamma = model.gamma if gamma is None else float(gamma)
     if omega_w is None:
@@ -437,29 +454,32 @@ def cmr_study(model: RotorModel, *, order: int | None = None, gamma: float | Non
     if order is None:
         from plant.cmr_convergence import adaptive_study
 
-        return adaptive_study(model, omega_w, offsets_rpm, gamma=gamma, control=control or OrderControl())
-    onset = reduce_rotor(model, omega_w, order=order, gamma=gamma)
-    branch = predicted_branch(model, omega_w, offsets_rpm, order=order, gamma=gamma, x0=onset.equilibrium.x)
-    fold = locate_fold(model, omega_w, onset, order=order, gamma=gamma)
+        return adaptive_study(model, omega_w, offsets_rpm, gamma=gamma, control=control or OrderControl(),
+                              actuator=actuator)
+    onset = reduce_rotor(model, omega_w, order=order, gamma=gamma, actuator=actuator)
+    branch = predicted_branch(model, omega_w, offsets_rpm, order=order, gamma=gamma, x0=onset.equilibrium.x,
+                              actuator=actuator)
+    fold = locate_fold(model, omega_w, onset, order=order, gamma=gamma, actuator=actuator)
     return CMRStudy(order, gamma, omega_w, onset, branch, fold)
 
 
 # ---- control design (Sect. 2.2, Eq. 10) ---------------------------------------------------------
-def coefficients_vs_gamma(model: RotorModel, omega_w: float, gammas: np.ndarray, *, order: int = 5) -> np.ndarray:
+def coefficients_vs_gamma(model: RotorModel, omega_w: float, gammas: np.ndarray, *, order: int = 5,
+                          actuator=None) -> np.ndarray:
     """c1 and d1 at omega_w for each gamma, shape (len(gammas), 2)."""
     out = []
     x0 = sigma = None
     for g in gammas:
-        red = reduce_rotor(model, omega_w, order=order, gamma=float(g), x0=x0, sigma=sigma)
+        red = reduce_rotor(model, omega_w, order=order, gamma=float(g), x0=x0, sigma=sigma, actuator=actuator)
         x0, sigma = red.equilibrium.x, red.param.lam
         nf = red.normal_form()
         out.append((nf["c1"], nf.get("d1", np.nan)))
     return np.array(out)
 
 
-def gamma_for_type_change(model: RotorModel, omega_w: float, *, order: int = 5) -> float:
+def gamma_for_type_change(model: RotorModel, omega_w: float, *, order: int = 5, actuator=None) -> float:
     """The gamma at which c1 = 0 (sub- <-> super-critical). c1 is affine in gamma (gamma enters at cubic order)."""
-    c = coefficients_vs_gamma(model, omega_w, np.array([0.0, -1e13]), order=order)[:, 0]
+    c = coefficients_vs_gamma(model, omega_w, np.array([0.0, -1e13]), order=order, actuator=actuator)[:, 0]
     slope = (c[1] - c[0]) / -1e13
     if slope == 0:
         raise CMRError("the control force does not change c1 for this model")
@@ -467,7 +487,7 @@ def gamma_for_type_change(model: RotorModel, omega_w: float, *, order: int = 5) 
 
 
 def gamma_for_target_amplitude(model: RotorModel, omega_w: float, offset_rpm: float, target_rms: float, *,
-                               order: int = 5, gamma_max: float = -1e16) -> dict:
+                               order: int = 5, gamma_max: float = -1e16, actuator=None) -> dict:
     """The weakest gamma (closest to 0) whose stable predicted cycle at ``offset_rpm`` has RMS <= target.
 
     Returns the gamma, the predicted cycle and its peak actuator force. Larger |gamma| always helps
@@ -478,7 +498,7 @@ def gamma_for_target_amplitude(model: RotorModel, omega_w: float, offset_rpm: fl
     speed = omega_w + offset_rpm / RPM
 
     def amplitude(g: float) -> float:
-        red = reduce_rotor(model, speed, order=order, gamma=g)
+        red = reduce_rotor(model, speed, order=order, gamma=g, actuator=actuator)
         stable = [c for c in red.cycles() if c.stable]
         return min((c.amplitude_rms(0) for c in stable), default=np.inf) if stable else np.inf
 
@@ -491,7 +511,7 @@ def gamma_for_target_amplitude(model: RotorModel, omega_w: float, offset_rpm: fl
             if hi < gamma_max:
                 raise CMRError(f"no gamma down to {gamma_max:g} N/m^3 reaches RMS {target_rms} at {offset_rpm} rpm")
         g = brentq(lambda x: (amplitude(x) if np.isfinite(amplitude(x)) else 10.0) - target_rms, hi, lo, rtol=1e-6)
-    red = reduce_rotor(model, speed, order=order, gamma=g)
+    red = reduce_rotor(model, speed, order=order, gamma=g, actuator=actuator)
     stable = [c for c in red.cycles() if c.stable]
     cyc = min(stable, key=lambda c: c.amplitude_rms(0)) if stable else None
     return {

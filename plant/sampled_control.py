@@ -28,10 +28,10 @@ import numpy as np
 
 from plant.cmr import HopfProblem, Nonlinearity, critical_eigentriplet, solve_invariance
 from plant.equilibrium import Equilibrium, solve_equilibrium
-from plant.jets import Jet, JetSpace
+from plant.jets import JetSpace
 from plant.linear import critical_eigenvalue, eigenvalues, first_order_pencil, normalize_mode
 from plant.model import RotorModel
-from plant.rotor_cmr import RotorReduction, rotor_nonlinearity
+from plant.rotor_cmr import RotorReduction, reduce_rotor, rotor_nonlinearity
 
 SAMPLE_RATE_RANGE_HZ = (10.0, 1e6)
 DELAY_SAMPLES_MAX = 100_000
@@ -90,22 +90,8 @@ def monomial_transfer(actuator: SampledActuator | None, space: JetSpace, lam: co
 
 def sampled_control_nonlinearity(model: RotorModel, eq: Equilibrium, gamma: float, lam: complex,
                                  actuator: SampledActuator | None) -> Nonlinearity:
-    """F(W(p)) of Eq. (3): bearing forces (rotor_nonlinearity at gamma = 0) plus the sampled cubic force."""
-    bearings = rotor_nonlinearity(model, eq, 0.0)
-    n = model.n_dof
-    fy = model.foundation_dofs[:, 0]
-
-    def F(space: JetSpace, w: np.ndarray) -> np.ndarray:
-        out = bearings(space, w)
-        if gamma != 0.0:
-            u = Jet(space, w[fy].T.copy())
-            u.coef[0] = eq.x[fy]
-            fc = (u * u * u).coef * gamma  # (size, 2 actuators)
-            out[n + fy] += (fc * monomial_transfer(actuator, space, lam)[:, None]).T
-            out[:, 0] = 0.0
-        return out
-
-    return F
+    """F(W(p)) of Eq. (3): bearing forces plus the cubic force through ``actuator`` (rotor_nonlinearity's)."""
+    return rotor_nonlinearity(model, eq, gamma, actuator=actuator, lam=lam)
 
 
 @dataclass
@@ -139,7 +125,7 @@ class CriticalPair:
         """The CMR (Eqs. 18-23) at this speed for control gain ``gamma`` applied through ``actuator``."""
         F = sampled_control_nonlinearity(self.model, self.equilibrium, float(gamma), self.lam, actuator)
         problem = HopfProblem(self.A, self.B, F, self.lam, self.phi, self.psi)
-        return RotorReduction(self.model, self.equilibrium, float(gamma), solve_invariance(problem, order))
+        return RotorReduction(self.model, self.equilibrium, float(gamma), solve_invariance(problem, order), actuator)
 
 
 def critical_pair(model: RotorModel, speed_rad_s: float, *, x0: np.ndarray | None = None,
@@ -158,7 +144,7 @@ def critical_pair(model: RotorModel, speed_rad_s: float, *, x0: np.ndarray | Non
 def reduce_rotor_sampled(model: RotorModel, speed_rad_s: float, *, gamma: float, order: int = 11,
                          actuator: SampledActuator | None = None, x0: np.ndarray | None = None) -> RotorReduction:
     """The CMR of the rotor with the cubic force applied through a sampled, delayed actuator."""
-    return critical_pair(model, speed_rad_s, x0=x0).reduction(gamma, order, actuator)
+    return reduce_rotor(model, speed_rad_s, order=order, gamma=gamma, actuator=actuator, x0=x0)
 
 
 def sampled_reference_cycle(model: RotorModel, speed_rad_s: float, gamma: float, *, order: int = 11,

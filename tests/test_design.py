@@ -12,6 +12,7 @@ from plant.design import GammaPolynomial, analyze_key, hopf_curve
 from plant.linear import instability_speed
 from plant.model import build_model
 from plant.rotor_cmr import RPM, gamma_for_type_change, locate_fold, reduce_rotor
+from plant.sampled_control import SampledActuator
 from plant.scenario import resolve_scenario
 
 BASE = resolve_scenario(None, [])
@@ -117,8 +118,9 @@ def test_fold_offsets_against_continuation():
 
 @pytest.mark.slow
 def test_map_point_against_lockstep_run(tmp_path):
-    """Oracle: a 10 s lock-step co-simulation at 10 kHz (lag 0.05 ms) of the chart's point 18.75 mm,
-    gamma = -5e13, +5 rpm, started on the predicted cycle: amplitude within 1 %, peak force within 2 %."""
+    """Oracle: a 10 s lock-step co-simulation at 5 kHz (lag 0.1 ms, the bus's highest rate) of the chart's
+    point 18.75 mm, gamma = -5e13, +5 rpm, with the chart computed for that sampled actuator, started on the
+    predicted cycle: the run is whirl, amplitude within 1 %, peak force within 2 %."""
     from pathlib import Path
 
     from cosim.inprocess import run_inprocess
@@ -126,13 +128,15 @@ def test_map_point_against_lockstep_run(tmp_path):
 
     [pt] = hopf_curve(BASE, "bearing.length", np.array([0.01875]))
     g = -5e13
-    k = analyze_key(pt, -1e14, 1e13, offset_rpm=5.0, order=11, actuator=None)
+    act = SampledActuator(5000.0, 0)
+    k = analyze_key(pt, -1e14, 1e13, offset_rpm=5.0, order=11, actuator=act)
     ev = k.evaluate(np.array([g]))
-    red = reduce_rotor(pt.model, pt.omega_w_rad_s + 5.0 / RPM, order=11, gamma=g)
+    red = reduce_rotor(pt.model, pt.omega_w_rad_s + 5.0 / RPM, order=11, gamma=g, actuator=act)
     cyc = min((c for c in red.cycles() if c.stable), key=lambda c: c.a)
-    cfg = RunConfig(name="design-point", sample_rate_hz=10000.0, duration_s=10.0, gamma=g, log_dir=Path(tmp_path),
+    cfg = RunConfig(name="design-point", sample_rate_hz=5000.0, duration_s=10.0, gamma=g, log_dir=Path(tmp_path),
                     plots=False, start_state=tuple(cyc.state_at(0, pt.model, red)))
     out, _ = run_inprocess(pt.model.scenario, cfg, fmu_cache=str(Path(tmp_path) / "fmu"),
                            omega_w_rad_s=pt.omega_w_rad_s)
+    assert out["outcome_kind"] == "whirl"
     assert out["amplitude_rms_bearing1"] == pytest.approx(ev["amplitude_rms_bearing1"][0], rel=0.01)
     assert out["control_force_peak_n"] == pytest.approx(ev["peak_control_force_n"][0], rel=0.02)

@@ -125,3 +125,54 @@ def test_predicted_whip_from_delay_grows_in_lockstep(default_job, tmp_path):
     cyc, out = _lockstep(model, w, speed, 2000.0, 1, 11, 10.0, tmp_path)
     assert cyc is None
     assert out["outcome"] in ("growing (whip)", "contact (whip)")
+
+
+# ---- the run's reference includes the delay ----------------------------------------------------------
+def test_run_reference_is_the_delayed_reduction_at_the_runs_rate(default_job):
+    """Oracle: the delayed reduction built independently (plant.sampled_control.critical_pair: its own
+    equilibrium solve and eigentriplet) at the order the run's adaptive reference chose; the run's
+    reference at 5 kHz is that cycle, says so, reuses the operating point's equilibrium, and the
+    continuous reference (reference_delay off) is the plain reduce_rotor one."""
+    from cosim.config import RunConfig
+    from cosim.run import run_reference
+    from plant.operating_point import OperatingPoint
+
+    model, w, speed = default_job
+    op = OperatingPoint.at(model, speed_offset_rad_s=5.0 / RPM, omega_w_rad_s=w)
+    cfg = RunConfig(sample_rate_hz=5000.0, delay_samples=0, gamma=GAMMA)
+    ref = run_reference(op, cfg)
+    assert ref.converged and ref.order >= 15 and ref.reduction.equilibrium is op.equilibrium
+    assert ref.to_dict()["delay_in_reference"] and "0-sample delay at 5000 Hz" in ref.model_description
+    red = critical_pair(model, speed).reduction(GAMMA, ref.order, SampledActuator(5000.0, 0))
+    cyc = min((c for c in red.cycles() if c.stable), key=lambda c: c.a)
+    assert ref.cycle.amplitude_rms(0) == pytest.approx(cyc.amplitude_rms(0), rel=1e-7)
+    assert ref.start_state(ref.cycle.amplitude_rms(0)) == pytest.approx(cyc.state_at(0, model, red), rel=1e-6,
+                                                                        abs=1e-12)
+    cont = run_reference(op, RunConfig(sample_rate_hz=5000.0, gamma=GAMMA, reference_delay=False))
+    assert not cont.to_dict()["delay_in_reference"] and cont.actuator is None
+    plain = [c for c in reduce_rotor(model, speed, order=cont.order, gamma=GAMMA).cycles() if c.stable]
+    assert cont.cycle.amplitude_rms(0) == pytest.approx(min(c.amplitude_rms(0) for c in plain), rel=1e-7)
+    assert ref.cycle.amplitude_rms(0) > 1.03 * cont.cycle.amplitude_rms(0)  # 0.1 ms of lag: +3.8 %
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fs", [1000.0, 5000.0])
+def test_default_job_stays_within_1_percent_of_the_runs_own_reference(tmp_path, fs):
+    """Oracle: the lock-step co-simulation itself (in-process controller, DBC quantization). The default
+    job's controlled run (20 mm, +5 rpm, gamma = -8e13, 10 s, started on the run's reference) at
+    --sample-rate fs settles within 1 % of the run's own reference, which includes the ZOH and the
+    delay; at 1 kHz the continuous reference is more than 15 % off, so the check can fail."""
+    from cosim.config import RunConfig
+    from cosim.inprocess import run_inprocess
+
+    sc = resolve_scenario(None, [])
+    cfg = RunConfig(name="controlled", sample_rate_hz=fs, log_dir=Path(tmp_path), plots=False)
+    out, _ = run_inprocess(sc, cfg, fmu_cache=str(Path(tmp_path) / "fmu"))
+    assert out["reference_includes_delay"] and out["reference_converged"]
+    assert out["outcome_kind"] == "whirl"
+    assert abs(out["amplitude_difference_relative"]) < 0.01, out["amplitude_difference_relative"]
+    if fs == 1000.0:
+        model = build_model(sc)
+        w = instability_speed(model).speed_rad_s
+        cont = [c for c in reduce_rotor(model, w + 5.0 / RPM, order=15, gamma=GAMMA).cycles() if c.stable]
+        assert out["amplitude_rms_bearing1"] > 1.15 * min(c.amplitude_rms(0) for c in cont)

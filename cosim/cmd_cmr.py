@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim.cli import UserError, add_scenario_arguments, emit_json, scenario_from_args
+from cosim.cmd_design import actuator_from_args, add_actuator_arguments
 
 DEFAULT_TIME_BUDGET_S = 60.0  # of the adaptive order (see README "CMR convergence")
 
@@ -44,6 +45,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--design-target", type=float, metavar="RMS",
                    help="also find the gamma that keeps the stable cycle RMS (fraction of c_r) below this target")
     p.add_argument("--design-offset-rpm", type=float, default=5.0, help="speed offset for --design-target (default 5)")
+    add_actuator_arguments(p)
     p.add_argument("--json", action="store_true", help="print the results as one JSON object")
     p.add_argument("--plot", metavar="DIR", help="write cmr_branch.png and cmr_orbits.png to DIR")
 
@@ -61,18 +63,22 @@ def run(args: argparse.Namespace) -> int:
     except CMRError as exc:
         raise UserError(f"--order/--fold-tol-rpm/--amplitude-tol/--time-budget: {exc}") from None
     offsets = parse_offsets(args.speed_offsets_rpm)
+    actuator = actuator_from_args(args)
     model = build_model(scenario_from_args(args))
     try:
-        study = cmr_study(model, order=args.order, gamma=args.gamma, offsets_rpm=offsets, control=control)
+        study = cmr_study(model, order=args.order, gamma=args.gamma, offsets_rpm=offsets, control=control,
+                          actuator=actuator)
     except CMRError as exc:
         raise UserError(str(exc)) from None
     d = study.to_dict()
+    d["actuator"] = None if actuator is None else actuator.to_dict()
     w = study.instability_speed_rad_s
     try:
-        d["control"] = {"gamma_type_change": gamma_for_type_change(model, w, order=min(args.order or 5, 5))}
+        d["control"] = {"gamma_type_change": gamma_for_type_change(model, w, order=min(args.order or 5, 5),
+                                                                   actuator=actuator)}
         if args.design_target is not None:
             d["control"]["design"] = gamma_for_target_amplitude(
-                model, w, args.design_offset_rpm, args.design_target, order=args.order or 11
+                model, w, args.design_offset_rpm, args.design_target, order=args.order or 11, actuator=actuator
             )
     except CMRError as exc:
         raise UserError(str(exc)) from None
@@ -123,6 +129,9 @@ def format_report(d: dict) -> str:
         f"instability speed   {d['instability_speed_rpm']:.3f} rpm ({d['instability_speed_rad_s']:.6f} rad/s), "
         f"gamma = {d['gamma']:g} N/m^3",
         f"expansion           {_order_line(d)}",
+        "actuator            continuous cubic force" if not d.get("actuator") else
+        f"actuator            cubic force through a ZOH + {d['actuator']['delay_samples']}-sample delay at "
+        f"{d['actuator']['sample_rate_hz']:g} Hz (lag {d['actuator']['lag_s'] * 1e3:.3g} ms)",
         f"normal form         b1 = {nf['b1']:+.3e}  b2 = {nf['b2']:.4f}  c1 = {nf['c1']:+.5g}  c2 = {nf['c2']:+.5g}"
         + (f"  d1 = {nf['d1']:+.5g}  d2 = {nf['d2']:+.5g}" if "d1" in nf else "")
         + "  (1/s; amplitude in c_r RMS)",

@@ -65,30 +65,41 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="design target: stable cycle RMS <= A (fraction of c_r)")
     p.add_argument("--force-limit", type=float, metavar="F",
                    help="actuator force limit, N (checked against the design)")
-    p.add_argument("--sample-rate", type=float, metavar="HZ",
-                   help="digital actuator: sample rate, Hz (zero-order hold in the reduction; default: continuous)")
-    p.add_argument("--delay-samples", type=int, metavar="N",
-                   help="digital actuator: N samples of delay (needs --sample-rate)")
+    add_actuator_arguments(p)
     p.add_argument("--order", type=int, default=DEFAULT_ORDER,
                    help=f"CMR order P at the speed offset, odd, >= 5 (default {DEFAULT_ORDER}; cmr uses 11)")
     p.add_argument("--json", action="store_true", help="print the chart as one JSON object (with the full grid)")
     p.add_argument("--plot", metavar="DIR", help="write design_map.png and hopf_curve.png to DIR")
 
 
+def add_actuator_arguments(p: argparse.ArgumentParser) -> None:
+    """--sample-rate and --delay-samples: the digital actuator in the reduction (design and cmr)."""
+    p.add_argument("--sample-rate", type=float, metavar="HZ",
+                   help="digital actuator: sample rate, Hz (zero-order hold in the reduction; default: continuous)")
+    p.add_argument("--delay-samples", type=int, metavar="N",
+                   help="digital actuator: N samples of delay (needs --sample-rate)")
+
+
+def actuator_from_args(args: argparse.Namespace):
+    """The SampledActuator of --sample-rate/--delay-samples (None: continuous); bad values: UserError."""
+    from plant.sampled_control import SampledActuator
+
+    if args.delay_samples is not None and args.sample_rate is None:
+        raise UserError("--delay-samples needs --sample-rate (the delay is counted in samples)")
+    if args.sample_rate is None:
+        return None
+    try:
+        return SampledActuator(args.sample_rate, args.delay_samples or 0)
+    except ValueError as exc:
+        raise UserError(f"--sample-rate/--delay-samples: {exc}") from None
+
+
 def run(args: argparse.Namespace) -> int:
     from plant.design import DesignError, DesignRequest, design_map
-    from plant.sampled_control import SampledActuator
 
     key, values = parse_vary(args.vary)
     gammas = parse_gamma_range(args.gamma_range, args.gamma_points)
-    if args.delay_samples is not None and args.sample_rate is None:
-        raise UserError("--delay-samples needs --sample-rate (the delay is counted in samples)")
-    actuator = None
-    if args.sample_rate is not None:
-        try:
-            actuator = SampledActuator(args.sample_rate, args.delay_samples or 0)
-        except ValueError as exc:
-            raise UserError(f"--sample-rate/--delay-samples: {exc}") from None
+    actuator = actuator_from_args(args)
     base = scenario_from_args(args)
     try:
         request = DesignRequest(key, values, gammas, speed_offset_rpm=args.speed_offset_rpm,

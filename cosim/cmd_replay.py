@@ -115,4 +115,7 @@ def format_compare(d: dict) -> str:
         if a is None or b is None:
             continue
         lines.append(f"{k:<24} {a:12.6g} {b:12.6g} {dv:+12.4g}")
+    for side in ("a", "b"):
+        if "reference_model" in d[side]:
+            lines.append(f"reference {side.upper()} (the run's own)   {d[side]['reference_model']}")
     return "\n".join(lines)

@@ -135,7 +135,9 @@ def measured_summary(path: str | Path) -> dict:
         reference = {k: ref[k] for k in ("amplitude_rms_bearing1", "frequency_hz", "stable")}
     out = {"samples": int(len(cols.t)),
            "simulated_s": float(cols.t[-1] - cols.t[0] + (cols.t[1] - cols.t[0])) if len(cols.t) > 1 else 0.0,
-           "equilibrium_offset": source}
+           "equilibrium_offset": source,
+           # the run's own reference (its /reference message), and what it includes
+           "reference_model": meta.get("reference", {}).get("reference_model", "continuous cubic force (older log)")}
     out.update(motion_summary(cols.t, cols.relative1, r_e, c, force=cols.force, contact=_ended_in_contact(path),
                               reference=reference))
     if len(cyc):

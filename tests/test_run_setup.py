@@ -247,6 +247,10 @@ def test_run_summary_and_replay_compare_agree(counted_run):
     for key in ("amplitude_rms_bearing1", "frequency_hz", "growth_rate_per_s", "control_force_peak_n"):
         assert d["a"][key] == pytest.approx(summary[key], rel=1e-12, abs=0.0), key
     assert d["a"]["outcome"] == summary["outcome"] and d["a"]["equilibrium_offset"] == "recorded"
+    # replay compares against the run's own reference: the delayed one, as recorded
+    assert d["a"]["reference_model"] == summary["reference_model"] and "at 2000 Hz" in summary["reference_model"]
+    ref = replay.reference_orbit(summary["log_path"])
+    assert ref["amplitude_rms_bearing1"] == pytest.approx(summary["reference_amplitude_rms_bearing1"], rel=1e-12)
 
 
 def test_two_workers_build_one_fmu_safely(tmp_path):

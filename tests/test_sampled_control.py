@@ -176,3 +176,29 @@ def test_default_job_stays_within_1_percent_of_the_runs_own_reference(tmp_path, 
         w = instability_speed(model).speed_rad_s
         cont = [c for c in reduce_rotor(model, w + 5.0 / RPM, order=15, gamma=GAMMA).cycles() if c.stable]
         assert out["amplitude_rms_bearing1"] > 1.15 * min(c.amplitude_rms(0) for c in cont)
+
+
+def test_cmr_takes_the_sampled_actuator(capsys):
+    """Oracles: (1) the delayed reduction from plant.sampled_control.critical_pair at +5 rpm (order 5);
+    (2) cmr's type-change gamma against the closed form -c1(0) / Re(kappa H(Lambda_21)) at omega_w."""
+    import json
+
+    from cosim.cli import main
+
+    argv = ["cmr", "--order", "5", "--gamma", "-8e13", "--speed-offsets-rpm", "5", "--sample-rate", "1000", "--json"]
+    assert main(argv) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["actuator"]["sample_rate_hz"] == 1000.0 and d["actuator"]["delay_samples"] == 0
+    model = build_model(resolve_scenario(None, []))
+    w = d["instability_speed_rad_s"]
+    act = SampledActuator(1000.0, 0)
+    red = critical_pair(model, w + 5.0 / RPM).reduction(GAMMA, 5, act)
+    cyc = min((c for c in red.cycles() if c.stable), key=lambda c: c.a)
+    [row] = [b for b in d["branch"] if b["stable"]]
+    assert row["amplitude_rms_bearing1"] == pytest.approx(cyc.amplitude_rms(0), rel=1e-7)
+    cp = critical_pair(model, w)
+    c1_0 = cp.reduction(0.0, 3).param.resonant[0].real
+    slope = (cp.control_cubic_coefficient() * act.transfer(2 * cp.lam + np.conj(cp.lam))).real
+    assert d["control"]["gamma_type_change"] == pytest.approx(-c1_0 / slope, rel=1e-6)
+    assert main(["cmr", "--delay-samples", "2"]) == 2
+    assert "needs --sample-rate" in capsys.readouterr().err

@@ -153,67 +153,83 @@ def check_order(order: int) -> int:
 
 def solve_invariance(problem: HopfProblem, order: int = 5) -> Parameterization:
     """Solve the invariance equation (18) order by order up to ``order`` (odd), normal-form style."""
+    return solve_invariance_many(problem, [problem.nonlinearity], order)[0]
+
+
+def solve_invariance_many(problem: HopfProblem, nonlinearities: list[Nonlinearity],
+                          order: int = 5) -> list[Parameterization]:
+    """:func:`solve_invariance` for several nonlinearities sharing ``problem``'s linear part (A, B, lambda,
+    phi, psi): one sparse LU per shifted system (Eq. 21) serves them all, as a multi-column solve.
+    ``problem.nonlinearity`` is not used. Each result is what :func:`solve_invariance` gives alone."""
     order = check_order(order)
     A, B = problem.A.tocsc(), problem.B.tocsc()
     n = A.shape[0]
     lam, phi, psi = problem.lam, problem.phi, problem.psi
     space = JetSpace(2, order)
-    W = np.zeros((n, space.size), dtype=complex)
-    W[:, space.index((1, 0))] = phi
-    W[:, space.index((0, 1))] = np.conj(phi)
-    resonant: list[complex] = []
-    warnings: list[str] = []
+    nb = len(nonlinearities)
+    W = np.zeros((nb, n, space.size), dtype=complex)
+    W[:, :, space.index((1, 0))] = phi
+    W[:, :, space.index((0, 1))] = np.conj(phi)
+    resonant: list[list[complex]] = [[] for _ in range(nb)]
+    warnings: list[list[str]] = [[] for _ in range(nb)]
     bphi = B @ phi
     psih_b = np.conj(psi) @ B
     degrees = space.degrees
     for m in range(2, order + 1):
         sub = JetSpace(2, m)
-        w_low = W[:, : sub.size].copy()
-        w_low[:, degrees[: sub.size] == m] = 0.0
-        F = problem.nonlinearity(sub, w_low)
+        Fs = []
+        for j, nonlinearity in enumerate(nonlinearities):
+            w_low = W[j, :, : sub.size].copy()
+            w_low[:, degrees[: sub.size] == m] = 0.0
+            Fs.append(nonlinearity(sub, w_low))
         for k2 in range(0, m // 2 + 1):
             k1 = m - k2
             k = (k1, k2)
-            mixed = np.zeros(n, dtype=complex)
-            for nn, r in enumerate(resonant, start=1):
-                l1, l2 = k1 - nn, k2 - nn
-                if l2 < 0 or l1 + l2 < 2:
-                    continue
-                mixed += W[:, space.index((l1, l2))] * (l1 * r + l2 * np.conj(r))
-            rhs = B @ mixed - F[:, sub.index(k)]
+            rhs = np.empty((n, nb), dtype=complex)
+            for j in range(nb):
+                mixed = np.zeros(n, dtype=complex)
+                for nn, r in enumerate(resonant[j], start=1):
+                    l1, l2 = k1 - nn, k2 - nn
+                    if l2 < 0 or l1 + l2 < 2:
+                        continue
+                    mixed += W[j, :, space.index((l1, l2))] * (l1 * r + l2 * np.conj(r))
+                rhs[:, j] = B @ mixed - Fs[j][:, sub.index(k)]
             shift = k1 * lam + k2 * np.conj(lam)
             L = (A - shift * B).tocsc()
             if k1 - k2 == 1:
                 wk, rk = _bordered_solve(L, bphi, psih_b, rhs)
-                resonant.append(rk)
+                for j in range(nb):
+                    resonant[j].append(complex(rk[j]))
             else:
                 wk = _shifted_solve(L, rhs, k, warnings)
             if k1 == k2:
                 wk = wk.real.astype(complex)
-            W[:, space.index(k)] = wk
+            W[:, :, space.index(k)] = wk.T
             if k1 != k2:
-                W[:, space.index((k2, k1))] = np.conj(wk)
-    return Parameterization(order, space, W, lam, resonant, warnings)
+                W[:, :, space.index((k2, k1))] = np.conj(wk.T)
+    return [Parameterization(order, space, W[j], lam, resonant[j], warnings[j]) for j in range(nb)]
 
 
-def _shifted_solve(L: sp.csc_matrix, rhs: np.ndarray, k: tuple[int, int], warnings: list[str]) -> np.ndarray:
+def _shifted_solve(L: sp.csc_matrix, rhs: np.ndarray, k: tuple[int, int], warnings: list[list[str]]) -> np.ndarray:
+    """Solve L x = rhs for every column of rhs (n, nb); a large residual is a warning of column j's problem."""
     try:
         x = spla.splu(L).solve(rhs)
     except RuntimeError as exc:  # exactly singular: an internal resonance
         raise CMRError(f"shifted system for p^{k} is singular (internal resonance): {exc}") from None
-    res = np.linalg.norm(L @ x - rhs) / max(np.linalg.norm(rhs), 1e-300)
-    if res > 1e-6:
-        warnings.append(f"near-internal resonance at p^{k}: relative residual {res:.1e}")
+    res = np.linalg.norm(L @ x - rhs, axis=0) / np.maximum(np.linalg.norm(rhs, axis=0), 1e-300)
+    for j in np.flatnonzero(res > 1e-6):
+        warnings[j].append(f"near-internal resonance at p^{k}: relative residual {res[j]:.1e}")
     return x
 
 
 def _bordered_solve(L: sp.csc_matrix, bphi: np.ndarray, psih_b: np.ndarray, rhs: np.ndarray):
-    """Solve [[L, -B phi], [psi^H B, 0]] [w; r] = [rhs; 0]: regular even when L is singular."""
+    """Solve [[L, -B phi], [psi^H B, 0]] [w; r] = [rhs; 0] for every column of rhs (n, nb): regular even
+    when L is singular."""
     n = L.shape[0]
     border = sp.bmat([[L, sp.csc_matrix(-bphi.reshape(n, 1))],
                       [sp.csr_matrix(psih_b.reshape(1, n)), None]], format="csc")
-    sol = spla.splu(border).solve(np.concatenate([rhs, [0.0]]))
-    return sol[:n], complex(sol[n])
+    sol = spla.splu(border).solve(np.vstack([rhs, np.zeros((1, rhs.shape[1]))]))
+    return sol[:n], sol[n]
 
 
 # ------------------------------------------------------------------------------------------------

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 from scipy.optimize import brentq
 
-from plant.cmr import amplitude_roots, check_order, series_radius
+from plant.cmr import check_order
 from plant.equilibrium import solve_equilibrium
 from plant.linear import eigenvalues, instability_speed
 from plant.model import RotorModel, build_model
@@ -292,73 +292,140 @@ class KeyAnalysis:
         return [float(v) for v in np.polyfit(g, self.onset_resonant.values[:, 1].real, 2)[::-1]]
 
     def evaluate(self, gammas: np.ndarray) -> dict[str, np.ndarray]:
-        """Classification, fold offset, stable-cycle amplitude and peak force at each gamma."""
+        """Classification, fold offset, stable-cycle amplitude and peak force at each gamma (vectorized over gamma:
+        the roots of every gamma's amplitude equation come from one batched companion-matrix eigenvalue call)."""
         gammas = np.asarray(gammas, dtype=float)
         ng = len(gammas)
         c1_0 = self.c1(gammas)
         d1_0 = self.d1(gammas)
         res = self.offset_resonant(gammas)  # (g, n)
         rows = self.offset_rows(gammas)  # (g, 4, size)
-        b1 = self.offset.lam.real
+        coef = np.concatenate([np.full((ng, 1), self.offset.lam.real), res.real], axis=1)  # (g, K + 1)
+        fold = self._fold_offsets(coef, c1_0, d1_0)
+        # the smallest stable root s = a^2 of Eq. (24a) (plant.cmr.amplitude_roots' rules, row by row)
+        scale = np.max(np.abs(coef[:, 1:]), axis=1)
+        roots, deg = _row_roots(coef, trim_below=1e-12 * scale, min_degree=1)
+        real = (np.abs(roots.imag) <= 1e-9 * np.maximum(1.0, np.abs(roots))) & (roots.real > 1e-10)
+        s = roots.real
+        slope = _polyval_rows(_deriv_rows(coef, deg), s)
+        s_stable = np.where(real & (slope < 0), s, np.inf).min(axis=1)
+        ok = np.isfinite(s_stable)
         amp = np.full(ng, np.nan)
         force = np.full(ng, np.nan)
         within = np.full(ng, None, dtype=object)
-        fold = np.full(ng, np.nan)
-        ex = self.exponents
-        theta = np.linspace(0.0, 2 * np.pi, N_THETA, endpoint=False)
-        harmonics = np.exp(1j * (ex[:, 0] - ex[:, 1])[:, None] * theta[None, :])  # p^k = a^|k| e^{i(k1-k2)theta}
-        degree = ex.sum(axis=1)
-        for i, g in enumerate(gammas):
-            coef = np.concatenate([[b1], res[i].real])
-            fold[i] = self._fold_offset(coef, c1_0[i], d1_0[i])
-            stable = [s for s, st in amplitude_roots(coef) if st]
-            if not stable:
-                continue
-            a = math.sqrt(min(stable))
-            dev = np.real((rows[i] * a ** degree[None, :]) @ harmonics)  # (4, n_theta)
-            amp[i] = math.sqrt(np.mean(dev[0] ** 2 + dev[1] ** 2)) / self.clearance
-            u = dev[2:] + self.x_fy[:, None]
-            force[i] = float(np.max(np.abs(g * u**3)))
-            r = series_radius(coef)
-            within[i] = None if r is None else bool(a < math.sqrt(r))
+        if ok.any():
+            ex = self.exponents
+            theta = np.linspace(0.0, 2 * np.pi, N_THETA, endpoint=False)
+            harmonics = np.exp(1j * (ex[:, 0] - ex[:, 1])[:, None] * theta[None, :])  # p^k = a^|k| e^{i(k1-k2)t}
+            a = np.sqrt(s_stable[ok])
+            dev = np.real(np.einsum("gcs,gs,st->gct", rows[ok], a[:, None] ** ex.sum(axis=1)[None, :], harmonics))
+            amp[ok] = np.sqrt(np.mean(dev[:, 0] ** 2 + dev[:, 1] ** 2, axis=1)) / self.clearance
+            u = dev[:, 2:] + self.x_fy[None, :, None]
+            force[ok] = np.max(np.abs(gammas[ok, None, None] * u**3), axis=(1, 2))
+            radius = _series_radius_rows(coef[ok])
+            within[ok] = [None if not np.isfinite(r) else bool(x < math.sqrt(r))
+                          for x, r in zip(a, radius, strict=True)]
         return {"classification": np.where(c1_0 < 0, "supercritical", "subcritical"), "c1": c1_0, "d1": d1_0,
                 "fold_speed_offset_rpm": fold, "amplitude_rms_bearing1": amp, "peak_control_force_n": force,
                 "within_series_radius": within}
 
-    def _fold_offset(self, coef: np.ndarray, c1_0: float, d1_0: float) -> float:
-        """First turning point of the two-speed branch t(s) (module docstring), as a speed offset in rpm."""
-        P = np.polynomial.Polynomial
-        n_0 = P(np.concatenate([[0.0, c1_0, d1_0], coef[3:]]))
-        den = P([coef[0], coef[1] - c1_0, coef[2] - d1_0])
-        crit = n_0.deriv() * den - n_0 * den.deriv()
-        poles = [r.real for r in den.roots() if abs(r.imag) < 1e-12 * max(1.0, abs(r)) and r.real > 0]
-        s_pole = min(poles, default=np.inf)
-        cands = sorted(r.real for r in crit.roots()
-                       if abs(r.imag) <= 1e-9 * max(1.0, abs(r)) and 1e-10 < r.real < min(1.0, s_pole))
-        if not cands:
-            return float("nan")
-        s_f = cands[0]
-        return float(-n_0(s_f) / den(s_f) * self.offset_rpm)
+    def _fold_offsets(self, coef: np.ndarray, c1_0: np.ndarray, d1_0: np.ndarray) -> np.ndarray:
+        """First turning point of each gamma's two-speed branch t(s) (module docstring), as a speed offset in rpm."""
+        ng = coef.shape[0]
+        n_0 = np.concatenate([np.zeros((ng, 1)), c1_0[:, None], d1_0[:, None], coef[:, 3:]], axis=1)
+        den = np.stack([coef[:, 0], coef[:, 1] - c1_0, coef[:, 2] - d1_0], axis=1)
+        # crit = n_0' den - n_0 den' (coefficients low to high)
+        width = n_0.shape[1] + 2
+        crit = np.zeros((ng, width))
+        dn = n_0[:, 1:] * np.arange(1, n_0.shape[1])[None, :]
+        dd = den[:, 1:] * np.arange(1, 3)[None, :]
+        for i in range(dn.shape[1]):
+            crit[:, i : i + 3] += dn[:, i : i + 1] * den
+        for i in range(n_0.shape[1]):
+            crit[:, i : i + 2] -= n_0[:, i : i + 1] * dd
+        poles, _ = _row_roots(den, trim_below=np.zeros(ng), min_degree=0)
+        pole_real = (np.abs(poles.imag) < 1e-12 * np.maximum(1.0, np.abs(poles))) & (poles.real > 0)
+        s_pole = np.where(pole_real, poles.real, np.inf).min(axis=1, initial=np.inf)
+        r, _ = _row_roots(crit, trim_below=np.zeros(ng), min_degree=0)
+        cand = (np.abs(r.imag) <= 1e-9 * np.maximum(1.0, np.abs(r))) & (r.real > 1e-10) \
+            & (r.real < np.minimum(1.0, s_pole)[:, None])
+        s_f = np.where(cand, r.real, np.inf).min(axis=1, initial=np.inf)
+        out = np.full(ng, np.nan)
+        hit = np.isfinite(s_f)
+        sf = s_f[hit]
+        out[hit] = -_polyval_rows(n_0[hit], sf[:, None])[:, 0] / _polyval_rows(den[hit], sf[:, None])[:, 0] \
+            * self.offset_rpm
+        return out
+
+
+def _row_roots(C: np.ndarray, *, trim_below: np.ndarray, min_degree: int) -> tuple[np.ndarray, np.ndarray]:
+    """Roots of each row's polynomial (coefficients low to high), NaN-padded to shape (g, degree).
+
+    Top coefficients with |c| <= trim_below (per row) are dropped down to ``min_degree`` (as
+    plant.cmr.amplitude_roots drops rounding-level terms); rows of one degree share one batched
+    companion-matrix eigenvalue call. Returns (roots, degree of each row).
+    """
+    g, n = C.shape
+    deg = np.full(g, n - 1)
+    for d in range(n - 1, min_degree, -1):
+        drop = (deg == d) & (np.abs(C[:, d]) <= trim_below)
+        deg[drop] = d - 1
+    out = np.full((g, max(n - 1, 1)), np.nan + 0j)
+    for d in np.unique(deg):
+        if d < 1:
+            continue
+        idx = np.flatnonzero(deg == d)
+        c = C[idx, : d + 1]
+        comp = np.zeros((len(idx), d, d))
+        comp[:, np.arange(1, d), np.arange(d - 1)] = 1.0
+        comp[:, :, -1] = -c[:, :d] / c[:, d : d + 1]
+        out[idx, :d] = np.linalg.eigvals(comp)
+    return out, deg
+
+
+def _deriv_rows(C: np.ndarray, deg: np.ndarray) -> np.ndarray:
+    """Coefficients (low to high) of each row's derivative, terms above the row's degree dropped."""
+    keep = np.arange(C.shape[1])[None, :] <= deg[:, None]
+    Ck = np.where(keep, C, 0.0)
+    return Ck[:, 1:] * np.arange(1, C.shape[1])[None, :]
+
+
+def _polyval_rows(C: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Row i's polynomial at every x[i, :] (Horner); NaN x gives NaN."""
+    out = np.zeros(x.shape, dtype=np.result_type(C, x))
+    for j in range(C.shape[1] - 1, -1, -1):
+        out = out * x + C[:, j : j + 1]
+    return out
+
+
+def _series_radius_rows(coef: np.ndarray) -> np.ndarray:
+    """plant.cmr.series_radius of each row (NaN where it returns None)."""
+    nonlin = np.abs(coef[:, 1:])
+    k = nonlin.shape[1]
+    if k < 3:
+        return np.full(coef.shape[0], np.nan)
+    j = max(1, k // 2)
+    top, low = nonlin[:, -1], nonlin[:, -1 - j]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = (low / top) ** (1.0 / j)
+    return np.where((top == 0) | (low == 0), np.nan, r)
 
 
 def analyze_key(hopf: HopfPoint, gamma_lo: float, gamma_hi: float, *, offset_rpm: float, order: int,
                 actuator: SampledActuator | None) -> KeyAnalysis:
-    """The (P + 1) / 2 offset reductions and 3 onset reductions that fix the chart at one key value."""
+    """The (P + 1) / 2 offset reductions and 3 onset reductions that fix the chart at one key value (each set
+    solved together: one LU per shifted system, plant.cmr.solve_invariance_many)."""
     model = hopf.model
     onset = critical_pair(model, hopf.omega_w_rad_s, x0=hopf.x_eq, sigma=hopf.lam)
     offset = critical_pair(model, hopf.omega_w_rad_s + offset_rpm / RPM, x0=hopf.x_eq, sigma=hopf.lam)
     nodes5 = GammaPolynomial.chebyshev_nodes(gamma_lo, gamma_hi, 3)
-    on_vals = []
-    for g in nodes5:
-        red = onset.reduction(g, 5, actuator)
-        on_vals.append(red.param.resonant[:2])
+    on_vals = [red.param.resonant[:2] for red in onset.reductions(nodes5, 5, actuator)]
     m = (order + 1) // 2
     nodes = GammaPolynomial.chebyshev_nodes(gamma_lo, gamma_hi, m)
     jd, fd = model.journal_dofs, model.foundation_dofs
     res_vals, row_vals = [], []
     space = None
-    for g in nodes:
-        red = offset.reduction(g, order, actuator)
+    for red in offset.reductions(nodes, order, actuator):
         W = red.param.W
         space = red.param.space
         res_vals.append(red.param.resonant)

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from plant.cmr import HopfProblem, Nonlinearity, critical_eigentriplet, solve_invariance
+from plant.cmr import HopfProblem, Nonlinearity, critical_eigentriplet, solve_invariance, solve_invariance_many
 from plant.equilibrium import Equilibrium, solve_equilibrium
 from plant.jets import JetSpace
 from plant.linear import critical_eigenvalue, eigenvalues, first_order_pencil, normalize_mode
@@ -120,6 +120,13 @@ class CriticalPair:
         fy = m.foundation_dofs[:, 0]
         u = self.phi[fy]
         return complex(np.sum(np.conj(self.psi[m.n_dof + fy]) * 3.0 * u * u * np.conj(u)))
+
+    def reductions(self, gammas, order: int, actuator: SampledActuator | None = None) -> list[RotorReduction]:
+        """:meth:`reduction` at each of ``gammas``, sharing the shifted systems' LU factorizations."""
+        Fs = [sampled_control_nonlinearity(self.model, self.equilibrium, float(g), self.lam, actuator) for g in gammas]
+        problem = HopfProblem(self.A, self.B, Fs[0], self.lam, self.phi, self.psi)
+        return [RotorReduction(self.model, self.equilibrium, float(g), param, actuator)
+                for g, param in zip(gammas, solve_invariance_many(problem, Fs, order), strict=True)]
 
     def reduction(self, gamma: float, order: int, actuator: SampledActuator | None = None) -> RotorReduction:
         """The CMR (Eqs. 18-23) at this speed for control gain ``gamma`` applied through ``actuator``."""

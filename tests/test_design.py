@@ -140,3 +140,36 @@ def test_map_point_against_lockstep_run(tmp_path):
     assert out["outcome_kind"] == "whirl"
     assert out["amplitude_rms_bearing1"] == pytest.approx(ev["amplitude_rms_bearing1"][0], rel=0.01)
     assert out["control_force_peak_n"] == pytest.approx(ev["peak_control_force_n"][0], rel=0.02)
+
+
+def test_vectorized_grid_matches_the_scalar_rules():
+    """Oracle: plant.cmr.amplitude_roots and plant.cmr.series_radius applied gamma by gamma, and the fold
+    as the first root of numpy.polynomial's (n_0' den - n_0 den') in (0, min(1, first pole)), for 40 gammas
+    across whirl, whip and the type change (18.75 mm, P = 9)."""
+    from plant.cmr import amplitude_roots, series_radius
+
+    [pt] = hopf_curve(BASE, "bearing.length", np.array([0.01875]))
+    k = analyze_key(pt, -1e14, 1e13, offset_rpm=2.0, order=9, actuator=None)
+    gammas = np.linspace(-1e14, 1e13, 40)
+    ev = k.evaluate(gammas)
+    coef = np.concatenate([np.full((40, 1), k.offset.lam.real), k.offset_resonant(gammas).real], axis=1)
+    P = np.polynomial.Polynomial
+    n_found = 0
+    for i in range(len(gammas)):
+        stable = [s for s, st in amplitude_roots(coef[i]) if st]
+        assert np.isfinite(ev["amplitude_rms_bearing1"][i]) == bool(stable)
+        if stable:
+            n_found += 1
+            r = series_radius(coef[i])
+            assert ev["within_series_radius"][i] == (None if r is None else bool(min(stable) < r))
+        c1, d1 = ev["c1"][i], ev["d1"][i]
+        n0 = P(np.concatenate([[0.0, c1, d1], coef[i, 3:]]))
+        den = P([coef[i, 0], coef[i, 1] - c1, coef[i, 2] - d1])
+        crit = n0.deriv() * den - n0 * den.deriv()
+        pole = min([r.real for r in den.roots() if abs(r.imag) < 1e-12 * max(1, abs(r)) and r.real > 0],
+                   default=np.inf)
+        cands = sorted(r.real for r in crit.roots() if abs(r.imag) <= 1e-9 * max(1, abs(r))
+                       and 1e-10 < r.real < min(1.0, pole))
+        fold = -n0(cands[0]) / den(cands[0]) * 2.0 if cands else np.nan
+        assert ev["fold_speed_offset_rpm"][i] == pytest.approx(fold, rel=1e-8, nan_ok=True)
+    assert 5 < n_found < 40 and np.isfinite(ev["fold_speed_offset_rpm"]).any()  # whirl, whip and folds

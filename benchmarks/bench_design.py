@@ -2,6 +2,7 @@
 
 Run:  .venv/bin/python benchmarks/bench_design.py --map [--values 100] [--gammas 100] [--order 7] [--repeats 3]
       .venv/bin/python benchmarks/bench_design.py --lockstep [--duration 20] [--order 19]
+      .venv/bin/python benchmarks/bench_design.py --reference [--repeats 3]
 
 --map times the chart (bearing.length 17.5 .. 20 mm) against a baseline measured in the same run: one
 reduce_rotor at P = 11 on the default model (what a `cmr` reduction costs), so that the ratio survives
@@ -23,6 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks._timing import median_time
+
+QUIET_BASELINE_S = 0.054  # one reduce_rotor(P = 11) on the default model, quiet machine (RESULTS.md)
 
 
 def bench_map(args) -> None:
@@ -58,6 +61,54 @@ def bench_map(args) -> None:
     med = {k: statistics.median(p[k] for p in parts) for k in parts[0]}
     print(f"| {args.values} x {args.gammas} | {args.order} | {total:.2f} s | {cpu:.2f} s | {cpu / baseline_cpu:.0f} | "
           f"{med['hopf_curve']:.2f} s | {med['reductions']:.2f} s | {med['grid']:.2f} s | {med['bautin']:.2f} s |")
+    print(f"{args.values} x {args.gammas} map: {total:.2f} s wall = {total / baseline:.0f} baseline reductions "
+          f"(wall), {cpu / baseline_cpu:.0f} (CPU); at the quiet machine's baseline of {QUIET_BASELINE_S} s "
+          f"(RESULTS.md) that is {total / baseline * QUIET_BASELINE_S:.1f} s; load after {os.getloadavg()}")
+
+
+def bench_reference(args) -> None:
+    """What the run's reference adds to its start-up: CPU of the delayed, adaptive-order reference
+    (cosim.run.run_reference) per sample rate, against the former continuous P = 11 one and against
+    the rest of the operating point (omega_w scan + equilibrium), all measured in this run."""
+    from cosim.config import RunConfig
+    from cosim.reference import reference_cycle
+    from cosim.run import run_reference
+    from plant.model import build_model
+    from plant.operating_point import OperatingPoint
+    from plant.scenario import resolve_scenario
+
+    model = build_model(resolve_scenario(None, []))
+    c0 = time.process_time()
+    op0 = RunConfig().operating_point(model)
+    op_cpu = time.process_time() - c0
+
+    def fresh() -> OperatingPoint:  # no memoized reductions
+        return OperatingPoint(model, op0.omega_w_rad_s, op0.speed_rad_s, op0.equilibrium)
+
+    def cpu(fn) -> float:
+        times = []
+        for _ in range(args.repeats):
+            c = time.process_time()
+            fn()
+            times.append(time.process_time() - c)
+        return statistics.median(times)
+
+    base = cpu(lambda: reference_cycle(fresh(), -8e13, order=11))
+    print(f"{os.cpu_count()} CPUs, load {os.getloadavg()}; default job (+5 rpm, gamma = -8e13); CPU medians of "
+          f"{args.repeats}")
+    print(f"operating point (omega_w scan + equilibrium): {op_cpu:.2f} s CPU; former reference (continuous, "
+          f"P = 11): {base:.3f} s CPU")
+    print("| f_s | N | reference order P | converged | est. error | RMS/c_r | CPU | x former reference |")
+    print("|---|---|---|---|---|---|---|---|")
+    for fs, n in ((1000.0, 0), (2000.0, 0), (5000.0, 0), (5000.0, 2)):
+        cfg = RunConfig(sample_rate_hz=fs, delay_samples=n)
+        ref = run_reference(fresh(), cfg)
+        t = cpu(lambda cfg=cfg: run_reference(fresh(), cfg))
+        rms = "none" if ref.cycle is None else f"{ref.cycle.amplitude_rms(0):.5f}"
+        err = "" if ref.error_rms is None else f"{ref.error_rms:.1e} c_r"
+        print(f"| {fs:g} Hz | {n} | {ref.order} | {ref.converged} | {err} | {rms} | {t:.2f} s | {t / base:.0f} |",
+              flush=True)
+    print(f"load after {os.getloadavg()}")
 
 
 def bench_lockstep(args) -> None:
@@ -118,6 +169,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--map", action="store_true")
     ap.add_argument("--lockstep", action="store_true")
+    ap.add_argument("--reference", action="store_true", help="what the run's reference adds to its start-up")
     ap.add_argument("--values", type=int, default=100)
     ap.add_argument("--gammas", type=int, default=100)
     ap.add_argument("--order", type=int, default=None)
@@ -128,6 +180,8 @@ def main() -> None:
     if args.map:
         args.order = args.order or 7
         bench_map(args)
+    if args.reference:
+        bench_reference(args)
     if args.lockstep:
         args.order = args.order or 19
         bench_lockstep(args)

@@ -99,21 +99,47 @@ def reference_cycle(op: OperatingPoint, gamma: float, *, order: int | None = 11,
                     actuator: SampledActuator | None = None, control: OrderControl | None = None) -> Reference:
     """The reference at ``op`` for ``gamma`` through ``actuator`` (None: a continuous force).
 
-    ``order=None``: the adaptive order (``control``, default :data:`REFERENCE_CONTROL`); the reductions
-    use ``op``'s equilibrium (nothing is re-solved) and are memoized on ``op``.
+    ``order=None``: the adaptive order (``control``, default :data:`REFERENCE_CONTROL`) until the chosen
+    cycle is converged; the reductions use ``op``'s equilibrium (nothing is re-solved) and are memoized
+    on ``op``.
     """
     gamma = float(gamma)
     act = actuator if gamma != 0.0 else None  # no force: the hold and delay act on nothing
     t0 = time.process_time()
     if order is None:
-        found = op.converged_reduction(gamma, control or REFERENCE_CONTROL, act)
-        red, converged = found.reduction, found.converged
+        red, converged = _converged(op, gamma, act, control or REFERENCE_CONTROL)
     else:
         red, converged = op.reduction(gamma, order, act), None
     cycles = red.cycles()
     chosen = _choose(cycles)
     err = None if chosen is None else chosen.error_rms
     return Reference(chosen, cycles, red.order, actuator, gamma, converged, err, time.process_time() - t0, red)
+
+
+def _converged(op: OperatingPoint, gamma: float, actuator: SampledActuator | None,
+               control: OrderControl) -> tuple[RotorReduction, bool]:
+    """The lowest order (from control.first_order) at which the cycle the run is measured against has an
+    estimated error <= control.amplitude_tol (plant.cmr_convergence's rules, applied to that one cycle:
+    other roots of the amplitude equation do not hold the reference back)."""
+    from plant.cmr import orders_needed
+    from plant.cmr_convergence import next_order
+
+    deadline = time.process_time() + control.time_budget_s
+    order = control.first_order
+    while True:
+        t0 = time.process_time()
+        red = op.reduction(gamma, order, actuator)
+        seconds = time.process_time() - t0
+        target = _choose([c for c in red.cycles(include_invalid=True) if c.plausible])
+        if target is None:
+            return red, True  # no cycle to converge: the equilibrium is the reference
+        err = target.error_rms
+        ok = err is not None and err <= control.amplitude_tol
+        steps = orders_needed(target.error_history or [], control.amplitude_tol)
+        nxt = None if ok else next_order(order, control, steps, seconds, deadline)
+        if nxt is None:
+            return red, ok
+        order = nxt
 
 
 def reference_message(ref: Reference) -> tuple:

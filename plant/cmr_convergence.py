@@ -27,7 +27,7 @@ from plant.cmr import OrderControl, fold_of_cycles, orders_needed, truncation_er
 from plant.model import RotorModel
 from plant.rotor_cmr import RPM, CMRStudy, PredictedCycle, RotorReduction, fold_reduction, reduce_rotor
 
-__all__ = ["ConvergedReduction", "adaptive_study", "converged_fold", "converged_reduction"]
+__all__ = ["ConvergedReduction", "adaptive_study", "converged_fold", "converged_reduction", "next_order"]
 
 
 @dataclass
@@ -44,7 +44,7 @@ class ConvergedReduction:
 COST_EXPONENT = 4.0  # a reduction's time: ~P^2 at low orders (0.56 s at P = 11, 2.2 s at 21), steeper above
 
 
-def _next_order(order: int, control: OrderControl, steps: int | None, last_seconds: float,
+def next_order(order: int, control: OrderControl, steps: int | None, last_seconds: float,
                 deadline: float) -> int | None:
     """The order to try next: ``steps`` steps of 2 ahead (the predicted need; None: one order_step), cut to
     what the time left allows; None when no higher order fits."""
@@ -84,7 +84,7 @@ def converged_reduction(model: RotorModel, speed_rad_s: float, *, gamma: float, 
         ok = worst <= control.amplitude_tol
         needs = [orders_needed(c.error_history or [], control.amplitude_tol) for c in plausible]
         steps = None if None in needs or not needs else max(needs)
-        nxt = None if ok else _next_order(order, control, steps, seconds, deadline)
+        nxt = None if ok else next_order(order, control, steps, seconds, deadline)
         if nxt is None:
             return ConvergedReduction(red, cycles, ok, float(worst), time.process_time() - start)
         order, x0, sigma = nxt, red.equilibrium.x, red.param.lam
@@ -119,7 +119,7 @@ def converged_fold(model: RotorModel, omega_w: float, onset: RotorReduction, *, 
         err = truncation_error(history)
         ok = err <= control.fold_tol_rpm
         steps = orders_needed(history, control.fold_tol_rpm)
-        nxt = None if ok else _next_order(order, control, steps, seconds, deadline)
+        nxt = None if ok else next_order(order, control, steps, seconds, deadline)
         if nxt is None:
             radius = red.series_radius_amplitude()
             inside = radius is None or fold["normal_form_amplitude"] < radius

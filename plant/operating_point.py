@@ -85,23 +85,3 @@ class OperatingPoint:
             red = self._reductions[key] = reduce_rotor(self.model, self.speed_rad_s, order=int(order), gamma=g,
                                                        equilibrium=self.equilibrium, actuator=actuator)
         return red
-
-    def converged_reduction(self, gamma: float | None = None, control=None, actuator=None):
-        """The CMR at the lowest order whose cycles are converged (plant.cmr_convergence), memoized.
-
-        ``control``: a :class:`plant.cmr.OrderControl` (tolerances, CPU-time budget). Returns the
-        :class:`plant.cmr_convergence.ConvergedReduction`; its reduction is memoized under its order too.
-        """
-        from plant.cmr import OrderControl
-        from plant.cmr_convergence import converged_reduction
-
-        g = self.model.gamma if gamma is None else float(gamma)
-        control = control or OrderControl()
-        key = ("converged", g, control, actuator)
-        found = self._reductions.get(key)
-        if found is None:
-            found = self._reductions[key] = converged_reduction(self.model, self.speed_rad_s, gamma=g, control=control,
-                                                                equilibrium=self.equilibrium, actuator=actuator)
-            red = found.reduction
-            self._reductions.setdefault((g, red.order) if actuator is None else (g, red.order, actuator), red)
-        return found

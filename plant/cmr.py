@@ -247,10 +247,11 @@ def critical_eigentriplet(A: sp.spmatrix, B: sp.spmatrix, sigma: complex, *, ite
     phi = rng.normal(size=n) + 1j * rng.normal(size=n)
     psi = rng.normal(size=n) + 1j * rng.normal(size=n)
     lam = sigma
+    b_h = B.conj().T.tocsr()  # B^H, formed once
     for it in range(iterations):
         phi_new = lu.solve(B @ phi)
         phi_new /= np.linalg.norm(phi_new)
-        psi_new = lu.solve(B.conj().T @ psi, trans="H")
+        psi_new = lu.solve(b_h @ psi, trans="H")
         psi_new /= np.linalg.norm(psi_new)
         # converged when both directions stop changing (phase-aligned); a residual test scaled by
         # ||A|| would be far too loose here, since the stiff shaft entries dominate ||A||

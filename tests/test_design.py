@@ -120,7 +120,8 @@ def test_fold_offsets_against_continuation():
 def test_map_point_against_lockstep_run(tmp_path):
     """Oracle: a 10 s lock-step co-simulation at 5 kHz (lag 0.1 ms, the bus's highest rate) of the chart's
     point 18.75 mm, gamma = -5e13, +5 rpm, with the chart computed for that sampled actuator, started on the
-    predicted cycle: the run is whirl, amplitude within 1 %, peak force within 2 %."""
+    predicted cycle: the run is whirl, amplitude within 1 %, peak force within 2 % (and the continuous
+    chart's amplitude is more than 3 % off, so the sampled chart is what agrees)."""
     from pathlib import Path
 
     from cosim.inprocess import run_inprocess
@@ -132,7 +133,8 @@ def test_map_point_against_lockstep_run(tmp_path):
     k = analyze_key(pt, -1e14, 1e13, offset_rpm=5.0, order=11, actuator=act)
     ev = k.evaluate(np.array([g]))
     red = reduce_rotor(pt.model, pt.omega_w_rad_s + 5.0 / RPM, order=11, gamma=g, actuator=act)
-    cyc = min((c for c in red.cycles() if c.stable), key=lambda c: c.a)
+    # the delayed series' root-test radius puts this cycle at a/rho = 1.005, so it comes flagged
+    cyc = min((c for c in red.cycles(include_invalid=True) if c.stable), key=lambda c: c.a)
     cfg = RunConfig(name="design-point", sample_rate_hz=5000.0, duration_s=10.0, gamma=g, log_dir=Path(tmp_path),
                     plots=False, start_state=tuple(cyc.state_at(0, pt.model, red)))
     out, _ = run_inprocess(pt.model.scenario, cfg, fmu_cache=str(Path(tmp_path) / "fmu"),
@@ -140,6 +142,8 @@ def test_map_point_against_lockstep_run(tmp_path):
     assert out["outcome_kind"] == "whirl"
     assert out["amplitude_rms_bearing1"] == pytest.approx(ev["amplitude_rms_bearing1"][0], rel=0.01)
     assert out["control_force_peak_n"] == pytest.approx(ev["peak_control_force_n"][0], rel=0.02)
+    cont = analyze_key(pt, -1e14, 1e13, offset_rpm=5.0, order=11, actuator=None).evaluate(np.array([g]))
+    assert out["amplitude_rms_bearing1"] > 1.03 * cont["amplitude_rms_bearing1"][0]
 
 
 def test_vectorized_grid_matches_the_scalar_rules():

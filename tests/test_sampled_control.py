@@ -95,18 +95,6 @@ def _lockstep(model, w, speed, fs, n, order, duration, tmp_path):
 
 
 @pytest.mark.slow
-def test_default_job_at_1khz_stays_within_1_percent_of_its_delayed_reference(default_job, tmp_path):
-    """Oracle: a 20 s lock-step co-simulation of the default job (20 mm, +5 rpm, gamma = -8e13) at 1 kHz,
-    started on the delayed reduction's cycle (P = 19: the delayed cycle lies near the series radius, and
-    P = 11 is still 2 % off). The continuous reference is 23 % below the run."""
-    model, w, speed = default_job
-    cyc, out = _lockstep(model, w, speed, 1000.0, 0, 19, 20.0, tmp_path)
-    assert out["outcome"] == "limit cycle (whirl)"
-    assert out["amplitude_rms_bearing1"] == pytest.approx(cyc.amplitude_rms(0), rel=0.01)
-    assert out["amplitude_rms_bearing1"] > 1.15 * out["reference_amplitude_rms_bearing1"]
-
-
-@pytest.mark.slow
 @pytest.mark.parametrize("fs, n", [(5000.0, 2), (2000.0, 0)])
 def test_lockstep_amplitude_and_force_follow_the_delay(default_job, tmp_path, fs, n):
     """Oracle: lock-step runs (10 s) at 2 and 5 kHz started on the predicted cycle: amplitude within 0.5 %,

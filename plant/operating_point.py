@@ -70,16 +70,20 @@ class OperatingPoint:
         """Equilibrium journal-minus-foundation displacement (y, z) of each bearing, shape (n_bearings, 2), m."""
         return self.model.relative(self.equilibrium.x)
 
-    def reduction(self, gamma: float | None = None, order: int = 11):
+    def reduction(self, gamma: float | None = None, order: int = 11, actuator=None):
         """The CMR at this speed for ``gamma`` (None: the scenario's control.gamma; one value for every
-        actuator or one per actuator), memoized."""
+        actuator or one per actuator), memoized.
+
+        ``actuator``: a :class:`plant.sampled_control.SampledActuator` the cubic force goes through
+        (None: the continuous force of Eq. 10).
+        """
         from plant.rotor_cmr import reduce_rotor
 
         g = self.model.gamma if gamma is None else gamma
         g = float(g) if np.ndim(g) == 0 else tuple(float(v) for v in np.ravel(g))
-        key = (g, int(order))
+        key = (g, int(order)) if actuator is None else (g, int(order), actuator)
         red = self._reductions.get(key)
         if red is None:
             red = self._reductions[key] = reduce_rotor(self.model, self.speed_rad_s, order=int(order), gamma=g,
-                                                       equilibrium=self.equilibrium)
+                                                       equilibrium=self.equilibrium, actuator=actuator)
         return red

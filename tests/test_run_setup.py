@@ -103,6 +103,30 @@ def test_short_or_ambiguous_runs_are_undetermined():
     assert out.kind == "undetermined" and out.label.startswith("undetermined: run longer than")
 
 
+def test_too_few_periods_is_said_in_words():
+    """Oracle: the output contract: no '+- inf' in a reason a user reads."""
+    m = CycleMeasurement(0.02, 0.2, 20.0, 2.5e-3, 4, float("inf"), 0.1)
+    out = label_outcome(m, duration_s=0.3)
+    assert out.kind == "undetermined" and "inf" not in out.reason and "too few independent periods" in out.reason
+
+
+def test_approach_to_a_stable_cycle_is_not_whip_and_a_whip_through_its_band_is():
+    """Oracle: closed forms. A = 1.02 A_ref (1 - 0.04 exp(-0.1 t)) converges on a stable cycle 2 % above
+    the reference (growth ~ +4e-3 1/s, slowing): never whip. ln A = ln A0 + 0.04 t passes through the
+    reference's 5 % band in 1.2 s: whip over 4 s."""
+    fs = 5000.0
+    for dur in (1.0, 2.0):
+        t = np.arange(int(dur * fs)) / fs
+        m, d = _measure(0.0335 * 1.02 * (1 - 0.04 * np.exp(-0.1 * t)))
+        assert m.growth_rate_per_s - m.growth_rate_ci95_per_s > 2e-3  # the growth test alone would say whip
+        out = label_outcome(m, duration_s=d, reference_amplitude=0.0335, reference_stable=True)
+        assert out.kind in ("whirl", "undetermined"), out
+    t = np.arange(int(4 * fs)) / fs
+    m, d = _measure(0.0335 * np.exp(0.04 * (t - 3.5)))
+    out = label_outcome(m, duration_s=d, reference_amplitude=0.0335, reference_stable=True)
+    assert out.kind == "whip", out
+
+
 def test_on_a_stable_reference_is_whirl_not_whip():
     """The issue's case: growth +0.0021 1/s, 0.4 % from its stable reference, is a limit cycle."""
     m = CycleMeasurement(0.0337, 0.3, 20.8, 2.1e-3, 4, 5e-4, 1.0)
@@ -247,6 +271,10 @@ def test_run_summary_and_replay_compare_agree(counted_run):
     for key in ("amplitude_rms_bearing1", "frequency_hz", "growth_rate_per_s", "control_force_peak_n"):
         assert d["a"][key] == pytest.approx(summary[key], rel=1e-12, abs=0.0), key
     assert d["a"]["outcome"] == summary["outcome"] and d["a"]["equilibrium_offset"] == "recorded"
+    # replay compares against the run's own reference: the delayed one, as recorded
+    assert d["a"]["reference_model"] == summary["reference_model"] and "at 2000 Hz" in summary["reference_model"]
+    ref = replay.reference_orbit(summary["log_path"])
+    assert ref["amplitude_rms_bearing1"] == pytest.approx(summary["reference_amplitude_rms_bearing1"], rel=1e-12)
 
 
 def test_two_workers_build_one_fmu_safely(tmp_path):
@@ -314,10 +342,37 @@ def test_realtime_with_most_deadlines_missed_is_not_meaningful():
     assert realtime_verdict("lockstep", 5000, 5000, 5000.0) is None
 
 
-def test_controlled_default_job_is_not_whip_after_2_s(tmp_path):
-    """Done-when of the outcome test: the 2 s controlled default job (20 mm, +5 rpm) on its reference."""
+def _relative_offset(cfg: RunConfig) -> np.ndarray:
+    from plant.model import build_model
+
+    return cfg.operating_point(build_model(load_scenario())).relative_offset_m[0]
+
+
+def test_controlled_default_job_is_not_whip_after_1_or_2_s(tmp_path):
+    """Done-when of the outcome test: the controlled default job (20 mm, +5 rpm) on its stable reference is
+    not whip after 2 s (whirl: its growth slows) nor after its first second (the same record cut at 1 s,
+    whose growth cannot yet be told from convergence on the attracting cycle)."""
     from cosim.inprocess import run_inprocess
+    from cosim.summary import motion_summary
 
     cfg = replace(RunConfig(), name="two", duration_s=2.0, log_dir=tmp_path, plots=False)
-    s, _ = run_inprocess(load_scenario(), cfg)
+    s, rec = run_inprocess(load_scenario(), cfg)
     assert s["outcome_kind"] == "whirl", (s["outcome"], s["outcome_reason"])
+    ref = {"amplitude_rms_bearing1": s["reference_amplitude_rms_bearing1"], "stable": s["reference_stable"],
+           "frequency_hz": s["reference_frequency_hz"]}
+    first = rec.t <= 1.0
+    one = motion_summary(rec.t[first], rec.relative1[:, first], _relative_offset(cfg), 9e-5, reference=ref)
+    assert one["outcome_kind"] in ("whirl", "undetermined"), (one["outcome"], one["outcome_reason"])
+    assert "inf" not in one["outcome_reason"]
+
+
+@pytest.mark.parametrize(("offset_rpm", "start", "kind"), [(5.0, None, "whip"), (-5.0, 0.01, "decay")])
+def test_uncontrolled_whip_is_whip_and_a_decaying_run_is_decay(tmp_path, offset_rpm, start, kind):
+    """Oracle: linear stability of the 20 mm (sub-critical) rotor: past omega_w the uncontrolled rotor
+    whips (growth ~ +0.04 1/s), below omega_w a start inside the unstable cycle decays, in 2 s."""
+    from cosim.inprocess import run_inprocess
+
+    cfg = replace(RunConfig(), name=kind, duration_s=2.0, gamma=0.0, speed_offset_rpm=offset_rpm,
+                  start_amplitude=start, log_dir=tmp_path, plots=False)
+    s, _ = run_inprocess(load_scenario(), cfg)
+    assert s["outcome_kind"] == kind, (s["outcome"], s["outcome_reason"])

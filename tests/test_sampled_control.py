@@ -95,18 +95,6 @@ def _lockstep(model, w, speed, fs, n, order, duration, tmp_path):
 
 
 @pytest.mark.slow
-def test_default_job_at_1khz_stays_within_1_percent_of_its_delayed_reference(default_job, tmp_path):
-    """Oracle: a 20 s lock-step co-simulation of the default job (20 mm, +5 rpm, gamma = -8e13) at 1 kHz,
-    started on the delayed reduction's cycle (P = 19: the delayed cycle lies near the series radius, and
-    P = 11 is still 2 % off). The continuous reference is 23 % below the run."""
-    model, w, speed = default_job
-    cyc, out = _lockstep(model, w, speed, 1000.0, 0, 19, 20.0, tmp_path)
-    assert out["outcome"] == "limit cycle (whirl)"
-    assert out["amplitude_rms_bearing1"] == pytest.approx(cyc.amplitude_rms(0), rel=0.01)
-    assert out["amplitude_rms_bearing1"] > 1.15 * out["reference_amplitude_rms_bearing1"]
-
-
-@pytest.mark.slow
 @pytest.mark.parametrize("fs, n", [(5000.0, 2), (2000.0, 0)])
 def test_lockstep_amplitude_and_force_follow_the_delay(default_job, tmp_path, fs, n):
     """Oracle: lock-step runs (10 s) at 2 and 5 kHz started on the predicted cycle: amplitude within 0.5 %,
@@ -125,3 +113,80 @@ def test_predicted_whip_from_delay_grows_in_lockstep(default_job, tmp_path):
     cyc, out = _lockstep(model, w, speed, 2000.0, 1, 11, 10.0, tmp_path)
     assert cyc is None
     assert out["outcome"] in ("growing (whip)", "contact (whip)")
+
+
+# ---- the run's reference includes the delay ----------------------------------------------------------
+def test_run_reference_is_the_delayed_reduction_at_the_runs_rate(default_job):
+    """Oracle: the delayed reduction built independently (plant.sampled_control.critical_pair: its own
+    equilibrium solve and eigentriplet) at the order the run's adaptive reference chose; the run's
+    reference at 5 kHz is that cycle, says so, reuses the operating point's equilibrium, and the
+    continuous reference (reference_delay off) is the plain reduce_rotor one."""
+    from cosim.config import RunConfig
+    from cosim.run import run_reference
+    from plant.operating_point import OperatingPoint
+
+    model, w, speed = default_job
+    op = OperatingPoint.at(model, speed_offset_rad_s=5.0 / RPM, omega_w_rad_s=w)
+    cfg = RunConfig(sample_rate_hz=5000.0, delay_samples=0, gamma=GAMMA)
+    ref = run_reference(op, cfg)
+    assert ref.converged and ref.order >= 15 and ref.reduction.equilibrium is op.equilibrium
+    assert ref.to_dict()["delay_in_reference"] and "0-sample delay at 5000 Hz" in ref.model_description
+    red = critical_pair(model, speed).reduction(GAMMA, ref.order, SampledActuator(5000.0, 0))
+    cyc = min((c for c in red.cycles() if c.stable), key=lambda c: c.a)
+    assert ref.cycle.amplitude_rms(0) == pytest.approx(cyc.amplitude_rms(0), rel=1e-7)
+    assert ref.start_state(ref.cycle.amplitude_rms(0)) == pytest.approx(cyc.state_at(0, model, red), rel=1e-6,
+                                                                        abs=1e-12)
+    cont = run_reference(op, RunConfig(sample_rate_hz=5000.0, gamma=GAMMA, reference_delay=False))
+    assert not cont.to_dict()["delay_in_reference"] and cont.actuator is None
+    plain = [c for c in reduce_rotor(model, speed, order=cont.order, gamma=GAMMA).cycles() if c.stable]
+    assert cont.cycle.amplitude_rms(0) == pytest.approx(min(c.amplitude_rms(0) for c in plain), rel=1e-7)
+    assert ref.cycle.amplitude_rms(0) > 1.03 * cont.cycle.amplitude_rms(0)  # 0.1 ms of lag: +3.8 %
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fs", [1000.0, 5000.0])
+def test_default_job_stays_within_1_percent_of_the_runs_own_reference(tmp_path, fs):
+    """Oracle: the lock-step co-simulation itself (in-process controller, DBC quantization). The default
+    job's controlled run (20 mm, +5 rpm, gamma = -8e13, 10 s, started on the run's reference) at
+    --sample-rate fs settles within 1 % of the run's own reference, which includes the ZOH and the
+    delay; at 1 kHz the continuous reference is more than 15 % off, so the check can fail."""
+    from cosim.config import RunConfig
+    from cosim.inprocess import run_inprocess
+
+    sc = resolve_scenario(None, [])
+    cfg = RunConfig(name="controlled", sample_rate_hz=fs, log_dir=Path(tmp_path), plots=False)
+    out, _ = run_inprocess(sc, cfg, fmu_cache=str(Path(tmp_path) / "fmu"))
+    assert out["reference_includes_delay"] and out["reference_converged"]
+    assert out["outcome_kind"] == "whirl"
+    assert abs(out["amplitude_difference_relative"]) < 0.01, out["amplitude_difference_relative"]
+    if fs == 1000.0:
+        model = build_model(sc)
+        w = instability_speed(model).speed_rad_s
+        cont = [c for c in reduce_rotor(model, w + 5.0 / RPM, order=15, gamma=GAMMA).cycles() if c.stable]
+        assert out["amplitude_rms_bearing1"] > 1.15 * min(c.amplitude_rms(0) for c in cont)
+
+
+def test_cmr_takes_the_sampled_actuator(capsys):
+    """Oracles: (1) the delayed reduction from plant.sampled_control.critical_pair at +5 rpm (order 5);
+    (2) cmr's type-change gamma against the closed form -c1(0) / Re(kappa H(Lambda_21)) at omega_w."""
+    import json
+
+    from cosim.cli import main
+
+    argv = ["cmr", "--order", "5", "--gamma", "-8e13", "--speed-offsets-rpm", "5", "--sample-rate", "1000", "--json"]
+    assert main(argv) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["actuator"]["sample_rate_hz"] == 1000.0 and d["actuator"]["delay_samples"] == 0
+    model = build_model(resolve_scenario(None, []))
+    w = d["instability_speed_rad_s"]
+    act = SampledActuator(1000.0, 0)
+    red = critical_pair(model, w + 5.0 / RPM).reduction(GAMMA, 5, act)
+    cyc = min((c for c in red.cycles() if c.stable), key=lambda c: c.a)
+    [row] = [b for b in d["branch"] if b["stable"]]
+    assert row["amplitude_rms_bearing1"] == pytest.approx(cyc.amplitude_rms(0), rel=1e-7)
+    cp = critical_pair(model, w)
+    c1_0 = cp.reduction(0.0, 3).param.resonant[0].real
+    slope = (cp.control_cubic_coefficient() * act.transfer(2 * cp.lam + np.conj(cp.lam))).real
+    assert d["control"]["gamma_type_change"] == pytest.approx(-c1_0 / slope, rel=1e-6)
+    assert main(["cmr", "--delay-samples", "2"]) == 2
+    assert "needs --sample-rate" in capsys.readouterr().err

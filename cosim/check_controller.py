@@ -163,10 +163,11 @@ class Protocol:
 
     Contract 2 (docs/bus.md, "Sessions"): every frame carries the session id of its master-controller
     pair, and PlantStatus/ControllerStatus carry the sender's bus contract version. The checker draws a
-    session (or uses the one given), sends PlantStatus INIT with PairRequest = 1 every 100 ms until a
-    ControllerStatus of that session arrives (a free controller binds to it, a bound one must have been
-    told it), then keeps the PlantStatus heartbeat going (RUNNING) so the controller's heartbeat timeout
-    never fires, and ends with PlantStatus STOP. Frames of other sessions are counted and never judged.
+    session and sends PlantStatus INIT with PairRequest = 1 every 100 ms until a ControllerStatus of that
+    session arrives (a free controller binds to it); given a session (a controller started bound to it), it
+    sends INIT without PairRequest, so that a free controller elsewhere on the bus is never drawn in. Then it
+    keeps the PlantStatus heartbeat going (RUNNING) so the controller's heartbeat timeout never fires, and ends
+    with PlantStatus STOP. Frames of other sessions are counted and never judged.
     """
 
     def __init__(self, codec: Codec, session: int | None = None) -> None:
@@ -181,7 +182,7 @@ class Protocol:
         self.heartbeat_period = codec.plant_status.cycle_time or 0.1
         self.next_heartbeat = 0.0  # the first poll sends one at once
         self.state = PlantState.INIT
-        self.pair_request = True
+        self.pair_request = session is None  # a given session is that of a bound controller: no pairing
         self.sample_index = 0
         self.mismatch = ""  # a status frame of another contract version seen (one line)
 

@@ -43,8 +43,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     chk.add_argument("--reply-timeout", type=float, default=2.0, metavar="S",
                      help="wait this long for each command, s (default 2)")
     chk.add_argument("--session", type=int, default=None, metavar="ID",
-                     help="the session of a controller started with --session ID (1..65535; default: a random "
-                          "one, which a free controller pairs with)")
+                     help="the session of a controller started with --session ID (1..65535; no PairRequest "
+                          "then); default: a random one, which a free controller pairs with")
     chk.add_argument("--keep-running", action="store_true",
                      help="do not send PlantStatus STOP at the end (the shutdown check is skipped)")
     start = p.add_mutually_exclusive_group()

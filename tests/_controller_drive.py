@@ -20,10 +20,12 @@ SESSION = 0x5A17  # both controllers are bound to it (--session), as by a master
 HEARTBEAT_EVERY = 20  # samples between PlantStatus RUNNING frames: a count, not a clock, so the stats match
 
 
-def controller_args(watchdog: float = WATCHDOG) -> list[str]:
-    """The command line of both controllers (the C one and ``rotor-cosim controller``)."""
-    return ["--gamma", str(GAMMA), "--force-limit", str(FMAX), "--delay-samples", str(DELAY),
+def controller_args(watchdog: float = WATCHDOG, heartbeat: float | None = None) -> list[str]:
+    """The command line of both controllers (the C one and ``rotor-cosim controller``); ``heartbeat``: their
+    --heartbeat-timeout (default theirs, 3 s)."""
+    args = ["--gamma", str(GAMMA), "--force-limit", str(FMAX), "--delay-samples", str(DELAY),
             "--watchdog-timeout", str(watchdog), "--sample-rate", str(RATE), "--session", str(SESSION)]
+    return args + (["--heartbeat-timeout", str(heartbeat)] if heartbeat is not None else [])
 
 
 # statistics that do not depend on wall-clock time (status frames are periodic)

@@ -1,10 +1,16 @@
 """The C example controller on real SocketCAN (vcan0): the conformance check and the built-in's answers.
 
 Runs only where the kernel has CAN and vcan0 is up with CAN FD (mtu 72), i.e. inside ``make test-vcan``'s
-virtual machine; elsewhere every test skips with the reason. Oracles: cosim.check_controller's contract
-checks, and the built-in controller (``rotor-cosim controller --bus socketcan:vcan0``) driven through the same
-scripted sequence (tests/_controller_drive.py), whose commands the C controller must give bit for bit.
-Timeouts are generous: under software emulation Python starts in tens of seconds.
+virtual machine (which also runs ``rotor-cosim run --external-controller`` against the C controller and holds
+it to the built-in controller's run bit for bit: tools/vcan/vm_checks.py); elsewhere every test skips with the
+reason. Oracles: cosim.check_controller's contract checks (``rotor-cosim check-controller``), and the built-in
+controller (``rotor-cosim controller --bus socketcan:vcan0``) driven through the same scripted sequence
+(tests/_controller_drive.py), whose commands the C controller must give bit for bit.
+
+Timeouts are generous: under software emulation Python takes tens of seconds, once over 120 s, to start a
+controller, and a loaded emulated machine stalls for seconds. So the watchdog (which the sequence trips once
+on purpose) is 5 s and the master heartbeat timeout 300 s: a stall must not trip either, or the two
+controllers' answers would differ by the time of day instead of by their code.
 """
 
 from __future__ import annotations
@@ -21,10 +27,8 @@ from tests import _controller_drive as drive
 from tests._c_build import controller_binary, have_gcc
 
 IFNAME = "vcan0"
-STARTUP_S, REPLY_S, WATCHDOG_S = 240.0, 20.0, 2.0  # the built-in controller took > 120 s to start in a loaded VM
-# The `rotor-cosim run` options that make the master pair with a controller already listening on the bus
-# (the HIL pattern: the controller is started first, free, and binds to the master's pairing request).
-RUN_WITH_RUNNING_CONTROLLER: list[str] = ["--external-controller"]
+STARTUP_S, REPLY_S, WATCHDOG_S, HEARTBEAT_S = 600.0, 30.0, 5.0, 300.0
+CONTROLLER_ARGS = drive.controller_args(WATCHDOG_S, HEARTBEAT_S)
 
 
 def _vcan_reason() -> str | None:
@@ -57,30 +61,35 @@ def _start_c(*extra: str) -> subprocess.Popen[str]:
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _finish(proc: subprocess.Popen[str]) -> dict:
+def _finish(proc: subprocess.Popen[str]) -> tuple[int, dict | None, str]:
+    """Wait for a controller to end by itself (it ends on PlantStatus STOP): (exit code, statistics, stderr)."""
     try:
         out, err = proc.communicate(timeout=60)
     except subprocess.TimeoutExpired:
         proc.kill()
         out, err = proc.communicate()
-    assert proc.returncode == 0, err
-    return json.loads(out.strip().splitlines()[-1])
+    lines = out.strip().splitlines()
+    return proc.returncode, json.loads(lines[-1]) if lines and lines[-1].startswith("{") else None, err
 
 
-def test_c_controller_passes_every_check_on_vcan():
-    from cosim.check_controller import ControllerSpec, check_controller
+def test_c_controller_passes_every_check_on_vcan(capsys):
+    from cosim.cli import main  # imported before the controller starts: it takes seconds under emulation
 
-    proc = _start_c(*drive.controller_args(WATCHDOG_S))
-    bus = _open_vcan()
+    proc = _start_c(*CONTROLLER_ARGS)
     try:
-        report = check_controller(bus, ControllerSpec(drive.GAMMA, drive.FMAX, drive.DELAY, drive.RATE,
-                                                      watchdog_timeout=WATCHDOG_S, startup_timeout=STARTUP_S,
-                                                      reply_timeout=REPLY_S), session=drive.SESSION)
+        code = main(["check-controller", "--bus", f"socketcan:{IFNAME}", "--gamma", str(drive.GAMMA),
+                     "--force-limit", str(drive.FMAX), "--delay-samples", str(drive.DELAY),
+                     "--sample-rate", str(drive.RATE), "--watchdog-timeout", str(WATCHDOG_S),
+                     "--session", str(drive.SESSION), "--startup-timeout", str(STARTUP_S),
+                     "--reply-timeout", str(REPLY_S), "--json"])
     finally:
-        bus.shutdown()
-        stats = _finish(proc)
-    assert report.passed, report.text()
-    assert stats["stop_reason"] == "PlantStatus STOP"
+        returncode, stats, err = _finish(proc)
+    report = json.loads(capsys.readouterr().out)
+    failed = [c for c in report["checks"] if not c["passed"]]
+    assert code == 0 and report["passed"] and not failed, failed
+    assert len(report["checks"]) == 14
+    assert returncode == 0 and stats is not None, err
+    assert stats["stop_reason"] == "PlantStatus STOP" and stats["session"] == f"0x{drive.SESSION:04X}"
 
 
 def test_c_controller_equals_builtin_on_vcan():
@@ -91,36 +100,15 @@ def test_c_controller_equals_builtin_on_vcan():
             commands = drive.drive(bus, startup_s=STARTUP_S, reply_s=REPLY_S, watchdog=WATCHDOG_S)
         finally:
             bus.shutdown()
-            stats = _finish(proc)
+            returncode, stats, err = _finish(proc)
+        assert returncode == 0 and stats is not None, err
         return commands, stats
 
-    c_commands, c_stats = run(lambda: _start_c(*drive.controller_args(WATCHDOG_S)))
+    c_commands, c_stats = run(lambda: _start_c(*CONTROLLER_ARGS))
     py_commands, py_stats = run(lambda: subprocess.Popen(
-        [sys.executable, "-m", "controller", "--bus", f"socketcan:{IFNAME}", *drive.controller_args(WATCHDOG_S),
+        [sys.executable, "-m", "controller", "--bus", f"socketcan:{IFNAME}", *CONTROLLER_ARGS,
          "--json"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+    assert len(c_commands) == 241 and sum(c.failsafe for c in c_commands) == 1  # 240 answers, 1 failsafe
     assert c_commands == py_commands
     assert {k: c_stats[k] for k in drive.TIMELESS_STATS} == {k: py_stats[k] for k in drive.TIMELESS_STATS}
-
-
-@pytest.mark.skipif(not RUN_WITH_RUNNING_CONTROLLER,
-                    reason="no rotor-cosim run option pairs with a running controller")
-def test_run_with_the_c_controller_equals_run_with_the_builtin(tmp_path):
-    common = ["--bus", f"socketcan:{IFNAME}", "--gamma", str(drive.GAMMA), "--force-limit", str(drive.FMAX),
-              "--delay-samples", str(drive.DELAY), "--sample-rate", str(drive.RATE), "--duration", "0.2",
-              "--no-plots", "--json"]
-    builtin = subprocess.run([sys.executable, "-m", "cosim.cli", "run", *common, "--log", str(tmp_path / "py.mcap")],
-                             capture_output=True, text=True, timeout=900)
-    assert builtin.returncode == 0, builtin.stderr
-    proc = _start_c(*drive.controller_args(WATCHDOG_S))
-    try:
-        with_c = subprocess.run([sys.executable, "-m", "cosim.cli", "run", *common, *RUN_WITH_RUNNING_CONTROLLER,
-                                 "--log", str(tmp_path / "c.mcap")], capture_output=True, text=True, timeout=900)
-    finally:
-        proc.terminate()
-        proc.communicate(timeout=30)
-    assert with_c.returncode == 0, with_c.stderr
-    a, b = json.loads(builtin.stdout), json.loads(with_c.stdout)
-    for key in ("amplitude_rms_bearing1", "control_force_peak_n", "control_force_rms_n", "saturation_duty",
-                "frequency_hz", "end_reason"):
-        assert a[key] == b[key], key

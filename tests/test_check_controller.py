@@ -8,6 +8,7 @@ The C example controller, bridged onto the bus over stdio, must pass every check
 
 from __future__ import annotations
 
+import contextlib
 import json
 import threading
 
@@ -42,8 +43,9 @@ class _CrcBlindCodec(Codec):
         return super().validate(msg)
 
 
-def _broken_loop(flaw: str, bus: can.BusABC) -> ControllerLoop:
-    config = LoopConfig(CoreConfig(LawParams(GAMMA, FMAX, DELAY), Mode.LOCKSTEP, 5000.0, WATCHDOG), 0.1)
+def _broken_loop(flaw: str, bus: can.BusABC, session: int | None = None) -> ControllerLoop:
+    """The built-in controller's loop with one flaw ("none": none), free or bound to ``session``."""
+    config = LoopConfig(CoreConfig(LawParams(GAMMA, FMAX, DELAY), Mode.LOCKSTEP, 5000.0, WATCHDOG), 0.1, session)
     loop = ControllerLoop(bus, config, codec=_CrcBlindCodec() if flaw == "ignores-crc" else None)
     if flaw == "wrong-sign":
         loop.core.law._gamma = -GAMMA
@@ -52,25 +54,40 @@ def _broken_loop(flaw: str, bus: can.BusABC) -> ControllerLoop:
     return loop
 
 
+@contextlib.contextmanager
+def _loops_on(channel: str, *loops: tuple[str, int | None], version: int | None = None):
+    """Controller loops (flaw, session) running in threads on a rotorbus channel; yields the checker's bus."""
+    buses = [open_bus("rotorbus", channel) for _ in loops]
+    bus = open_bus("rotorbus", channel)
+    running = [_broken_loop(flaw, b, session) for (flaw, session), b in zip(loops, buses, strict=True)]
+    threads = [threading.Thread(target=loop.run, daemon=True) for loop in running]
+    for loop, thread in zip(running, threads, strict=True):
+        if version is not None:
+            loop.version = version
+        thread.start()
+    try:
+        yield bus, running
+    finally:
+        for loop, thread in zip(running, threads, strict=True):
+            loop.stop.set("test over")
+            thread.join(5.0)
+        for b in (bus, *buses):
+            b.shutdown()
+
+
+def _check(bus: can.BusABC, startup_timeout: float = 5.0, session: int | None = None):
+    return check_controller(bus, ControllerSpec(GAMMA, FMAX, DELAY, watchdog_timeout=WATCHDOG,
+                                                startup_timeout=startup_timeout), session=session)
+
+
 @pytest.mark.parametrize(("flaw", "failing"), [
     ("wrong-sign", {"law", "saturation"}),
     ("ignores-crc", {"e2e_bad_crc", "e2e_wrong_data_id"}),
     ("no-watchdog", {"watchdog"}),
 ])
 def test_a_broken_controller_fails_the_checks_of_its_flaw(flaw, failing):
-    channel = f"chk-{flaw}"
-    ctrl_bus, bus = open_bus("rotorbus", channel), open_bus("rotorbus", channel)
-    loop = _broken_loop(flaw, ctrl_bus)
-    thread = threading.Thread(target=loop.run, daemon=True)
-    thread.start()
-    try:
-        report = check_controller(bus, ControllerSpec(GAMMA, FMAX, DELAY, watchdog_timeout=WATCHDOG,
-                                                      startup_timeout=5.0))
-    finally:
-        loop.stop.set("test over")
-        thread.join(5.0)
-        bus.shutdown()
-        ctrl_bus.shutdown()
+    with _loops_on(f"chk-{flaw}", (flaw, None)) as (bus, _):
+        report = _check(bus)
     failed = {r.name for r in report.results if not r.passed}
     assert failed == failing, report.text()
     assert {r.name for r in report.results} == set(Checker.ALL)
@@ -123,24 +140,23 @@ def test_bad_input_is_one_line_and_exit_2(argv, message, capsys):
 
 
 def test_a_controller_of_another_contract_version_fails_the_handshake():
-    channel = "chk-version"
-    ctrl_bus, bus = open_bus("rotorbus", channel), open_bus("rotorbus", channel)
-    loop = _broken_loop("none", ctrl_bus)
-    loop.version = 3  # built on a later contract: its ControllerStatus says CtrlContractVersion 3
-    thread = threading.Thread(target=loop.run, daemon=True)
-    thread.start()
-    try:
-        report = check_controller(bus, ControllerSpec(GAMMA, FMAX, DELAY, watchdog_timeout=WATCHDOG,
-                                                      startup_timeout=1.0))
-    finally:
-        loop.stop.set("test over")
-        thread.join(5.0)
-        bus.shutdown()
-        ctrl_bus.shutdown()
+    # built on a later contract: its ControllerStatus says CtrlContractVersion 3
+    with _loops_on("chk-version", ("none", None), version=3) as (bus, _):
+        report = _check(bus, startup_timeout=1.0)
     hs = report.result("handshake")
     assert not hs.passed and hs.frame == "contract version", hs
     assert hs.observed == "the sender of ControllerStatus speaks bus contract version 3, this side version 2", hs
     assert all(not r.passed and r.summary == "not run" for r in report.results[1:])
+
+
+def test_checker_given_a_session_leaves_a_free_controller_on_the_bus_alone():
+    """A bound controller is checked while a free one listens on the same channel: with a session given
+    the checker sends no PairRequest, so the free one stays unbound (else it would answer as well)."""
+    with _loops_on("chk-two", ("none", 0x0BB8), ("none", None)) as (bus, (bound, free)):
+        report = _check(bus, session=0x0BB8)
+        assert free.session == 0 and free.stats.commands_sent == 0
+    assert report.passed, report.text()
+    assert bound.session == 0x0BB8
 
 
 @pytest.mark.skipif(not have_gcc(), reason="needs gcc and make")

@@ -1,12 +1,13 @@
 """`make test-vcan`: boot a Linux kernel with vcan under emulation and run the SocketCAN checks there.
 
-Usage: python tools/vcan/run_vcan.py [--budget-s 1200] [--keep DIR]
+Usage: python tools/vcan/run_vcan.py [--budget-s 1800] [--keep DIR]
 
 1. Prerequisites: qemu-system-x86_64, a kernel image in /boot, busybox, candump (can-utils) and
    virtme-ng's `vng`. As root, missing ones are installed (apt-get; pip into this Python's
    environment); otherwise the missing pieces and the commands to install them are printed.
 2. On the host, the plant FMU of the checks' run is built into the repository's FMU cache
-   (`logs/.fmu-cache`), which the VM reads: a gcc build under emulation takes minutes.
+   (`logs/.fmu-cache`), which the VM reads, and the C example controller into SCRATCH/c_controller
+   (`make -C examples/c_controller BUILD=...`): a gcc build under emulation takes minutes.
 3. `vng --disable-kvm` boots the machine's own kernel and root file system (read-only) with one
    writable scratch directory, loads vcan, creates vcan0 (CAN FD, mtu 72) and runs
    tools/vcan/vm_checks.py there.
@@ -29,7 +30,9 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
 APT_PACKAGES = ["qemu-system-x86", "linux-image-amd64", "busybox-static", "can-utils"]
-EXPECTED_CHECKS = 8  # pytest module, 3 lock-step/candump, 3 HIL, real time (see vm_checks.py)
+#: socketcan pytest module, 3 lock-step/candump, 3 HIL, C controller pytest module, 3 HIL with the C controller,
+#: real time (see vm_checks.py)
+EXPECTED_CHECKS = 12
 
 
 def _kernel() -> str | None:
@@ -93,6 +96,16 @@ def build_fmu_on_host() -> tuple[Path, str]:
     return Path(path), speed_rpm
 
 
+def build_c_controller_on_host(scratch: Path) -> Path:
+    """The C example controller, built with gcc into SCRATCH/c_controller (the VM runs it from there)."""
+    out = scratch / "c_controller"
+    done = subprocess.run(["make", "-s", "-C", str(REPO / "examples" / "c_controller"), f"BUILD={out}"],
+                          capture_output=True, text=True, check=False)
+    if done.returncode != 0 or not (out / "rotor_ctrl").exists():
+        raise RuntimeError(f"host build of the C controller failed: {(done.stderr or done.stdout).strip()[-300:]}")
+    return out / "rotor_ctrl"
+
+
 def boot(scratch: Path, budget_s: float) -> int:
     """Boot the VM and run the checks; returns vng's exit code (-1 on timeout)."""
     script = (f"set -e; modprobe vcan; ip link add dev vcan0 type vcan; ip link set vcan0 mtu 72 up; "
@@ -145,7 +158,7 @@ def boot(scratch: Path, budget_s: float) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="make test-vcan", description=__doc__.splitlines()[0])
-    parser.add_argument("--budget-s", type=float, default=1200.0, help="total time allowed (default 1200 s)")
+    parser.add_argument("--budget-s", type=float, default=1800.0, help="total time allowed (default 1800 s)")
     parser.add_argument("--keep", metavar="DIR", help="scratch directory to use and keep (default: a temporary one)")
     args = parser.parse_args(argv)
     t0 = time.monotonic()
@@ -175,6 +188,7 @@ def main(argv: list[str] | None = None) -> int:
         fmu, speed_rpm = build_fmu_on_host()
         print(f"test-vcan: FMU on the host: {fmu} (speed {speed_rpm} rpm)", flush=True)
         (scratch / "speed_rpm").write_text(speed_rpm)
+        print(f"test-vcan: C controller on the host: {build_c_controller_on_host(scratch)}", flush=True)
     except RuntimeError as exc:
         print(f"test-vcan: {exc}", file=sys.stderr)
         print("0 passed, 1 failed")

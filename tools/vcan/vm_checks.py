@@ -11,7 +11,13 @@ Each check is a named pass/fail with a one-line detail:
 - the HIL pattern: `rotor-cosim controller --bus socketcan:vcan0` alone first, then
   `rotor-cosim run --external-controller` pairs with it, gives the lock-step result, and the
   controller ends on the master's STOP;
+- the C example controller (built on the host into SCRATCH/c_controller, $ROTOR_CTRL_BINARY):
+  tests/test_c_controller_vcan.py (check-controller passes, the commands equal the built-in
+  controller's), and the HIL pattern with it, whose run must equal the lock-step run bit for bit;
 - a real-time run reports its deadline misses consistently with its log.
+
+Runs that pair (a free controller, a master asking with PairRequest) never overlap: a free controller
+binds to the first master that asks, whichever it is.
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -113,23 +120,52 @@ def same_run(a: dict, pa: Path, b: dict, pb: Path) -> tuple[bool, str]:
                   f"{a['outcome']}, peak force {a['control_force_peak_n']:.6g} N")
 
 
-def socketcan_tests(checks: Checks, scratch: Path) -> None:
-    out = scratch / "pytest.txt"
-    cmd = [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "--noconftest", "-q", "-rs",
-           "tests/test_socketcan.py", "tests/test_buscontract_rotorbus.py::test_socketcan_vcan0_fd_roundtrip"]
+def pytest_module(checks: Checks, scratch: Path, name: str, targets: list[str], env: dict | None = None) -> None:
+    """Run pytest on ``targets``; the check passes only if every test ran and passed (a skip fails it)."""
+    out = scratch / f"pytest_{name.split()[0]}.txt"
+    cmd = [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "--noconftest", "-q", "-rs", *targets]
     with open(out, "w") as fh:
         try:
-            proc = subprocess.run(cmd, cwd=REPO, stdout=fh, stderr=subprocess.STDOUT, timeout=900, check=False)
+            proc = subprocess.run(cmd, cwd=REPO, stdout=fh, stderr=subprocess.STDOUT, timeout=1200, check=False,
+                                  env=None if env is None else {**os.environ, **env})
         except subprocess.TimeoutExpired:
-            checks.add("socketcan pytest module, none skipped", False,
-                       f"timed out after 900 s: {out.read_text().strip()[-200:]}")
+            checks.add(name, False, f"timed out after 1200 s: {out.read_text().strip()[-200:]}")
             return
     text = out.read_text()
     counts = {k: int(n) for n, k in re.findall(r"(\d+) (passed|failed|skipped|error|errors)", text)}
     ok = proc.returncode == 0 and counts.get("passed", 0) > 0 and not counts.get("skipped") \
         and not counts.get("failed")
     last = text.strip().splitlines()[-1] if text.strip() else "no output"
-    checks.add("socketcan pytest module, none skipped", ok, last)
+    checks.add(name, ok, last if ok else f"{last} (see {out.name})")
+
+
+def socketcan_tests(checks: Checks, scratch: Path) -> None:
+    pytest_module(checks, scratch, "socketcan pytest module, none skipped",
+                  ["tests/test_socketcan.py", "tests/test_buscontract_rotorbus.py::test_socketcan_vcan0_fd_roundtrip"])
+
+
+def c_controller_binary(scratch: Path) -> Path | None:
+    """The C controller the host built (SCRATCH/c_controller/rotor_ctrl), at a path it runs from here."""
+    built = scratch / "c_controller" / "rotor_ctrl"
+    if not built.exists():
+        return None
+    for candidate in (built, Path(tempfile.gettempdir()) / "rotor_ctrl", Path("/dev/shm/rotor_ctrl")):
+        try:
+            if candidate != built:
+                shutil.copy2(built, candidate)
+            if subprocess.run([str(candidate), "--help"], capture_output=True, timeout=30).returncode == 0:
+                return candidate
+        except OSError:
+            continue
+    return None
+
+
+def c_controller_tests(checks: Checks, scratch: Path, binary: Path | None) -> None:
+    name = "C controller pytest module (check-controller, built-in's commands), none skipped"
+    if binary is None:
+        checks.add(name, False, "no runnable C controller from the host (SCRATCH/c_controller/rotor_ctrl)")
+        return
+    pytest_module(checks, scratch, name, ["tests/test_c_controller_vcan.py"], {"ROTOR_CTRL_BINARY": str(binary)})
 
 
 def lockstep_vs_rotorbus(checks: Checks, scratch: Path) -> dict | None:
@@ -183,39 +219,62 @@ def lockstep_vs_rotorbus(checks: Checks, scratch: Path) -> dict | None:
     return vcan
 
 
-def hil_pattern(checks: Checks, scratch: Path, reference: dict | None) -> None:
-    err_path = scratch / "controller.err"
+#: The standalone controllers' law (the run's) and a master heartbeat timeout that a stalled emulated machine
+#: cannot reach (their default, 3 s, is what a real master must keep; here only the pairing is tested).
+STANDALONE_ARGS = ["--gamma", "-8e13", "--force-limit", "1", "--sample-rate", "5000", "--heartbeat-timeout", "300"]
+
+
+def hil_pattern(checks: Checks, scratch: Path, reference: dict | None, controller: list[str] | None = None,
+                label: str = "HIL", tag: str = "hil") -> None:
+    """A free controller started first (default the built-in one), then `run --external-controller`."""
+    err_path = scratch / f"controller_{tag}.err"
+    if controller is None:
+        controller = cli("controller", "--bus", "socketcan:vcan0", *STANDALONE_ARGS, "--json")
     with open(err_path, "w") as err:
-        ctrl = subprocess.Popen(cli("controller", "--bus", "socketcan:vcan0", "--gamma", "-8e13", "--force-limit", "1",
-                                    "--sample-rate", "5000", "--json"),
-                                cwd=REPO, stdout=subprocess.PIPE, stderr=err, text=True)
+        ctrl = subprocess.Popen(controller, cwd=REPO, stdout=subprocess.PIPE, stderr=err, text=True)
     try:
         code, hil, last = run(cli("run", "--bus", "socketcan:vcan0", "--external-controller",
-                                  "--log", str(scratch / "hil.mcap"), *RUN_ARGS), scratch / "run_hil.err", 900)
+                                  "--log", str(scratch / f"{tag}.mcap"), *RUN_ARGS), scratch / f"run_{tag}.err", 900)
         try:
             out, _ = ctrl.communicate(timeout=60)
         except subprocess.TimeoutExpired:
             ctrl.kill()
             out, _ = ctrl.communicate()
-            checks.add("HIL: the standalone controller ends on the master's STOP", False, "still running 60 s later")
+            checks.add(f"{label}: the standalone controller ends on the master's STOP", False,
+                       "still running 60 s later")
             out = ""
     finally:
         if ctrl.poll() is None:
             ctrl.kill()
             ctrl.wait()
     if code != 0 or hil is None:
-        checks.add("HIL: master pairs with a controller started first", False, f"exit {code}: {last}")
+        checks.add(f"{label}: master pairs with a controller started first", False, f"exit {code}: {last}")
         return
-    checks.add("HIL: master pairs with a controller started first", hil["end_reason"] == "completed",
+    checks.add(f"{label}: master pairs with a controller started first", hil["end_reason"] == "completed",
                f"{hil['end_reason']}, session {hil['bus'].get('session')}")
     if out:
-        stats = json.loads([ln for ln in out.splitlines() if ln.startswith("{")][-1])
-        checks.add("HIL: the standalone controller ends on the master's STOP",
+        lines = [ln for ln in out.splitlines() if ln.startswith("{")]
+        stats = json.loads(lines[-1]) if lines else {"stop_reason": "no statistics printed", "commands_sent": 0}
+        checks.add(f"{label}: the standalone controller ends on the master's STOP",
                    ctrl.returncode == 0 and "STOP" in stats["stop_reason"],
                    f"exit {ctrl.returncode}, {stats['stop_reason']}, {stats['commands_sent']} commands")
     if reference is not None:
-        ok, detail = same_run(hil, scratch / "hil.mcap", reference, scratch / "vcan.mcap")
-        checks.add("HIL run equals the lock-step run bit for bit", ok, detail)
+        ok, detail = same_run(hil, scratch / f"{tag}.mcap", reference, scratch / "vcan.mcap")
+        checks.add(f"{label} run equals the lock-step run bit for bit", ok, detail)
+    else:
+        checks.add(f"{label} run equals the lock-step run bit for bit", False, "no lock-step run to compare with")
+
+
+def c_hil_pattern(checks: Checks, scratch: Path, reference: dict | None, binary: Path | None) -> None:
+    """The HIL pattern with the C example controller: its run must equal the built-in controller's."""
+    label = "HIL with the C controller"
+    if binary is None:
+        for what in ("master pairs with a controller started first", "the standalone controller ends on the "
+                     "master's STOP"):
+            checks.add(f"{label}: {what}", False, "no runnable C controller from the host")
+        checks.add(f"{label} run equals the lock-step run bit for bit", False, "no runnable C controller")
+        return
+    hil_pattern(checks, scratch, reference, [str(binary), "--bus", "socketcan:vcan0", *STANDALONE_ARGS], label, "hil_c")
 
 
 def realtime(checks: Checks, scratch: Path) -> None:
@@ -255,8 +314,8 @@ def main(argv: list[str]) -> int:
     checks = Checks(scratch)
     t0 = time.monotonic()
     print(f"[vm] vcan0 up; checks start (kernel {os.uname().release})", flush=True)
-    # phase 1: the pytest module next to the two lock-step runs (sessions keep vcan0 traffic apart);
-    # phase 2: the HIL pair next to the real-time run. Python under emulation is CPU-bound, 2 vCPUs.
+    # phase 1: the socketcan pytest module next to the two lock-step runs (sessions keep vcan0 traffic apart).
+    # Python under emulation is CPU-bound, 2 vCPUs: two jobs at a time.
     reference: list[dict | None] = [None]
 
     def phase1_runs() -> None:
@@ -269,12 +328,19 @@ def main(argv: list[str]) -> int:
     for t in (tests, runs):
         t.join()
     print(f"[vm] phase 1 done at {time.monotonic() - t0:.0f} s", flush=True)
-    hil = threading.Thread(target=hil_pattern, args=(checks, scratch, reference[0]))
-    rt = threading.Thread(target=realtime, args=(checks, scratch))
-    for t in (hil, rt):
-        t.start()
-    for t in (hil, rt):
-        t.join()
+    binary = c_controller_binary(scratch)
+    # phase 2: the HIL pair (the only pairing) next to the C controller's tests (bound controllers, a checker
+    # given their session: no PairRequest); phase 3: the HIL pair with the C controller next to the real-time run
+    for phase, jobs in ((2, [(hil_pattern, (checks, scratch, reference[0])),
+                             (c_controller_tests, (checks, scratch, binary))]),
+                        (3, [(c_hil_pattern, (checks, scratch, reference[0], binary)),
+                             (realtime, (checks, scratch))])):
+        threads = [threading.Thread(target=f, args=a) for f, a in jobs]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        print(f"[vm] phase {phase} done at {time.monotonic() - t0:.0f} s", flush=True)
     print(f"[vm] checks done in {time.monotonic() - t0:.0f} s", flush=True)
     return 0 if all(r["ok"] for r in checks.results) else 1
 

@@ -171,7 +171,7 @@ class PlantLink:
     ``session`` (default: random) is used by every frame; :meth:`listen` picks another if the
     bus already carries it. The master heartbeat PlantStatus goes out every
     ``heartbeat_period`` s (the DBC's cycle time) from :meth:`wait_for_controller` and
-    piggybacked on :meth:`send_measurement`; :meth:`finish` sends STOP.
+    :meth:`wait_command`, and piggybacked on :meth:`send_measurement`; :meth:`finish` sends STOP.
     """
 
     def __init__(self, bus: can.BusABC, codec: Codec | None = None, session: int | None = None,
@@ -310,15 +310,24 @@ class PlantLink:
         self.endpoint.send(m)
 
     def wait_command(self, sample_index: int, timeout: float = 1.0) -> Command:
-        """Wait for the command echoing ``sample_index``; other commands are counted aside."""
+        """Wait for the command echoing ``sample_index``; other commands are counted aside.
+
+        The heartbeat goes on while it waits: a controller slow to answer (a loaded target) must not
+        lose its master when ``timeout`` exceeds the controller's heartbeat timeout.
+        """
         deadline = time.monotonic() + timeout
         while True:
             left = deadline - time.monotonic()
-            payload = self.endpoint.receive(max(left, 0.0)) if left > 0 else None
-            if payload is None:
+            if left <= 0:
                 raise TimeoutError(
                     f"no ActuatorCommand for sample {sample_index} within {timeout} s"
                 )
+            now = self.clock()
+            if now >= self._next_heartbeat:
+                self._heartbeat(now)
+            payload = self.endpoint.receive(min(left, max(self._next_heartbeat - now, 0.0)))
+            if payload is None:
+                continue
             if isinstance(payload, Command):
                 if payload.sample_index == sample_index:
                     return payload

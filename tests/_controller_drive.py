@@ -7,6 +7,7 @@ same commands bit for bit and the same statistics.
 
 from __future__ import annotations
 
+import math
 import time
 
 import can
@@ -41,7 +42,7 @@ def drive(bus: can.BusABC, n: int = 240, seed: int = 7, startup_s: float = 20.0,
     rng = np.random.default_rng(seed)
     u_sat = (FMAX / -GAMMA) ** (1 / 3)
     u = rng.uniform(-3 * u_sat, 3 * u_sat, (n, 2))
-    link = PlantLink(bus, session=SESSION)
+    link = PlantLink(bus, session=SESSION, heartbeat_period=math.inf)  # heartbeats by count only (above)
     # A bound controller announces itself at start; waiting for that (instead of heartbeating INIT
     # meanwhile) keeps the frames it receives independent of how fast it starts.
     deadline = time.monotonic() + startup_s

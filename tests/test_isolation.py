@@ -130,6 +130,27 @@ def test_master_heartbeat_follows_the_dbc_cycle_time() -> None:
     assert [s.sample_index for s in statuses[1:]] == [round(t / 0.007) - 1 for t in sent_at[1:]]
 
 
+def test_master_heartbeat_goes_on_while_it_waits_for_a_command() -> None:
+    """Oracle: the DBC's cycle time of PlantStatus (100 ms) — a master waiting 0.45 s for a command that
+    does not come sends the heartbeat about every 100 ms meanwhile (a slow controller keeps its master),
+    then raises TimeoutError."""
+
+    class Silent(FakeBus):
+        def recv(self, timeout: float | None = None) -> can.Message | None:
+            time.sleep(timeout or 0.0)
+            return None
+
+    bus = Silent()
+    link = PlantLink(bus, CODEC, session=0x0BEF, sample_rate=100.0)  # type: ignore[arg-type]
+    link._state = PlantState.RUNNING
+    with pytest.raises(TimeoutError, match="no ActuatorCommand for sample 7 within 0.45 s"):
+        link.wait_command(7, timeout=0.45)
+    statuses = decoded(bus.sent)
+    assert 4 <= len(statuses) == link.heartbeats <= 6, len(statuses)
+    assert all(isinstance(s, PlantStatus) and s.session == 0x0BEF and s.state is PlantState.RUNNING
+               for s in statuses)
+
+
 def test_free_controller_binds_only_to_a_pair_request_and_then_ignores_other_masters() -> None:
     """Oracle: the pairing rule of docs/bus.md — an unbound controller ignores a master that does
     not ask, binds to the first that does, answers it only, and never re-binds."""

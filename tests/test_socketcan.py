@@ -21,7 +21,10 @@ from controller.law import CubicLaw, LawParams
 
 CODEC = Codec()
 GAMMA, FMAX = -8e13, 50.0
-START_TIMEOUT = 180.0  # an emulated kernel takes about 30 s to start a Python controller
+# Under software emulation on a loaded host a Python controller took over 180 s to start, and the VM stalls
+# for seconds: generous waits (a passing test never waits them out), and a master heartbeat timeout for the
+# controllers (default 3 s) that such a stall cannot reach, since these tests are about the bus, not timing.
+START_TIMEOUT, REPLY_TIMEOUT, HEARTBEAT_TIMEOUT = 900.0, 60.0, 300.0
 
 
 def _vcan_reason() -> str | None:
@@ -76,7 +79,8 @@ def test_controller_process_pairs_and_ignores_a_foreign_master_on_vcan0() -> Non
         link = PlantLink(bus, CODEC, sample_rate=5000.0)
         stranger = PlantLink(other, CODEC, session=link.session ^ 0x5A5A, sample_rate=5000.0)
         opts = ControllerOptions(gamma=GAMMA, force_limit=FMAX, sample_rate=5000.0, delay_samples=2,
-                                 bus_interface="socketcan", bus_channel="vcan0", session=link.session)
+                                 bus_interface="socketcan", bus_channel="vcan0", session=link.session,
+                                 heartbeat_timeout=HEARTBEAT_TIMEOUT)
         with ControllerProcess(opts) as cp:
             status = link.wait_for_controller(START_TIMEOUT, alive=cp.alive)
             assert status.state is ControllerState.INIT and status.contract_version == CODEC.contract.version
@@ -84,7 +88,7 @@ def test_controller_process_pairs_and_ignores_a_foreign_master_on_vcan0() -> Non
             for k in range(n):
                 stranger.send_measurement(sample(1000 + k))
                 m = sample(k)
-                assert link.exchange(m, timeout=10.0) == expected(law, m, link.session)
+                assert link.exchange(m, timeout=REPLY_TIMEOUT) == expected(law, m, link.session)
             stats = cp.stop(timeout=60.0)
     assert stats["commands_sent"] == n and stats["rejected_total"] == 0
     assert stats["frames_foreign"] >= n and f"0x{stranger.session:04X}" in stats["foreign_sessions"]
@@ -97,17 +101,17 @@ def test_free_controller_on_vcan0_pairs_on_request_and_ends_on_stop() -> None:
     with open_bus("socketcan", "vcan0") as bus:
         link = PlantLink(bus, CODEC, sample_rate=5000.0)
         opts = ControllerOptions(gamma=GAMMA, force_limit=FMAX, sample_rate=5000.0,
-                                 bus_interface="socketcan", bus_channel="vcan0")
+                                 bus_interface="socketcan", bus_channel="vcan0", heartbeat_timeout=HEARTBEAT_TIMEOUT)
         with ControllerProcess(opts) as cp:
             link.wait_for_controller(START_TIMEOUT, pair=True, alive=cp.alive)
             law = CubicLaw(LawParams(GAMMA, FMAX, 0))
             for k in range(10):
                 m = sample(k)
-                assert link.exchange(m, timeout=10.0) == expected(law, m, link.session)
+                assert link.exchange(m, timeout=REPLY_TIMEOUT) == expected(law, m, link.session)
             link.finish()
-            deadline = time.monotonic() + 60.0
+            deadline = time.monotonic() + 300.0
             while cp.alive() and time.monotonic() < deadline:
                 time.sleep(0.05)
-            stats = cp.stop(timeout=10.0)
+            stats = cp.stop(timeout=60.0)
     assert cp.returncode == 0 and "STOP" in stats["stop_reason"]
     assert stats["session"] == f"0x{link.session:04X}"

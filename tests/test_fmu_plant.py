@@ -240,7 +240,8 @@ def test_critical_mode_start_matches_plant_linear(fmu, model, omega_w):
 
 # ------------------------------------------------------------------------------------------------
 # trajectory against the Python model
-@pytest.mark.parametrize("speed_factor", [1.0, 1.02], ids=["basis-speed", "off-basis-speed"])
+@pytest.mark.parametrize("speed_factor", [pytest.param(1.0, marks=pytest.mark.slow), 1.02],
+                         ids=["basis-speed", "off-basis-speed"])
 def test_trajectory_matches_python_model(fmu, model, omega_w, speed_factor):
     """Oracle: scipy Radau (rtol 1e-7, exact Jacobian; its own error ~4e-8 c_r) on plant.model.rhs.
 
@@ -504,7 +505,8 @@ def contact_time_reference(model, speed, w0, fc, limit, t_max):
     return float(sol.t_events[0][0])
 
 
-@pytest.mark.parametrize(("force", "limit"), [(1e5, 0.98), (1e3, 0.5)], ids=["wall", "contact_limit"])
+@pytest.mark.parametrize(("force", "limit"), [pytest.param(1e5, 0.98, marks=pytest.mark.slow), (1e3, 0.5)],
+                         ids=["wall", "contact_limit"])
 def test_contact_returns_error_with_a_logged_message(fmu, model, omega_w, force, limit):
     """Oracle: the Python model's contact time under the same force step (Radau with an event).
 

@@ -314,6 +314,7 @@ def test_realtime_with_most_deadlines_missed_is_not_meaningful():
     assert realtime_verdict("lockstep", 5000, 5000, 5000.0) is None
 
 
+@pytest.mark.slow
 def test_controlled_default_job_is_not_whip_after_2_s(tmp_path):
     """Done-when of the outcome test: the 2 s controlled default job (20 mm, +5 rpm) on its reference."""
     from cosim.inprocess import run_inprocess

@@ -1,6 +1,6 @@
 """`make test-vcan`: boot a Linux kernel with vcan under emulation and run the SocketCAN checks there.
 
-Usage: python tools/vcan/run_vcan.py [--budget-s 1800] [--keep DIR]
+Usage: python tools/vcan/run_vcan.py [--budget-s 3600] [--keep DIR]
 
 1. Prerequisites: qemu-system-x86_64, a kernel image in /boot, busybox, candump (can-utils) and
    virtme-ng's `vng`. As root, missing ones are installed (apt-get; pip into this Python's
@@ -158,7 +158,7 @@ def boot(scratch: Path, budget_s: float) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="make test-vcan", description=__doc__.splitlines()[0])
-    parser.add_argument("--budget-s", type=float, default=1800.0, help="total time allowed (default 1800 s)")
+    parser.add_argument("--budget-s", type=float, default=3600.0, help="total time allowed (default 3600 s)")
     parser.add_argument("--keep", metavar="DIR", help="scratch directory to use and keep (default: a temporary one)")
     args = parser.parse_args(argv)
     t0 = time.monotonic()

@@ -43,6 +43,9 @@ from tools.vcan.canlog import compare, mcap_frames, parse_candump  # noqa: E402
 RUN_ARGS = ["--duration", "0.1", "--gamma", "-8e13", "--speed-offset-rpm", "5", "--no-plots", "--json",
             # under emulation: a late answer is waited for, not missed; a controller starts in ~30 s or more
             "--command-timeout", "10", "--controller-start-timeout", "900"]
+#: Hang stop of one step (a run, a pytest module): on a loaded host the emulated machine is 10-30 times slower
+#: than native, and one run's set-up alone took 5 minutes there.
+STEP_TIMEOUT_S = 2400.0
 #: Summary keys that depend on the wall clock, the bus or the file names, not on the physics.
 VOLATILE = {"log_path", "timing", "bus", "controller", "warnings", "plots", "fmu", "bus_load_percent", "files"}
 
@@ -126,10 +129,10 @@ def pytest_module(checks: Checks, scratch: Path, name: str, targets: list[str], 
     cmd = [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "--noconftest", "-q", "-rs", *targets]
     with open(out, "w") as fh:
         try:
-            proc = subprocess.run(cmd, cwd=REPO, stdout=fh, stderr=subprocess.STDOUT, timeout=1200, check=False,
+            proc = subprocess.run(cmd, cwd=REPO, stdout=fh, stderr=subprocess.STDOUT, timeout=STEP_TIMEOUT_S, check=False,
                                   env=None if env is None else {**os.environ, **env})
         except subprocess.TimeoutExpired:
-            checks.add(name, False, f"timed out after 1200 s: {out.read_text().strip()[-200:]}")
+            checks.add(name, False, f"timed out after {STEP_TIMEOUT_S:.0f} s: {out.read_text().strip()[-200:]}")
             return
     text = out.read_text()
     counts = {k: int(n) for n, k in re.findall(r"(\d+) (passed|failed|skipped|error|errors)", text)}
@@ -178,7 +181,7 @@ def lockstep_vs_rotorbus(checks: Checks, scratch: Path) -> dict | None:
 
     def go(name: str, bus: str) -> None:
         results[name] = run(cli("run", "--bus", bus, "--log", str(scratch / f"{name}.mcap"), *RUN_ARGS),
-                            scratch / f"run_{name}.err", 1500)
+                            scratch / f"run_{name}.err", STEP_TIMEOUT_S)
 
     threads = [threading.Thread(target=go, args=a) for a in (("vcan", "socketcan:vcan0"), ("rotorbus", "rotorbus"))]
     try:
@@ -234,7 +237,7 @@ def hil_pattern(checks: Checks, scratch: Path, reference: dict | None, controlle
         ctrl = subprocess.Popen(controller, cwd=REPO, stdout=subprocess.PIPE, stderr=err, text=True)
     try:
         code, hil, last = run(cli("run", "--bus", "socketcan:vcan0", "--external-controller",
-                                  "--log", str(scratch / f"{tag}.mcap"), *RUN_ARGS), scratch / f"run_{tag}.err", 900)
+                                  "--log", str(scratch / f"{tag}.mcap"), *RUN_ARGS), scratch / f"run_{tag}.err", STEP_TIMEOUT_S)
         try:
             out, _ = ctrl.communicate(timeout=60)
         except subprocess.TimeoutExpired:
@@ -282,7 +285,7 @@ def realtime(checks: Checks, scratch: Path) -> None:
 
     args = [a if a != "0.1" else "0.2" for a in RUN_ARGS]
     code, rt, last = run(cli("run", "--bus", "socketcan:vcan0", "--mode", "realtime",
-                             "--log", str(scratch / "rt.mcap"), *args), scratch / "run_rt.err", 900)
+                             "--log", str(scratch / "rt.mcap"), *args), scratch / "run_rt.err", STEP_TIMEOUT_S)
     if code != 0 or rt is None:
         checks.add("real-time run reports its deadline misses", False, f"exit {code}: {last}")
         return

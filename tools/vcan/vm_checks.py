@@ -129,8 +129,8 @@ def pytest_module(checks: Checks, scratch: Path, name: str, targets: list[str], 
     cmd = [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "--noconftest", "-q", "-rs", *targets]
     with open(out, "w") as fh:
         try:
-            proc = subprocess.run(cmd, cwd=REPO, stdout=fh, stderr=subprocess.STDOUT, timeout=STEP_TIMEOUT_S, check=False,
-                                  env=None if env is None else {**os.environ, **env})
+            proc = subprocess.run(cmd, cwd=REPO, stdout=fh, stderr=subprocess.STDOUT, timeout=STEP_TIMEOUT_S,
+                                  check=False, env=None if env is None else {**os.environ, **env})
         except subprocess.TimeoutExpired:
             checks.add(name, False, f"timed out after {STEP_TIMEOUT_S:.0f} s: {out.read_text().strip()[-200:]}")
             return
@@ -237,7 +237,8 @@ def hil_pattern(checks: Checks, scratch: Path, reference: dict | None, controlle
         ctrl = subprocess.Popen(controller, cwd=REPO, stdout=subprocess.PIPE, stderr=err, text=True)
     try:
         code, hil, last = run(cli("run", "--bus", "socketcan:vcan0", "--external-controller",
-                                  "--log", str(scratch / f"{tag}.mcap"), *RUN_ARGS), scratch / f"run_{tag}.err", STEP_TIMEOUT_S)
+                                  "--log", str(scratch / f"{tag}.mcap"), *RUN_ARGS), scratch / f"run_{tag}.err",
+                              STEP_TIMEOUT_S)
         try:
             out, _ = ctrl.communicate(timeout=60)
         except subprocess.TimeoutExpired:

@@ -12,6 +12,8 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+CHILD_HEARTBEAT_TIMEOUT = 60.0  # [s] master heartbeat timeout of a child tied to its master (see child_options)
+
 
 @dataclass(frozen=True)
 class ControllerOptions:
@@ -74,15 +76,28 @@ class ControllerProcess:
         self.stderr = ""
         self.stats: dict[str, Any] | None = None
 
+    def child_options(self) -> ControllerOptions:
+        """The options the child gets: tied to this process unless another ``parent_pid`` is named.
+
+        A tied child ends with this process (parent-death signal), so the master heartbeat is only its second
+        line: unless set, its heartbeat timeout is CHILD_HEARTBEAT_TIMEOUT, not the 3 s of a controller
+        started on its own, which a master on a loaded machine can exceed while it steps the plant (seen:
+        6.4 s between two frames of the first cycle under emulation).
+        """
+        options = self.options
+        if options.parent_pid is None:
+            options = replace(options, parent_pid=os.getpid())
+            if options.heartbeat_timeout is None:
+                options = replace(options, heartbeat_timeout=CHILD_HEARTBEAT_TIMEOUT)
+        return options
+
     def start(self) -> ControllerProcess:
         """Spawn ``python -m controller``."""
         env = dict(os.environ if self.env is None else self.env)
         root = str(Path(__file__).resolve().parent.parent)
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH")
                                     else "")
-        options = self.options
-        if options.parent_pid is None:
-            options = replace(options, parent_pid=os.getpid())
+        options = self.child_options()
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "controller", *options.argv()],
             stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)

@@ -111,4 +111,7 @@ def test_c_controller_equals_builtin_on_vcan():
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
     assert len(c_commands) == 241 and sum(c.failsafe for c in c_commands) == 1  # 240 answers, 1 failsafe
     assert c_commands == py_commands
-    assert {k: c_stats[k] for k in drive.TIMELESS_STATS} == {k: py_stats[k] for k in drive.TIMELESS_STATS}
+    # frames_received counts every frame on the shared vcan0, other pairs' too (make test-vcan runs a HIL pair
+    # beside this test): only the frames of the controller's own session are compared (frames_accepted)
+    same = [k for k in drive.TIMELESS_STATS if k != "frames_received"]
+    assert {k: c_stats[k] for k in same} == {k: py_stats[k] for k in same}

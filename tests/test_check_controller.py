@@ -105,6 +105,7 @@ def test_builtin_controller_passes_every_check_json(capsys):
     assert code == 0 and report["passed"] and not failed, failed
     assert [c["name"] for c in report["checks"]] == list(Checker.ALL)
     assert report["contract"] == "rotor-cosim bus contract 2"
+    assert report["bus"].startswith("rotorbus channel 'check-controller-")  # the embedded bus, a private channel
     assert "exit code 0" in report["checks"][-1]["summary"]
 
 

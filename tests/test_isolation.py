@@ -16,6 +16,7 @@ import subprocess
 import sys
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import can
@@ -149,6 +150,22 @@ def test_master_heartbeat_goes_on_while_it_waits_for_a_command() -> None:
     assert 4 <= len(statuses) == link.heartbeats <= 6, len(statuses)
     assert all(isinstance(s, PlantStatus) and s.session == 0x0BEF and s.state is PlantState.RUNNING
                for s in statuses)
+
+
+def test_a_child_tied_to_its_master_gets_a_long_heartbeat_timeout() -> None:
+    """Oracle: the lifetime rules (README, controller) — a child of ControllerProcess ends with its master by
+    the parent-death signal, so its heartbeat timeout defaults to CHILD_HEARTBEAT_TIMEOUT; one given stays, and
+    a controller tied to another process keeps the standalone default (no --heartbeat-timeout: 3 s)."""
+    from controller.launch import CHILD_HEARTBEAT_TIMEOUT
+
+    base = ControllerOptions(-8e13, 1.0, 1000.0)
+    child = ControllerProcess(base).child_options()
+    assert child.parent_pid == os.getpid() and child.heartbeat_timeout == CHILD_HEARTBEAT_TIMEOUT == 60.0
+    assert "--heartbeat-timeout" in child.argv() and "60.0" in child.argv()
+    given = ControllerProcess(replace(base, heartbeat_timeout=1.0)).child_options()
+    assert given.heartbeat_timeout == 1.0
+    other = ControllerProcess(replace(base, parent_pid=1)).child_options()
+    assert other.heartbeat_timeout is None and "--heartbeat-timeout" not in other.argv()
 
 
 def test_free_controller_binds_only_to_a_pair_request_and_then_ignores_other_masters() -> None:

@@ -171,8 +171,14 @@ def c_controller_tests(checks: Checks, scratch: Path, binary: Path | None) -> No
     pytest_module(checks, scratch, name, ["tests/test_c_controller_vcan.py"], {"ROTOR_CTRL_BINARY": str(binary)})
 
 
-def lockstep_vs_rotorbus(checks: Checks, scratch: Path) -> dict | None:
-    """The vcan0 run (under candump) and the rotorbus run side by side (they share no bus)."""
+Reference = tuple[dict, Path]  # a completed run's summary and log, for the runs that must equal it
+
+
+def lockstep_vs_rotorbus(checks: Checks, scratch: Path) -> Reference | None:
+    """The vcan0 run (under candump) and the rotorbus run side by side (they share no bus).
+
+    Returns the reference for the later runs: the vcan0 run, or the rotorbus run if only that one completed.
+    """
     dump_path = scratch / "candump.log"
     with open(dump_path, "w") as fh:
         dump = subprocess.Popen(["candump", "-L", "vcan0"], stdout=fh, stderr=subprocess.DEVNULL)
@@ -200,7 +206,9 @@ def lockstep_vs_rotorbus(checks: Checks, scratch: Path) -> dict | None:
     code, vcan, last = results.get("vcan", (-1, None, "did not run"))
     if code != 0 or vcan is None:
         checks.add("lock-step run on socketcan:vcan0", False, f"exit {code}: {last}")
-        return None
+        rb_code, rb, _ = results.get("rotorbus", (-1, None, ""))
+        ok = rb_code == 0 and rb is not None and rb["end_reason"] == "completed"
+        return (rb, scratch / "rotorbus.mcap") if ok else None
     checks.add("lock-step run on socketcan:vcan0", vcan["end_reason"] == "completed",
                f"{vcan['end_reason']}, {vcan['timing']['cycles']} cycles, {vcan['bus']['missed_commands']} missed, "
                f"setup {vcan['timing']['setup_s']:.0f} s")
@@ -219,7 +227,7 @@ def lockstep_vs_rotorbus(checks: Checks, scratch: Path) -> dict | None:
                    f"{len(dumped)} frames on vcan0, those of session 0x{vcan['bus']['session']:04X} frame for frame")
     except Exception as exc:  # noqa: BLE001 - reported as a failed check
         checks.add("candump decoded by cantools equals the MCAP /can channel", False, f"{type(exc).__name__}: {exc}")
-    return vcan
+    return (vcan, scratch / "vcan.mcap") if vcan["end_reason"] == "completed" else None
 
 
 #: The standalone controllers' law (the run's) and a master heartbeat timeout that a stalled emulated machine
@@ -227,9 +235,10 @@ def lockstep_vs_rotorbus(checks: Checks, scratch: Path) -> dict | None:
 STANDALONE_ARGS = ["--gamma", "-8e13", "--force-limit", "1", "--sample-rate", "5000", "--heartbeat-timeout", "300"]
 
 
-def hil_pattern(checks: Checks, scratch: Path, reference: dict | None, controller: list[str] | None = None,
-                label: str = "HIL", tag: str = "hil") -> None:
-    """A free controller started first (default the built-in one), then `run --external-controller`."""
+def hil_pattern(checks: Checks, scratch: Path, reference: Reference | None, controller: list[str] | None = None,
+                label: str = "HIL", tag: str = "hil", reference_name: str = "the lock-step run") -> Reference | None:
+    """A free controller started first (default the built-in one), then `run --external-controller`, whose
+    run must equal ``reference`` bit for bit; returns this run as a reference when it completed."""
     err_path = scratch / f"controller_{tag}.err"
     if controller is None:
         controller = cli("controller", "--bus", "socketcan:vcan0", *STANDALONE_ARGS, "--json")
@@ -253,7 +262,7 @@ def hil_pattern(checks: Checks, scratch: Path, reference: dict | None, controlle
             ctrl.wait()
     if code != 0 or hil is None:
         checks.add(f"{label}: master pairs with a controller started first", False, f"exit {code}: {last}")
-        return
+        return None
     checks.add(f"{label}: master pairs with a controller started first", hil["end_reason"] == "completed",
                f"{hil['end_reason']}, session {hil['bus'].get('session')}")
     if out:
@@ -262,23 +271,28 @@ def hil_pattern(checks: Checks, scratch: Path, reference: dict | None, controlle
         checks.add(f"{label}: the standalone controller ends on the master's STOP",
                    ctrl.returncode == 0 and "STOP" in stats["stop_reason"],
                    f"exit {ctrl.returncode}, {stats['stop_reason']}, {stats['commands_sent']} commands")
+    name = f"{label} run equals {reference_name} bit for bit"
     if reference is not None:
-        ok, detail = same_run(hil, scratch / f"{tag}.mcap", reference, scratch / "vcan.mcap")
-        checks.add(f"{label} run equals the lock-step run bit for bit", ok, detail)
+        ok, detail = same_run(hil, scratch / f"{tag}.mcap", reference[0], reference[1])
+        checks.add(name, ok, f"{detail} (against {reference[1].name})")
     else:
-        checks.add(f"{label} run equals the lock-step run bit for bit", False, "no lock-step run to compare with")
+        checks.add(name, False, "no completed run to compare with")
+    return (hil, scratch / f"{tag}.mcap") if hil["end_reason"] == "completed" else None
 
 
-def c_hil_pattern(checks: Checks, scratch: Path, reference: dict | None, binary: Path | None) -> None:
-    """The HIL pattern with the C example controller: its run must equal the built-in controller's."""
-    label = "HIL with the C controller"
+def c_hil_pattern(checks: Checks, scratch: Path, references: list[Reference | None], binary: Path | None) -> None:
+    """The HIL pattern with the C example controller: its run must equal the built-in controller's (the HIL run
+    with it, else the lock-step run)."""
+    label, versus = "HIL with the C controller", "the built-in controller's run"
     if binary is None:
         for what in ("master pairs with a controller started first", "the standalone controller ends on the "
                      "master's STOP"):
             checks.add(f"{label}: {what}", False, "no runnable C controller from the host")
-        checks.add(f"{label} run equals the lock-step run bit for bit", False, "no runnable C controller")
+        checks.add(f"{label} run equals {versus} bit for bit", False, "no runnable C controller")
         return
-    hil_pattern(checks, scratch, reference, [str(binary), "--bus", "socketcan:vcan0", *STANDALONE_ARGS], label, "hil_c")
+    reference = next((r for r in references if r is not None), None)
+    hil_pattern(checks, scratch, reference, [str(binary), "--bus", "socketcan:vcan0", *STANDALONE_ARGS], label,
+                "hil_c", versus)
 
 
 def realtime(checks: Checks, scratch: Path) -> None:
@@ -320,10 +334,13 @@ def main(argv: list[str]) -> int:
     print(f"[vm] vcan0 up; checks start (kernel {os.uname().release})", flush=True)
     # phase 1: the socketcan pytest module next to the two lock-step runs (sessions keep vcan0 traffic apart).
     # Python under emulation is CPU-bound, 2 vCPUs: two jobs at a time.
-    reference: list[dict | None] = [None]
+    reference: list[Reference | None] = [None, None]  # the HIL run with the built-in controller, the lock-step run
 
     def phase1_runs() -> None:
-        reference[0] = lockstep_vs_rotorbus(checks, scratch)
+        reference[1] = lockstep_vs_rotorbus(checks, scratch)
+
+    def phase2_hil() -> None:
+        reference[0] = hil_pattern(checks, scratch, reference[1])
 
     tests = threading.Thread(target=socketcan_tests, args=(checks, scratch))
     runs = threading.Thread(target=phase1_runs)
@@ -335,9 +352,9 @@ def main(argv: list[str]) -> int:
     binary = c_controller_binary(scratch)
     # phase 2: the HIL pair (the only pairing) next to the C controller's tests (bound controllers, a checker
     # given their session: no PairRequest); phase 3: the HIL pair with the C controller next to the real-time run
-    for phase, jobs in ((2, [(hil_pattern, (checks, scratch, reference[0])),
+    for phase, jobs in ((2, [(phase2_hil, ()),
                              (c_controller_tests, (checks, scratch, binary))]),
-                        (3, [(c_hil_pattern, (checks, scratch, reference[0], binary)),
+                        (3, [(c_hil_pattern, (checks, scratch, reference, binary)),
                              (realtime, (checks, scratch))])):
         threads = [threading.Thread(target=f, args=a) for f, a in jobs]
         for t in threads:

@@ -70,14 +70,18 @@ class OperatingPoint:
         """Equilibrium journal-minus-foundation displacement (y, z) of each bearing, shape (n_bearings, 2), m."""
         return self.model.relative(self.equilibrium.x)
 
-    def reduction(self, gamma: float | None = None, order: int = 11):
-        """The CMR at this speed for ``gamma`` (None: the scenario's control.gamma), memoized."""
+    def reduction(self, gamma: float | None = None, order: int = 11, actuator=None):
+        """The CMR at this speed for ``gamma`` (None: the scenario's control.gamma), memoized.
+
+        ``actuator``: a :class:`plant.sampled_control.SampledActuator` the cubic force goes through
+        (None: the continuous force of Eq. 10).
+        """
         from plant.rotor_cmr import reduce_rotor
 
         g = self.model.gamma if gamma is None else float(gamma)
-        key = (g, int(order))
+        key = (g, int(order)) if actuator is None else (g, int(order), actuator)
         red = self._reductions.get(key)
         if red is None:
             red = self._reductions[key] = reduce_rotor(self.model, self.speed_rad_s, order=int(order), gamma=g,
-                                                       equilibrium=self.equilibrium)
+                                                       equilibrium=self.equilibrium, actuator=actuator)
         return red

@@ -16,7 +16,7 @@ def test_case_label_names_length_speed_and_gamma():
     """Oracle: hand-written strings for one case (SI in, mm and rpm out)."""
     w = 2512.941 * np.pi / 30
     s = case_label(bearing_length_m=0.0175, speed_rad_s=w + 5 * np.pi / 30, omega_w_rad_s=w, gamma=-8e13)
-    assert s == "L_b = 17.5 mm, 2517.9 rpm (ω_w +5.0 rpm), γ = -8e+13 N/m³"
+    assert s == "L_b = 17.5 mm, 2517.9 rpm (ω_w +5.0 rpm), γ = −8e13 N/m³"
     assert case_label(bearing_length_m=float("nan"), gamma=0.0) == "γ = 0 N/m³"
 
 
@@ -100,16 +100,20 @@ def test_campbell_and_stability_map_figures(onset, tmp_path):
 
 
 def test_envelope_keeps_every_sample_inside_its_window():
-    """Oracle: brute force per window on an uneven time grid (what an implicit integrator returns)."""
+    """Oracle: brute force per window on an uneven time grid (what an implicit integrator returns);
+    a partial last window (here 0.3 of a period) joins the window before it, so the band does not
+    dip at the end, and still holds every sample."""
     from reports.envelope import envelope
 
-    t = np.sort(np.random.default_rng(1).uniform(0, 5, 4000))
-    y = np.sin(2 * np.pi * 7 * t) * np.exp(0.2 * t)
-    tm, lo, hi = envelope(t, y, 1 / 7)
-    edges = t[0] + np.arange(len(tm) + 1) / 7
-    for j in range(len(tm)):
-        sel = (t >= edges[j]) & (t < edges[j + 1]) if j < len(tm) - 1 else t >= edges[j]
-        assert lo[j] == y[sel].min() and hi[j] == y[sel].max()
+    for span in (5.0, 5.0 + 0.3 / 7):
+        t = np.sort(np.random.default_rng(1).uniform(0, span, 4000))
+        y = np.sin(2 * np.pi * 7 * t) * np.exp(0.2 * t)
+        tm, lo, hi = envelope(t, y, 1 / 7)
+        edges = t[0] + np.arange(len(tm) + 1) / 7
+        assert len(tm) == int((t[-1] - t[0]) * 7 + 0.1)  # whole periods only
+        for j in range(len(tm)):
+            sel = (t >= edges[j]) & (t < edges[j + 1]) if j < len(tm) - 1 else t >= edges[j]
+            assert lo[j] == y[sel].min() and hi[j] == y[sel].max()
 
 
 def _cycle(clearance, amp=0.03, centre=(0.13, -0.02), f_hz=20.9, stable=True):
@@ -148,7 +152,7 @@ def test_run_figures_zoom_on_the_orbit(tmp_path):
     paths = plot_run(_record(c), Reference(_cycle(c), [], 11), c, tmp_path / "run", case=case, keep=keep)
     assert [Path(p).name for p in paths] == ["run-time.png", "run-orbit.png", "run-force.png"]
     for fig, p in zip(keep, paths, strict=True):
-        assert_figure(fig, p, "L_b = 20 mm", "γ = -8e+13 N/m³", "ω_w +5.3 rpm")
+        assert_figure(fig, p, "L_b = 20 mm", "γ = −8e13 N/m³", "ω_w +5.3 rpm")
     context, zoom = keep[1].axes
     assert context.get_xlim()[1] >= 1.0 and zoom.get_xlim()[1] - zoom.get_xlim()[0] < 0.1
     lo, hi = zoom.get_xlim()

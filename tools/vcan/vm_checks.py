@@ -47,7 +47,8 @@ RUN_ARGS = ["--duration", "0.1", "--gamma", "-8e13", "--speed-offset-rpm", "5", 
 #: than native, and one run's set-up alone took 5 minutes there.
 STEP_TIMEOUT_S = 2400.0
 #: Summary keys that depend on the wall clock, the bus or the file names, not on the physics.
-VOLATILE = {"log_path", "timing", "bus", "controller", "warnings", "plots", "fmu", "bus_load_percent", "files"}
+VOLATILE = {"log_path", "timing", "bus", "controller", "warnings", "plots", "fmu", "bus_load_percent", "files",
+            "reference_cpu_s"}
 
 
 class Checks:

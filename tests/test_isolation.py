@@ -16,6 +16,7 @@ import subprocess
 import sys
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import can
@@ -128,6 +129,43 @@ def test_master_heartbeat_follows_the_dbc_cycle_time() -> None:
     assert all(s.state is PlantState.RUNNING and s.session == 0x0BEE and s.contract_version == VERSION
                for s in statuses)
     assert [s.sample_index for s in statuses[1:]] == [round(t / 0.007) - 1 for t in sent_at[1:]]
+
+
+def test_master_heartbeat_goes_on_while_it_waits_for_a_command() -> None:
+    """Oracle: the DBC's cycle time of PlantStatus (100 ms) — a master waiting 0.45 s for a command that
+    does not come sends the heartbeat about every 100 ms meanwhile (a slow controller keeps its master),
+    then raises TimeoutError."""
+
+    class Silent(FakeBus):
+        def recv(self, timeout: float | None = None) -> can.Message | None:
+            time.sleep(timeout or 0.0)
+            return None
+
+    bus = Silent()
+    link = PlantLink(bus, CODEC, session=0x0BEF, sample_rate=100.0)  # type: ignore[arg-type]
+    link._state = PlantState.RUNNING
+    with pytest.raises(TimeoutError, match="no ActuatorCommand for sample 7 within 0.45 s"):
+        link.wait_command(7, timeout=0.45)
+    statuses = decoded(bus.sent)
+    assert 4 <= len(statuses) == link.heartbeats <= 6, len(statuses)
+    assert all(isinstance(s, PlantStatus) and s.session == 0x0BEF and s.state is PlantState.RUNNING
+               for s in statuses)
+
+
+def test_a_child_tied_to_its_master_gets_a_long_heartbeat_timeout() -> None:
+    """Oracle: the lifetime rules (README, controller) — a child of ControllerProcess ends with its master by
+    the parent-death signal, so its heartbeat timeout defaults to CHILD_HEARTBEAT_TIMEOUT; one given stays, and
+    a controller tied to another process keeps the standalone default (no --heartbeat-timeout: 3 s)."""
+    from controller.launch import CHILD_HEARTBEAT_TIMEOUT
+
+    base = ControllerOptions(-8e13, 1.0, 1000.0)
+    child = ControllerProcess(base).child_options()
+    assert child.parent_pid == os.getpid() and child.heartbeat_timeout == CHILD_HEARTBEAT_TIMEOUT == 60.0
+    assert "--heartbeat-timeout" in child.argv() and "60.0" in child.argv()
+    given = ControllerProcess(replace(base, heartbeat_timeout=1.0)).child_options()
+    assert given.heartbeat_timeout == 1.0
+    other = ControllerProcess(replace(base, parent_pid=1)).child_options()
+    assert other.heartbeat_timeout is None and "--heartbeat-timeout" not in other.argv()
 
 
 def test_free_controller_binds_only_to_a_pair_request_and_then_ignores_other_masters() -> None:

@@ -194,10 +194,12 @@ class ControllerLoop:
             wake = min(self._next_status, core.watchdog.expires_at, self._heartbeat_expires,
                        now + MAX_WAIT)
             msg = bus.recv(max(wake - now, 0.0))
-            now = clock()
-            if msg is not None:
-                self._handle(msg, now)
-            self._housekeeping(now)
+            while msg is not None:  # drain what queued up: a descheduled process judges the heartbeat and
+                self._handle(msg, clock())  # watchdog only after it has read the frames that renew them
+                if stop.requested:
+                    break
+                msg = bus.recv(0.0)
+            self._housekeeping(clock())
 
     def _run_realtime(self) -> None:
         bus, clock, stop, core = self.bus, self.clock, self.stop, self.core

@@ -205,6 +205,32 @@ def test_bound_controller_stops_when_its_master_heartbeat_stops() -> None:
     assert loop.stop.requested and loop.stop.failure and "heartbeat lost" in loop.stop.reason
 
 
+def test_a_descheduled_controller_reads_the_queued_heartbeat_before_judging_it() -> None:
+    """Oracle: the heartbeat rule applied to what was on the bus. The process wakes 5 s late (past its
+    3 s timeout) with a measurement and a fresh heartbeat queued: it drains both before the check, so
+    it answers and stays alive (test_bound_controller_stops_... covers the silent master)."""
+    loop, bus = bound_loop(session=0x0AAA, heartbeat_timeout=3.0)
+    status = PlantStatus(PlantState.RUNNING, 1000.0, 0, 0x0AAA, VERSION)
+    m = replace(sample(0), session=0x0AAA)
+    times = iter([10.0, 15.0, 15.0, 15.0, 15.0, 15.0])
+    loop.clock = lambda: next(times, 15.0)
+    loop._heartbeat_expires = 13.0
+    bus.incoming = [CODEC.to_message(CODEC.measurement, CODEC.encode_measurement(m, 0, 0x0AAA)),
+                    CODEC.to_message(CODEC.plant_status, CODEC.encode_plant_status(status, 0))]
+    calls = []
+
+    def recv_then_stop(timeout=None):
+        calls.append(timeout)
+        if len(calls) > 3:
+            loop.stop.set("test over")
+        return bus.incoming.pop(0) if bus.incoming else None
+
+    bus.recv = recv_then_stop  # type: ignore[method-assign]
+    loop._run_lockstep()
+    assert loop.stop.reason == "test over" and not loop.stop.failure
+    assert [type(p) for p in decoded(bus.sent)] == [Command]
+
+
 # ---------------------------------------------------------------- contract version
 def test_contract_version_mismatch_is_one_line_on_both_sides() -> None:
     """Oracle: the DBC's BusContractVersion — a master of version 3, a controller of version 1

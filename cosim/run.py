@@ -281,6 +281,9 @@ def wait_for_controller(link, controller, timeout_s: float, pair: bool = False) 
             raise RunError(f"the controller exited with code {proc.returncode} before it was ready: {why}")
         left = deadline - time.monotonic()
         if left <= 0:
+            if controller is None:
+                raise RunError(f"no free controller answered the pairing request within {timeout_s:g} s "
+                               "(is it running on this bus and channel, unbound? raise --controller-start-timeout)")
             raise RunError(f"no ControllerStatus frame within {timeout_s:g} s although the controller process "
                            "runs (a slow target? raise --controller-start-timeout)")
         try:

@@ -212,3 +212,14 @@ def test_log_time_never_decreases_in_file_order(base, tmp_path):
     bad = [(a, b) for a, b in zip(stamps, stamps[1:], strict=False) if b[1] < a[1]]
     assert not bad, bad[:3]
     assert stamps[-1][0] in ("/can", "/events") and {"/plant", "/can", "/events"} <= {t for t, _ in stamps}
+
+
+def test_external_controller_that_never_answers_is_one_clear_error(base, tmp_path):
+    """Oracle: the pairing rule. With --external-controller and no free controller on the run's
+    channel, the run fails with the reason a HIL user can act on, not the child-process message."""
+    from cosim.master import RunError
+
+    cfg = replace(base, duration_s=0.01, external_controller=True, controller_start_timeout_s=0.5,
+                  log_path=tmp_path / "x.mcap")
+    with pytest.raises(RunError, match="no free controller answered the pairing request within 0.5 s"):
+        run_cosim(SUPER, cfg)

@@ -235,3 +235,41 @@ def test_paper_transient_figure_draws_envelopes(tmp_path):
     bands = [c for c in right.collections if isinstance(c, PolyCollection)]
     assert len(bands) == 1 and len(bands[0].get_paths()[0].vertices) < 400
     assert all(len(ln.get_xdata()) < 200 for ln in right.lines if ln.get_linestyle() == "--")
+
+
+def test_paper_cycle_figures_7_and_8(tmp_path):
+    """Oracle: the cubic law on the figure's own data. The drawn control force is γ·u_yf³ of the drawn
+    foundation displacement, and the stronger gain gives the smaller cycle; titles and units checked."""
+    from plant.scenario import load_scenario
+    from reports.paper import figs78
+
+    keep: list = []
+    report: dict = {}
+    figs78(load_scenario(), tmp_path, report, keep=keep)
+    assert_figure(keep[0], tmp_path / "fig7_forces.png", "Fig. 7", "L_b = 17.5 mm", "ω_w +5 rpm")
+    assert_figure(keep[1], tmp_path / "fig8_displacements.png", "Fig. 8", "L_b = 17.5 mm")
+    (force_ax, _), (disp_ax, _) = keep[0].axes[:2], keep[1].axes[:2]
+    for g, f_line, u_line in zip((-8e12, -8e13), force_ax.lines, disp_ax.lines, strict=True):
+        u = np.asarray(u_line.get_ydata()) * 1e-6
+        np.testing.assert_allclose(f_line.get_ydata(), g * u**3, rtol=1e-9, atol=1e-12)
+        assert "N/m³" in f_line.get_label()
+    r = report["figs78"]
+    assert r["-8e+13"]["amplitude_rms_bearing1"] < r["-8e+12"]["amplitude_rms_bearing1"]
+
+
+@pytest.mark.slow
+def test_paper_figures_3_and_6(tmp_path):
+    """Oracle: the paper's qualitative results on the drawn data (17.5 mm whirl with a fold of cycles,
+    20 mm whip made whirl by γ = −8e13 N/m³); titles and units checked."""
+    from plant.scenario import load_scenario
+    from reports.paper import fig3, fig6
+
+    keep: list = []
+    report: dict = {}
+    fig3(load_scenario(), tmp_path, report, 12, keep=keep)
+    fig6(load_scenario(), tmp_path, report, keep=keep)
+    assert_figure(keep[0], tmp_path / "fig3_cmr_vs_continuation.png", "Fig. 3", "L_b = 17.5 mm", "L_b = 20 mm")
+    assert_figure(keep[1], tmp_path / "fig6_control.png", "Fig. 6", "L_b = 20 mm")
+    assert report["fig3"]["17.5"]["classification"] == "supercritical"
+    assert report["fig3"]["20.0"]["classification"] == "subcritical"
+    assert report["fig6"]["20.0"]["-8e+13"]["classification"] == "supercritical"

@@ -7,6 +7,7 @@ same commands bit for bit and the same statistics.
 
 from __future__ import annotations
 
+import math
 import time
 
 import can
@@ -20,10 +21,12 @@ SESSION = 0x5A17  # both controllers are bound to it (--session), as by a master
 HEARTBEAT_EVERY = 20  # samples between PlantStatus RUNNING frames: a count, not a clock, so the stats match
 
 
-def controller_args(watchdog: float = WATCHDOG) -> list[str]:
-    """The command line of both controllers (the C one and ``rotor-cosim controller``)."""
-    return ["--gamma", str(GAMMA), "--force-limit", str(FMAX), "--delay-samples", str(DELAY),
+def controller_args(watchdog: float = WATCHDOG, heartbeat: float | None = None) -> list[str]:
+    """The command line of both controllers (the C one and ``rotor-cosim controller``); ``heartbeat``: their
+    --heartbeat-timeout (default theirs, 3 s)."""
+    args = ["--gamma", str(GAMMA), "--force-limit", str(FMAX), "--delay-samples", str(DELAY),
             "--watchdog-timeout", str(watchdog), "--sample-rate", str(RATE), "--session", str(SESSION)]
+    return args + (["--heartbeat-timeout", str(heartbeat)] if heartbeat is not None else [])
 
 
 # statistics that do not depend on wall-clock time (status frames are periodic)
@@ -39,7 +42,7 @@ def drive(bus: can.BusABC, n: int = 240, seed: int = 7, startup_s: float = 20.0,
     rng = np.random.default_rng(seed)
     u_sat = (FMAX / -GAMMA) ** (1 / 3)
     u = rng.uniform(-3 * u_sat, 3 * u_sat, (n, 2))
-    link = PlantLink(bus, session=SESSION)
+    link = PlantLink(bus, session=SESSION, heartbeat_period=math.inf)  # heartbeats by count only (above)
     # A bound controller announces itself at start; waiting for that (instead of heartbeating INIT
     # meanwhile) keeps the frames it receives independent of how fast it starts.
     deadline = time.monotonic() + startup_s

@@ -11,7 +11,13 @@ Each check is a named pass/fail with a one-line detail:
 - the HIL pattern: `rotor-cosim controller --bus socketcan:vcan0` alone first, then
   `rotor-cosim run --external-controller` pairs with it, gives the lock-step result, and the
   controller ends on the master's STOP;
+- the C example controller (built on the host into SCRATCH/c_controller, $ROTOR_CTRL_BINARY):
+  tests/test_c_controller_vcan.py (check-controller passes, the commands equal the built-in
+  controller's), and the HIL pattern with it, whose run must equal the lock-step run bit for bit;
 - a real-time run reports its deadline misses consistently with its log.
+
+Runs that pair (a free controller, a master asking with PairRequest) never overlap: a free controller
+binds to the first master that asks, whichever it is.
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -36,8 +43,12 @@ from tools.vcan.canlog import compare, mcap_frames, parse_candump  # noqa: E402
 RUN_ARGS = ["--duration", "0.1", "--gamma", "-8e13", "--speed-offset-rpm", "5", "--no-plots", "--json",
             # under emulation: a late answer is waited for, not missed; a controller starts in ~30 s or more
             "--command-timeout", "10", "--controller-start-timeout", "900"]
+#: Hang stop of one step (a run, a pytest module): on a loaded host the emulated machine is 10-30 times slower
+#: than native, and one run's set-up alone took 5 minutes there.
+STEP_TIMEOUT_S = 2400.0
 #: Summary keys that depend on the wall clock, the bus or the file names, not on the physics.
-VOLATILE = {"log_path", "timing", "bus", "controller", "warnings", "plots", "fmu", "bus_load_percent", "files"}
+VOLATILE = {"log_path", "timing", "bus", "controller", "warnings", "plots", "fmu", "bus_load_percent", "files",
+            "reference_cpu_s"}
 
 
 class Checks:
@@ -113,27 +124,62 @@ def same_run(a: dict, pa: Path, b: dict, pb: Path) -> tuple[bool, str]:
                   f"{a['outcome']}, peak force {a['control_force_peak_n']:.6g} N")
 
 
-def socketcan_tests(checks: Checks, scratch: Path) -> None:
-    out = scratch / "pytest.txt"
-    cmd = [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "--noconftest", "-q", "-rs",
-           "tests/test_socketcan.py", "tests/test_buscontract_rotorbus.py::test_socketcan_vcan0_fd_roundtrip"]
+def pytest_module(checks: Checks, scratch: Path, name: str, targets: list[str], env: dict | None = None) -> None:
+    """Run pytest on ``targets``; the check passes only if every test ran and passed (a skip fails it)."""
+    out = scratch / f"pytest_{name.split()[0]}.txt"
+    cmd = [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "--noconftest", "-q", "-rs", *targets]
     with open(out, "w") as fh:
         try:
-            proc = subprocess.run(cmd, cwd=REPO, stdout=fh, stderr=subprocess.STDOUT, timeout=900, check=False)
+            proc = subprocess.run(cmd, cwd=REPO, stdout=fh, stderr=subprocess.STDOUT, timeout=STEP_TIMEOUT_S,
+                                  check=False, env=None if env is None else {**os.environ, **env})
         except subprocess.TimeoutExpired:
-            checks.add("socketcan pytest module, none skipped", False,
-                       f"timed out after 900 s: {out.read_text().strip()[-200:]}")
+            checks.add(name, False, f"timed out after {STEP_TIMEOUT_S:.0f} s: {out.read_text().strip()[-200:]}")
             return
     text = out.read_text()
     counts = {k: int(n) for n, k in re.findall(r"(\d+) (passed|failed|skipped|error|errors)", text)}
     ok = proc.returncode == 0 and counts.get("passed", 0) > 0 and not counts.get("skipped") \
         and not counts.get("failed")
     last = text.strip().splitlines()[-1] if text.strip() else "no output"
-    checks.add("socketcan pytest module, none skipped", ok, last)
+    checks.add(name, ok, last if ok else f"{last} (see {out.name})")
 
 
-def lockstep_vs_rotorbus(checks: Checks, scratch: Path) -> dict | None:
-    """The vcan0 run (under candump) and the rotorbus run side by side (they share no bus)."""
+def socketcan_tests(checks: Checks, scratch: Path) -> None:
+    pytest_module(checks, scratch, "socketcan pytest module, none skipped",
+                  ["tests/test_socketcan.py", "tests/test_buscontract_rotorbus.py::test_socketcan_vcan0_fd_roundtrip"])
+
+
+def c_controller_binary(scratch: Path) -> Path | None:
+    """The C controller the host built (SCRATCH/c_controller/rotor_ctrl), at a path it runs from here."""
+    built = scratch / "c_controller" / "rotor_ctrl"
+    if not built.exists():
+        return None
+    for candidate in (built, Path(tempfile.gettempdir()) / "rotor_ctrl", Path("/dev/shm/rotor_ctrl")):
+        try:
+            if candidate != built:
+                shutil.copy2(built, candidate)
+            if subprocess.run([str(candidate), "--help"], capture_output=True, timeout=30).returncode == 0:
+                return candidate
+        except OSError:
+            continue
+    return None
+
+
+def c_controller_tests(checks: Checks, scratch: Path, binary: Path | None) -> None:
+    name = "C controller pytest module (check-controller, built-in's commands), none skipped"
+    if binary is None:
+        checks.add(name, False, "no runnable C controller from the host (SCRATCH/c_controller/rotor_ctrl)")
+        return
+    pytest_module(checks, scratch, name, ["tests/test_c_controller_vcan.py"], {"ROTOR_CTRL_BINARY": str(binary)})
+
+
+Reference = tuple[dict, Path]  # a completed run's summary and log, for the runs that must equal it
+
+
+def lockstep_vs_rotorbus(checks: Checks, scratch: Path) -> Reference | None:
+    """The vcan0 run (under candump) and the rotorbus run side by side (they share no bus).
+
+    Returns the reference for the later runs: the vcan0 run, or the rotorbus run if only that one completed.
+    """
     dump_path = scratch / "candump.log"
     with open(dump_path, "w") as fh:
         dump = subprocess.Popen(["candump", "-L", "vcan0"], stdout=fh, stderr=subprocess.DEVNULL)
@@ -142,7 +188,7 @@ def lockstep_vs_rotorbus(checks: Checks, scratch: Path) -> dict | None:
 
     def go(name: str, bus: str) -> None:
         results[name] = run(cli("run", "--bus", bus, "--log", str(scratch / f"{name}.mcap"), *RUN_ARGS),
-                            scratch / f"run_{name}.err", 1500)
+                            scratch / f"run_{name}.err", STEP_TIMEOUT_S)
 
     threads = [threading.Thread(target=go, args=a) for a in (("vcan", "socketcan:vcan0"), ("rotorbus", "rotorbus"))]
     try:
@@ -161,7 +207,9 @@ def lockstep_vs_rotorbus(checks: Checks, scratch: Path) -> dict | None:
     code, vcan, last = results.get("vcan", (-1, None, "did not run"))
     if code != 0 or vcan is None:
         checks.add("lock-step run on socketcan:vcan0", False, f"exit {code}: {last}")
-        return None
+        rb_code, rb, _ = results.get("rotorbus", (-1, None, ""))
+        ok = rb_code == 0 and rb is not None and rb["end_reason"] == "completed"
+        return (rb, scratch / "rotorbus.mcap") if ok else None
     checks.add("lock-step run on socketcan:vcan0", vcan["end_reason"] == "completed",
                f"{vcan['end_reason']}, {vcan['timing']['cycles']} cycles, {vcan['bus']['missed_commands']} missed, "
                f"setup {vcan['timing']['setup_s']:.0f} s")
@@ -180,42 +228,72 @@ def lockstep_vs_rotorbus(checks: Checks, scratch: Path) -> dict | None:
                    f"{len(dumped)} frames on vcan0, those of session 0x{vcan['bus']['session']:04X} frame for frame")
     except Exception as exc:  # noqa: BLE001 - reported as a failed check
         checks.add("candump decoded by cantools equals the MCAP /can channel", False, f"{type(exc).__name__}: {exc}")
-    return vcan
+    return (vcan, scratch / "vcan.mcap") if vcan["end_reason"] == "completed" else None
 
 
-def hil_pattern(checks: Checks, scratch: Path, reference: dict | None) -> None:
-    err_path = scratch / "controller.err"
+#: The standalone controllers' law (the run's) and a master heartbeat timeout that a stalled emulated machine
+#: cannot reach (their default, 3 s, is what a real master must keep; here only the pairing is tested).
+STANDALONE_ARGS = ["--gamma", "-8e13", "--force-limit", "1", "--sample-rate", "5000", "--heartbeat-timeout", "300"]
+
+
+def hil_pattern(checks: Checks, scratch: Path, reference: Reference | None, controller: list[str] | None = None,
+                label: str = "HIL", tag: str = "hil", reference_name: str = "the lock-step run") -> Reference | None:
+    """A free controller started first (default the built-in one), then `run --external-controller`, whose
+    run must equal ``reference`` bit for bit; returns this run as a reference when it completed."""
+    err_path = scratch / f"controller_{tag}.err"
+    if controller is None:
+        controller = cli("controller", "--bus", "socketcan:vcan0", *STANDALONE_ARGS, "--json")
     with open(err_path, "w") as err:
-        ctrl = subprocess.Popen(cli("controller", "--bus", "socketcan:vcan0", "--gamma", "-8e13", "--force-limit", "1",
-                                    "--sample-rate", "5000", "--json"),
-                                cwd=REPO, stdout=subprocess.PIPE, stderr=err, text=True)
+        ctrl = subprocess.Popen(controller, cwd=REPO, stdout=subprocess.PIPE, stderr=err, text=True)
     try:
         code, hil, last = run(cli("run", "--bus", "socketcan:vcan0", "--external-controller",
-                                  "--log", str(scratch / "hil.mcap"), *RUN_ARGS), scratch / "run_hil.err", 900)
+                                  "--log", str(scratch / f"{tag}.mcap"), *RUN_ARGS), scratch / f"run_{tag}.err",
+                              STEP_TIMEOUT_S)
         try:
             out, _ = ctrl.communicate(timeout=60)
         except subprocess.TimeoutExpired:
             ctrl.kill()
             out, _ = ctrl.communicate()
-            checks.add("HIL: the standalone controller ends on the master's STOP", False, "still running 60 s later")
+            checks.add(f"{label}: the standalone controller ends on the master's STOP", False,
+                       "still running 60 s later")
             out = ""
     finally:
         if ctrl.poll() is None:
             ctrl.kill()
             ctrl.wait()
     if code != 0 or hil is None:
-        checks.add("HIL: master pairs with a controller started first", False, f"exit {code}: {last}")
-        return
-    checks.add("HIL: master pairs with a controller started first", hil["end_reason"] == "completed",
+        checks.add(f"{label}: master pairs with a controller started first", False, f"exit {code}: {last}")
+        return None
+    checks.add(f"{label}: master pairs with a controller started first", hil["end_reason"] == "completed",
                f"{hil['end_reason']}, session {hil['bus'].get('session')}")
     if out:
-        stats = json.loads([ln for ln in out.splitlines() if ln.startswith("{")][-1])
-        checks.add("HIL: the standalone controller ends on the master's STOP",
+        lines = [ln for ln in out.splitlines() if ln.startswith("{")]
+        stats = json.loads(lines[-1]) if lines else {"stop_reason": "no statistics printed", "commands_sent": 0}
+        checks.add(f"{label}: the standalone controller ends on the master's STOP",
                    ctrl.returncode == 0 and "STOP" in stats["stop_reason"],
                    f"exit {ctrl.returncode}, {stats['stop_reason']}, {stats['commands_sent']} commands")
+    name = f"{label} run equals {reference_name} bit for bit"
     if reference is not None:
-        ok, detail = same_run(hil, scratch / "hil.mcap", reference, scratch / "vcan.mcap")
-        checks.add("HIL run equals the lock-step run bit for bit", ok, detail)
+        ok, detail = same_run(hil, scratch / f"{tag}.mcap", reference[0], reference[1])
+        checks.add(name, ok, f"{detail} (against {reference[1].name})")
+    else:
+        checks.add(name, False, "no completed run to compare with")
+    return (hil, scratch / f"{tag}.mcap") if hil["end_reason"] == "completed" else None
+
+
+def c_hil_pattern(checks: Checks, scratch: Path, references: list[Reference | None], binary: Path | None) -> None:
+    """The HIL pattern with the C example controller: its run must equal the built-in controller's (the HIL run
+    with it, else the lock-step run)."""
+    label, versus = "HIL with the C controller", "the built-in controller's run"
+    if binary is None:
+        for what in ("master pairs with a controller started first", "the standalone controller ends on the "
+                     "master's STOP"):
+            checks.add(f"{label}: {what}", False, "no runnable C controller from the host")
+        checks.add(f"{label} run equals {versus} bit for bit", False, "no runnable C controller")
+        return
+    reference = next((r for r in references if r is not None), None)
+    hil_pattern(checks, scratch, reference, [str(binary), "--bus", "socketcan:vcan0", *STANDALONE_ARGS], label,
+                "hil_c", versus)
 
 
 def realtime(checks: Checks, scratch: Path) -> None:
@@ -223,7 +301,7 @@ def realtime(checks: Checks, scratch: Path) -> None:
 
     args = [a if a != "0.1" else "0.2" for a in RUN_ARGS]
     code, rt, last = run(cli("run", "--bus", "socketcan:vcan0", "--mode", "realtime",
-                             "--log", str(scratch / "rt.mcap"), *args), scratch / "run_rt.err", 900)
+                             "--log", str(scratch / "rt.mcap"), *args), scratch / "run_rt.err", STEP_TIMEOUT_S)
     if code != 0 or rt is None:
         checks.add("real-time run reports its deadline misses", False, f"exit {code}: {last}")
         return
@@ -255,12 +333,15 @@ def main(argv: list[str]) -> int:
     checks = Checks(scratch)
     t0 = time.monotonic()
     print(f"[vm] vcan0 up; checks start (kernel {os.uname().release})", flush=True)
-    # phase 1: the pytest module next to the two lock-step runs (sessions keep vcan0 traffic apart);
-    # phase 2: the HIL pair next to the real-time run. Python under emulation is CPU-bound, 2 vCPUs.
-    reference: list[dict | None] = [None]
+    # phase 1: the socketcan pytest module next to the two lock-step runs (sessions keep vcan0 traffic apart).
+    # Python under emulation is CPU-bound, 2 vCPUs: two jobs at a time.
+    reference: list[Reference | None] = [None, None]  # the HIL run with the built-in controller, the lock-step run
 
     def phase1_runs() -> None:
-        reference[0] = lockstep_vs_rotorbus(checks, scratch)
+        reference[1] = lockstep_vs_rotorbus(checks, scratch)
+
+    def phase2_hil() -> None:
+        reference[0] = hil_pattern(checks, scratch, reference[1])
 
     tests = threading.Thread(target=socketcan_tests, args=(checks, scratch))
     runs = threading.Thread(target=phase1_runs)
@@ -269,12 +350,19 @@ def main(argv: list[str]) -> int:
     for t in (tests, runs):
         t.join()
     print(f"[vm] phase 1 done at {time.monotonic() - t0:.0f} s", flush=True)
-    hil = threading.Thread(target=hil_pattern, args=(checks, scratch, reference[0]))
-    rt = threading.Thread(target=realtime, args=(checks, scratch))
-    for t in (hil, rt):
-        t.start()
-    for t in (hil, rt):
-        t.join()
+    binary = c_controller_binary(scratch)
+    # phase 2: the HIL pair (the only pairing) next to the C controller's tests (bound controllers, a checker
+    # given their session: no PairRequest); phase 3: the HIL pair with the C controller next to the real-time run
+    for phase, jobs in ((2, [(phase2_hil, ()),
+                             (c_controller_tests, (checks, scratch, binary))]),
+                        (3, [(c_hil_pattern, (checks, scratch, reference, binary)),
+                             (realtime, (checks, scratch))])):
+        threads = [threading.Thread(target=f, args=a) for f, a in jobs]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        print(f"[vm] phase {phase} done at {time.monotonic() - t0:.0f} s", flush=True)
     print(f"[vm] checks done in {time.monotonic() - t0:.0f} s", flush=True)
     return 0 if all(r["ok"] for r in checks.results) else 1
 

@@ -112,6 +112,8 @@ class SlotMap:
         if len(self.actuator_bearings) > BUS_SLOTS:
             raise ValueError(f"actuators: {len(self.actuator_bearings)} actuators, the bus contract carries at most "
                              f"{BUS_SLOTS} (its actuator slots)")
+        # the slots' indexes into PlantSample.foundation, padded with -1 for an empty slot (read twice a cycle)
+        object.__setattr__(self, "_slot_index", tuple(self.foundation_y) + (-1,) * (BUS_SLOTS - self.n_actuators))
 
     @property
     def n_actuators(self) -> int:
@@ -124,8 +126,8 @@ class SlotMap:
 
     def measured(self, foundation: np.ndarray) -> tuple[float, float]:
         """The two slots' u_yf (m): each actuator's foundation, 0.0 for a slot without an actuator."""
-        u = [float(foundation[i]) for i in self.foundation_y]
-        return tuple(u + [0.0] * (BUS_SLOTS - len(u)))
+        a, b = self._slot_index
+        return (float(foundation[a]) if a >= 0 else 0.0, float(foundation[b]) if b >= 0 else 0.0)
 
     @classmethod
     def of_plant(cls, plant) -> SlotMap:

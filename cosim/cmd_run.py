@@ -229,8 +229,8 @@ def format_summary(r: dict) -> str:
         f"{': ' + r['end_detail'] if r['end_detail'] else ''})",
         f"  because          {r.get('outcome_reason', '')}",
         f"measured           RMS {f(r['amplitude_rms_bearing1'], '.5f')} c_r, f = {f(r['frequency_hz'], '.4f')} Hz, "
-        f"growth {f(r['growth_rate_per_s'], '+.4f')}"
-        f"{'' if ci is None else f' +- {ci:.4f}'} 1/s, "
+        f"growth {f(r['growth_rate_per_s'], '+.3g')}"
+        f"{'' if ci is None else f' +- {ci:.2g}'} 1/s, "
         f"eps_max {f(r['eccentricity_max_bearing1'], '.4f')}",
         f"CMR reference      RMS {f(r['reference_amplitude_rms_bearing1'], '.5f')} c_r, "
         f"f = {f(r['reference_frequency_hz'], '.4f')} Hz"

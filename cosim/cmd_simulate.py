@@ -117,7 +117,7 @@ def format_report(d: dict) -> str:
         lines.append(
             f"last {st['periods']} periods RMS {st['amplitude_rms_bearing1']:.5f} c_r, eps_max "
             f"{st['eccentricity_max_bearing1']:.4f}, f = {st['frequency_hz']:.4f} Hz, "
-            f"growth {st['growth_rate_per_s']:+.4f} 1/s"
+            f"growth {st['growth_rate_per_s']:+.3g} 1/s"
         )
     if d.get("plots"):
         lines.append("files written:")

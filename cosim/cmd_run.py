@@ -205,7 +205,8 @@ def _reference_how(r: dict) -> str:
     """How the reference was computed: its actuator model, order and whether it is converged."""
     if "reference_model" not in r:
         return ""
-    conv = {True: ", converged", False: ", NOT converged in its time budget", None: ""}[r.get("reference_converged")]
+    conv = {True: ", converged", False: ", NOT converged up to its highest order",
+            None: ""}[r.get("reference_converged")]
     err = r.get("reference_error_rms_estimate")
     est = "" if err is None or not r.get("reference_amplitude_rms_bearing1") else \
         f" (est. error {err / r['reference_amplitude_rms_bearing1'] * 100:.2g} %)"

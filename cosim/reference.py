@@ -10,6 +10,7 @@ default job by 23 %. The order is chosen so that the reference cycle is converge
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -20,8 +21,10 @@ from plant.operating_point import OperatingPoint
 from plant.rotor_cmr import PredictedCycle, RotorReduction
 from plant.sampled_control import SampledActuator
 
-#: the reference's adaptive order: every valid cycle's RMS to 1e-4 c_r (0.25 % of the default job's
-#: cycle), orders 11, 15, ... within 20 s of CPU time
+#: the reference's adaptive order: the chosen cycle's RMS to 1e-4 c_r (0.25 % of the default job's
+#: cycle), orders 11, 15, ... up to max_order. The run starts on this cycle, so the order must not
+#: depend on the machine's speed: no time budget applies here (``time_budget_s`` is not used), the
+#: cost is bounded by max_order (P = 31: about 2.5 s of CPU on a quiet machine).
 REFERENCE_CONTROL = OrderControl(amplitude_tol=1e-4, first_order=11, order_step=4, max_order=31, time_budget_s=20.0)
 
 
@@ -124,7 +127,7 @@ def _converged(op: OperatingPoint, gamma: float, actuator: SampledActuator | Non
     from plant.cmr import orders_needed
     from plant.cmr_convergence import next_order
 
-    deadline = time.process_time() + control.time_budget_s
+    deadline = math.inf  # deterministic: the same orders on a fast, a loaded or an emulated machine
     order = control.first_order
     while True:
         t0 = time.process_time()

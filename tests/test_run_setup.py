@@ -376,3 +376,28 @@ def test_uncontrolled_whip_is_whip_and_a_decaying_run_is_decay(tmp_path, offset_
                   start_amplitude=start, log_dir=tmp_path, plots=False)
     s, _ = run_inprocess(load_scenario(), cfg)
     assert s["outcome_kind"] == kind, (s["outcome"], s["outcome_reason"])
+
+
+def test_the_reference_order_does_not_depend_on_the_machine_speed(monkeypatch):
+    """Oracle: determinism. A machine 1000x slower (every CPU-time reading 100 s later than the one
+    before) reaches the same adaptive order and the same cycle as this one: the run starts on that
+    cycle, so an emulated or loaded machine must not start elsewhere."""
+    import itertools
+
+    import cosim.reference as reference
+    from plant.model import build_model
+    from plant.operating_point import OperatingPoint, rpm_to_rad_s
+    from plant.sampled_control import SampledActuator
+
+    model = build_model(load_scenario())
+    actuator = SampledActuator(5000.0, 0)
+
+    def ref(op):
+        return reference.reference_cycle(op, -8e13, order=None, actuator=actuator)
+
+    fast = ref(OperatingPoint.at(model, speed_offset_rad_s=rpm_to_rad_s(5.0)))
+    clock = itertools.count(0.0, 100.0)
+    monkeypatch.setattr(reference.time, "process_time", lambda: next(clock))
+    slow = ref(OperatingPoint.at(model, speed_offset_rad_s=rpm_to_rad_s(5.0)))
+    assert slow.order == fast.order >= 15
+    assert slow.cycle.amplitude_rms(0) == fast.cycle.amplitude_rms(0)

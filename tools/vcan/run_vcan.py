@@ -22,6 +22,7 @@ import glob
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -156,11 +157,17 @@ def boot(scratch: Path, budget_s: float) -> int:
     return proc.returncode
 
 
+def _terminated(signum: int, _frame) -> None:
+    raise SystemExit(128 + signum)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="make test-vcan", description=__doc__.splitlines()[0])
     parser.add_argument("--budget-s", type=float, default=3600.0, help="total time allowed (default 3600 s)")
     parser.add_argument("--keep", metavar="DIR", help="scratch directory to use and keep (default: a temporary one)")
     args = parser.parse_args(argv)
+    # SIGTERM (a CI timeout, `kill`) unwinds like Ctrl-C, so the VM's process group is killed with us
+    signal.signal(signal.SIGTERM, _terminated)
     t0 = time.monotonic()
     lacking = missing()
     if lacking:

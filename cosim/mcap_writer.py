@@ -3,7 +3,9 @@
 It writes the same records, in the same places, as ``mcap.writer.Writer`` (chunked, zstd, message
 and chunk indexes, statistics, summary offsets, summary CRC), and uses that package's record
 classes for every record except the hot one, the Message record, which it packs itself into the
-open chunk. Reading stays with the ``mcap`` package. Measured on the lock-step master: about 1 µs
+open chunk. One difference in placement: a metadata record or attachment added after messages
+closes the open chunk first (``mcap``'s Writer writes it ahead of the still-open chunk); both are
+valid MCAP. Reading stays with the ``mcap`` package. Measured on the lock-step master: about 1 µs
 per message against about 15 µs through ``Writer.add_message`` (benchmarks/RESULTS.md).
 """
 

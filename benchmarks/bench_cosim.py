@@ -21,8 +21,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from cosim.inprocess import run_inprocess
-from cosim.run import RunConfig, run_cosim
+from cosim.run.executor import run_cosim
+from cosim.run.inprocess import run_inprocess
+from cosim.run.setup import RunConfig
 from plant.scenario import apply_overrides, load_scenario
 
 

@@ -70,9 +70,9 @@ def bench_reference(args) -> None:
     """What the run's reference adds to its start-up: CPU of the delayed, adaptive-order reference
     (cosim.run.run_reference) per sample rate, against the former continuous P = 11 one and against
     the rest of the operating point (omega_w scan + equilibrium), all measured in this run."""
-    from cosim.config import RunConfig
-    from cosim.reference import reference_cycle
-    from cosim.run import run_reference
+    from cosim.run.plan import run_reference
+    from cosim.run.reference import reference_cycle
+    from cosim.run.setup import RunConfig
     from plant.model import build_model
     from plant.operating_point import OperatingPoint
     from plant.scenario import resolve_scenario
@@ -112,8 +112,8 @@ def bench_reference(args) -> None:
 
 
 def bench_lockstep(args) -> None:
-    from cosim.inprocess import run_inprocess
-    from cosim.run import RunConfig
+    from cosim.run.inprocess import run_inprocess
+    from cosim.run.setup import RunConfig
     from plant.linear import instability_speed
     from plant.model import build_model
     from plant.rotor_cmr import RPM

@@ -33,3 +33,7 @@ def _register_plant_errors() -> None:
 
 
 _register_plant_errors()
+
+
+class RunError(RunFailed, RuntimeError):
+    """A run could not start (bus, FMU or controller unavailable)."""

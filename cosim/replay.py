@@ -1,8 +1,8 @@
 """Replay of MCAP run logs: info, plots, controller regression, frames back onto a bus, compare, export.
 
-Everything streams through :mod:`cosim.runlog` (the one MCAP reader): messages in file order,
+Everything streams through :mod:`cosim.log.reader` (the one MCAP reader): messages in file order,
 fields by name through each channel's schema. Logs cut short (no footer) are read up to their
-last chunk. The summary figures are :func:`cosim.summary.motion_summary`'s, as in the run itself.
+last chunk. The summary figures are :func:`cosim.run.summary.motion_summary`'s, as in the run itself.
 """
 
 from __future__ import annotations
@@ -16,8 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim.errors import UserError
-from cosim.messages import TIMING
-from cosim.runlog import (
+from cosim.log.reader import (
     LogFormatError,
     check_log,
     log_statistics,
@@ -25,6 +24,7 @@ from cosim.runlog import (
     read_metadata,
     read_tables,
 )
+from cosim.log.schemas import TIMING
 
 
 class ReplayError(UserError, RuntimeError):
@@ -94,7 +94,7 @@ class PlantColumns:
 
 def log_plant_type(path: str | Path):
     """The /plant message type of a log: its layout from the run metadata (logs without it: two bearings)."""
-    from cosim.messages import plant_type
+    from cosim.log.schemas import plant_type
 
     run = read_metadata(path).get("run", {})
     try:
@@ -157,7 +157,7 @@ def _ended_in_contact(path: str | Path) -> bool:
 
 def measured_summary(path: str | Path) -> dict:
     """Amplitude, frequency, growth, outcome and force recomputed from the log by the run's own definitions."""
-    from cosim.summary import bearing_summaries, motion_summary
+    from cosim.run.summary import bearing_summaries, motion_summary
 
     cols, cyc = plant_and_timing(path)
     meta = read_metadata(path)
@@ -185,6 +185,44 @@ def measured_summary(path: str | Path) -> dict:
     return out
 
 
+@dataclass(frozen=True)
+class LogFigureData:
+    """What replay's figures show of one log, read once (reports.replay_plots.plot_log draws it)."""
+
+    name: str  # the log's file name (figure titles, output file stems)
+    columns: PlantColumns
+    cycle_wall_s: np.ndarray
+    metadata: dict
+    clearances: np.ndarray
+    reference: dict | None
+    whirl_frequency_hz: float | None
+    whirl_frequency_source: str
+
+
+def whirl_frequency(path: str | Path) -> tuple[float | None, str]:
+    """The run summary's whirl frequency (the .json beside the log), else the one measured from the log itself."""
+    import json
+
+    side = Path(path).with_suffix(".json")
+    if side.exists():
+        try:
+            f = json.loads(side.read_text()).get("frequency_hz")
+        except (OSError, ValueError):
+            f = None
+        if f is not None:
+            return float(f), "run summary"
+    return measured_summary(path).get("frequency_hz"), "measured from the log"
+
+
+def figure_data(path: str | Path) -> LogFigureData:
+    """Everything replay's figures need from the log at ``path`` (and its summary beside it)."""
+    cols, cyc = plant_and_timing(path)
+    meta = read_metadata(path)
+    f, source = whirl_frequency(path)
+    return LogFigureData(Path(path).name, cols, cyc, meta, clearances(meta, cols.n_bearings), reference_orbit(path),
+                         f, source)
+
+
 def compare_logs(a: str | Path, b: str | Path) -> dict:
     """Differences between two runs: amplitude, frequency, force and timing (b minus a)."""
     sa, sb = measured_summary(a), measured_summary(open_log_checked(b))
@@ -205,7 +243,7 @@ def replay_controller(path: str | Path) -> dict:
     saturation flags and the encoding. Reports the first divergence.
     """
     from controller.law import LawParams
-    from cosim.loop import InProcessExchange
+    from cosim.run.exchange import InProcessExchange
 
     path = open_log_checked(path)
     meta = read_metadata(path).get("run", {})

@@ -156,7 +156,8 @@ def run_point(spec: SweepSpec, point: dict, out_dir: str, omega_w_rad_s: float |
 
     ``omega_w_rad_s``: the point's instability speed, computed once per scenario by the parent.
     """
-    from cosim.run import RunConfig, run_cosim
+    from cosim.run.executor import run_cosim
+    from cosim.run.setup import RunConfig
     from plant.scenario import resolve_scenario
 
     row: dict = {**point}
@@ -165,7 +166,7 @@ def run_point(spec: SweepSpec, point: dict, out_dir: str, omega_w_rad_s: float |
         kw = {RUN_AXES[k]: v for k, v in point.items() if k in RUN_AXES}
         cfg = RunConfig(name="sweep", duration_s=spec.duration_s, plots=False, log_dir=Path(out_dir) / "logs", **kw)
         if spec.controller == "inprocess":
-            from cosim.inprocess import run_inprocess
+            from cosim.run.inprocess import run_inprocess
 
             s, _ = run_inprocess(scenario, cfg, fmu_cache=str(Path(out_dir) / ".fmu-cache"),
                                  omega_w_rad_s=omega_w_rad_s)
@@ -190,18 +191,19 @@ class SweepResult:
     table_csv: Path
     table_parquet: Path | None
     out_dir: Path = Path(".")
-    plots: list[str] = field(default_factory=list)
+    plots: list[str] = field(default_factory=list)  # filled by the command that draws them (cosim.cli.sweep)
     recommendation: dict = field(default_factory=dict)
     cached: int = 0
+    scenario: object = None  # the swept scenario (plant.scenario.Scenario), for the figures' case line
 
 
 def run_sweep(spec: SweepSpec, out_dir: str | Path, *, workers: int | None = None, scheduler: str | None = None,
               progress=None) -> SweepResult:
-    """Run (or resume) every point; write the table, the plots and the recommendation."""
+    """Run (or resume) every point; write the table and the recommendation (the figures: cosim.cli.sweep)."""
     out = Path(out_dir)
     cache = out / "cache"
     cache.mkdir(parents=True, exist_ok=True)
-    from cosim.loop import SlotMap
+    from cosim.run.loop import SlotMap
     from plant.scenario import resolve_scenario
 
     try:
@@ -229,12 +231,9 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, workers: int | None = Non
     report.done()
     rows = [rows_by_key[point_key(spec, p)] for p in points]
     csv_path, pq_path = write_table(rows, out)
-    res = SweepResult(rows, csv_path, pq_path, out, cached=cached)
+    res = SweepResult(rows, csv_path, pq_path, out, cached=cached, scenario=scenario)
     res.recommendation = recommend(rows, spec.target_amplitude)
     (out / "recommendation.json").write_text(json.dumps(res.recommendation, indent=2, default=float))
-    from reports.sweep_plots import plot_sweep
-
-    res.plots = plot_sweep(rows, spec.target_amplitude, out, scenario=scenario)
     return res
 
 
@@ -243,7 +242,7 @@ def _prebuild_fmus(spec: SweepSpec, points: list[dict], out: Path) -> dict[tuple
 
     Returns the instability speed of each distinct scenario (keyed by its overrides), for the points.
     """
-    from cosim.run import fmu_for
+    from cosim.run.plan import fmu_for
     from plant.linear import instability_speed
     from plant.model import build_model
     from plant.operating_point import OperatingPoint, rpm_to_rad_s

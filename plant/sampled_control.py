@@ -158,7 +158,7 @@ def sampled_reference_cycle(model: RotorModel, speed_rad_s: float, gamma: float,
                             sample_rate_hz: float | None = None, delay_samples: int = 0):
     """The reference limit cycle of a run whose controller samples at ``sample_rate_hz`` with N samples delay.
 
-    Returns (chosen cycle or None, all predicted cycles), chosen like cosim.reference.reference_cycle:
+    Returns (chosen cycle or None, all predicted cycles), chosen like cosim.run.reference.reference_cycle:
     the smallest stable cycle, else the smallest one. ``sample_rate_hz=None`` is the continuous actuator.
     """
     act = None if sample_rate_hz is None else SampledActuator(float(sample_rate_hz), int(delay_samples))

@@ -1,14 +1,14 @@
-"""Figures of a replayed MCAP log: envelope, orbit over the reference, spectrum, force, timing histogram."""
+"""Figures of a replayed MCAP log: envelope, orbit over the reference, spectrum, force, timing histogram.
+
+The data come read (:func:`cosim.replay.figure_data`); this module reads no file.
+"""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
-from cosim.replay import clearances, measured_summary, plant_and_timing, reference_orbit
-from cosim.runlog import read_metadata
 from reports._pyplot import pyplot, save_png
 from reports.case import case_label, titled
 from reports.envelope import fill_envelope
@@ -32,34 +32,27 @@ def log_case(meta: dict) -> str:
                       omega_w_rad_s=_float(run, "instability_speed_rad_s"), gamma=_float(run, "gamma"))
 
 
-def whirl_frequency(path: Path) -> tuple[float | None, str]:
-    """The run summary's whirl frequency (the .json beside the log), else the one measured from the log itself."""
-    side = path.with_suffix(".json")
-    if side.exists():
-        f = json.loads(side.read_text()).get("frequency_hz")
-        if f is not None:
-            return float(f), "run summary"
-    return measured_summary(path).get("frequency_hz"), "measured from the log"
+def plot_log(data, out_dir: str | Path, *, keep: list | None = None) -> list[str]:
+    """Time history, orbit over the reference orbit, spectrum (whirl frequency), control force, timing histogram.
 
-
-def plot_log(path: str | Path, out_dir: str | Path, *, keep: list | None = None) -> list[str]:
-    """Time history, orbit over the reference orbit, spectrum (whirl frequency), control force, timing histogram."""
+    ``data``: a :class:`cosim.replay.LogFigureData` (the log's /plant columns, cycle times, metadata,
+    clearances, reference orbit and whirl frequency).
+    """
     from scipy.signal import welch
 
     plt = pyplot()
-    path = Path(path)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    path = Path(data.name)
     stem = path.stem
-    cols, cyc = plant_and_timing(path)
-    meta = read_metadata(path)
-    cs = clearances(meta, cols.n_bearings)
+    cols, cyc = data.columns, data.cycle_wall_s
+    cs = data.clearances
     c = float(cs[0])
-    ref = reference_orbit(path)
+    ref = data.reference
     has_ref = ref is not None and len(ref["orbit_y"]) > 0
-    f_whirl, f_source = whirl_frequency(path)
+    f_whirl, f_source = data.whirl_frequency_hz, data.whirl_frequency_source
     period = 1.0 / f_whirl if f_whirl else None
-    case = log_case(meta)
+    case = log_case(data.metadata)
     out = []
 
     def save(fig, name):

@@ -2,7 +2,7 @@
 
 Oracle: the built-in controller (controller/), driven through the same scripted sequence
 (tests/_controller_drive.py: random displacements across saturation, a bad-CRC frame, a repeated counter,
-a watchdog trip and recovery). The C controller runs with ``--stdio`` behind cosim.stdio_bridge, so the
+a watchdog trip and recovery). The C controller runs with ``--stdio`` behind cosim.conformance.stdio_bridge, so the
 comparison needs no kernel CAN; the same comparison on vcan0 is in test_c_controller_vcan.py.
 """
 
@@ -19,7 +19,7 @@ from buscontract.busconfig import open_bus
 from buscontract.endpoint import ContractMismatchError, PlantLink
 from buscontract.messages import Measurement
 from controller.launch import ControllerOptions, ControllerProcess
-from cosim.stdio_bridge import StdioBridge
+from cosim.conformance.stdio_bridge import StdioBridge
 from tests import _controller_drive as drive
 from tests._c_build import controller_binary, have_gcc
 

@@ -3,7 +3,7 @@
 Runs only where the kernel has CAN and vcan0 is up with CAN FD (mtu 72), i.e. inside ``make test-vcan``'s
 virtual machine (which also runs ``rotor-cosim run --external-controller`` against the C controller and holds
 it to the built-in controller's run bit for bit: tools/vcan/vm_checks.py); elsewhere every test skips with the
-reason. Oracles: cosim.check_controller's contract checks (``rotor-cosim check-controller``), and the built-in
+reason. Oracles: cosim.conformance.checker's contract checks (``rotor-cosim check-controller``), and the built-in
 controller (``rotor-cosim controller --bus socketcan:vcan0``) driven through the same scripted sequence
 (tests/_controller_drive.py), whose commands the C controller must give bit for bit.
 

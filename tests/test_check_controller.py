@@ -21,9 +21,9 @@ from buscontract.codec import Codec
 from controller.core import CoreConfig, Mode
 from controller.law import LawParams
 from controller.process import ControllerLoop, LoopConfig
-from cosim.check_controller import Checker, ControllerSpec, check_controller
 from cosim.cli import main
-from cosim.stdio_bridge import StdioBridge
+from cosim.conformance.checker import Checker, ControllerSpec, check_controller
+from cosim.conformance.stdio_bridge import StdioBridge
 from tests._c_build import controller_binary, have_gcc
 
 GAMMA, FMAX, DELAY, WATCHDOG = -8e13, 1.0, 2, 0.4

@@ -12,8 +12,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from cosim.run import RunConfig, run_cosim
-from cosim.runlog import read_messages, read_metadata
+from cosim.log.reader import read_messages, read_metadata
+from cosim.run.executor import run_cosim
+from cosim.run.setup import RunConfig
 from plant.scenario import apply_overrides, load_scenario
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -70,7 +71,7 @@ def test_lockstep_runs_are_deterministic(base, tmp_path):
 def test_killing_the_controller_stops_the_run_with_an_event(base, tmp_path):
     """Oracle: the fault contract. A SIGKILLed controller is detected, the run stops, the log says why."""
     import controller.launch as launch
-    import cosim.loop as loop
+    import cosim.run.loop as loop
 
     started, flushes = [], []
     original, original_flush = launch.ControllerProcess.start, loop.SampleLog.flush
@@ -148,7 +149,7 @@ def test_log_is_readable_after_sigkill(tmp_path):
     assert len(plant) > 100
     t = [m.log_time_s for m in plant]
     assert t == sorted(t)
-    from cosim.runlog import recover
+    from cosim.log.reader import recover
 
     assert recover(log, tmp_path / "rec.mcap") >= len(plant)
 
@@ -185,7 +186,7 @@ def test_realtime_mode_paces_to_the_wall_clock_and_counts_misses(base):
 
 def test_busy_poll_applies_to_lockstep_on_the_embedded_bus_only(monkeypatch):
     """Both ends spin only where they wait for each other every sample; explicit settings win."""
-    from cosim.run import _busy_poll
+    from cosim.run.executor import _busy_poll
 
     for var in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_CONFIG", "ROTORBUS_BUSY_POLL_US"):
         monkeypatch.delenv(var, raising=False)
@@ -217,7 +218,7 @@ def test_log_time_never_decreases_in_file_order(base, tmp_path):
 def test_external_controller_that_never_answers_is_one_clear_error(base, tmp_path):
     """Oracle: the pairing rule. With --external-controller and no free controller on the run's
     channel, the run fails with the reason a HIL user can act on, not the child-process message."""
-    from cosim.master import RunError
+    from cosim.errors import RunError
 
     cfg = replace(base, duration_s=0.01, external_controller=True, controller_start_timeout_s=0.5,
                   log_path=tmp_path / "x.mcap")

@@ -124,8 +124,8 @@ def test_map_point_against_lockstep_run(tmp_path):
     chart's amplitude is more than 3 % off, so the sampled chart is what agrees)."""
     from pathlib import Path
 
-    from cosim.inprocess import run_inprocess
-    from cosim.run import RunConfig
+    from cosim.run.inprocess import run_inprocess
+    from cosim.run.setup import RunConfig
 
     [pt] = hopf_curve(BASE, "bearing.length", np.array([0.01875]))
     g = -5e13

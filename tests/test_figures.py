@@ -128,7 +128,7 @@ def _cycle(clearance, amp=0.03, centre=(0.13, -0.02), f_hz=20.9, stable=True):
 
 
 def _record(clearance, seconds=2.0, rate=5000.0, f_hz=20.9, amp=0.03, centre=(0.13, -0.02), force=0.03):
-    from cosim.loop import RunRecord
+    from cosim.run.loop import RunRecord
 
     n = int(seconds * rate)
     rec = RunRecord.allocate(n)
@@ -143,7 +143,7 @@ def _record(clearance, seconds=2.0, rate=5000.0, f_hz=20.9, amp=0.03, centre=(0.
 def test_run_figures_zoom_on_the_orbit(tmp_path):
     """Oracle: a synthetic run (a 0.03 c_r circular orbit) and reference: the zoom frames the orbit, the
     context panel the whole clearance; titles carry the case."""
-    from cosim.reference import Reference
+    from cosim.run.reference import Reference
     from reports.run_plots import plot_run
 
     c = 90e-6

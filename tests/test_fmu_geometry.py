@@ -46,7 +46,7 @@ def test_paper_value_references_are_todays():
     big = V.ValueReferences(8, 8)  # does not fit below the parameters: moved, and still disjoint
     refs = [*big.fc, *big.outputs, *big.eps, *big.fb, *big.fctl]
     assert len(set(refs)) == len(refs) and not set(refs) & set(range(100, 300))
-    paper = V.ValueReferences(2, 2)  # cosim.plant_fmu reads its samples in this order
+    paper = V.ValueReferences(2, 2)  # cosim.run.plant_fmu reads its samples in this order
     assert paper.sample_outputs == (*V.VR_OUTPUTS, *V.VR_EPS, *V.VR_FB, *V.VR_FCTL)
     assert paper.sample_slices()["eccentricity"] == slice(16, 18)
 
@@ -148,7 +148,7 @@ def test_the_100_element_4_bearing_fmu_builds_and_holds_its_equilibrium(tmp_path
     actuators. Prints the build time."""
     import time
 
-    from cosim.plant_fmu import PlantFMU
+    from cosim.run.plant_fmu import PlantFMU
 
     sc = _hundred_elements_on_four_bearings()
     m = build_model(sc)

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from controller.law import CubicLaw, LawParams
-from cosim.loop import InProcessExchange, LoopOptions, SlotMap, run_lockstep
-from cosim.plant_fmu import PlantSample
+from cosim.run.exchange import InProcessExchange
+from cosim.run.loop import LoopOptions, SlotMap, run_lockstep
+from cosim.run.plant_fmu import PlantSample
 from fmu_export.variables import ValueReferences
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
@@ -77,8 +78,8 @@ def test_slots_carry_each_actuators_foundation(bearings, actuators, tmp_path):
     """Oracle: the slot map. Slot s measures u_yf of actuator s's foundation ((b + 1) um here) and its command
     drives that actuator; an empty slot measures 0 and its command is ignored (also with no actuator at all).
     The log and replay keep every bearing (journal minus foundation = 2 um horizontally at each)."""
-    from cosim.master import open_log
-    from cosim.messages import channels
+    from cosim.log.schemas import channels
+    from cosim.log.writer import open_log
     from cosim.replay import plant_columns
 
     plant = _LayoutPlant(bearings, actuators)
@@ -122,7 +123,7 @@ def test_scenario_actuators_set_the_slots_law():
     options override them, and a delay that is no whole number of samples is refused."""
     import argparse
 
-    from cosim.cmd_run import actuator_slots
+    from cosim.cli.run import actuator_slots
     from cosim.errors import UserError
     from plant.scenario import load_scenario, resolve_scenario
 
@@ -176,10 +177,12 @@ def test_three_bearing_run_matches_direct_integration_at_every_bearing(tmp_path)
     and so are its actuators in the first run: bearings 1 and 3 have the same orbit (to 1e-9 c_r). Replay
     of the bus run's log reads three bearings and draws three orbit panels.
     """
-    from cosim.config import RunConfig
-    from cosim.inprocess import run_inprocess
+    from cosim import replay
     from cosim.replay import plant_columns
-    from cosim.run import prepare_run, run_cosim
+    from cosim.run.executor import run_cosim
+    from cosim.run.inprocess import run_inprocess
+    from cosim.run.plan import prepare_run
+    from cosim.run.setup import RunConfig
     from plant.scenario import load_scenario, resolve_scenario
     from reports.replay_plots import plot_log
 
@@ -207,7 +210,7 @@ def test_three_bearing_run_matches_direct_integration_at_every_bearing(tmp_path)
     assert np.abs(cols.relative - direct2).max() / c < 1e-6
     assert np.abs(cols.relative[0] - cols.relative[2]).max() / c > 1e-5  # the unequal gains break the symmetry
     keep: list = []
-    files = plot_log(bus["log_path"], tmp_path / "replay", keep=keep)
+    files = plot_log(replay.figure_data(bus["log_path"]), tmp_path / "replay", keep=keep)
     assert Path(files[-1]).name.endswith("-bearings.png")
     assert len([a for a in keep[-1].axes if a.get_visible()]) == 3
 

@@ -7,8 +7,10 @@ import numpy as np
 import pytest
 
 from buscontract.messages import Command
-from cosim import master as M
-from cosim.plant_fmu import PlantError, PlantSample
+from cosim.log.frames import FrameLog
+from cosim.run.executor import drain, run_loop
+from cosim.run.loop import LoopOptions
+from cosim.run.plant_fmu import PlantError, PlantSample
 
 
 class RecordingLog:
@@ -83,13 +85,13 @@ class EchoLink:
 def test_log_time_never_decreases(fail_at: int, silent_from: int | None, end: str) -> None:
     """Oracle: the MCAP ordering contract (replay reads files in file order), checked on the write sequence."""
     log, tap = RecordingLog(), Tap()
-    frames = M.FrameLog(log)
+    frames = FrameLog(log)
     tap.on_frame = frames.on_frame
-    opts = M.LoopOptions(sample_rate_hz=1000.0, command_timeout_s=0.001, max_missed=2)
+    opts = LoopOptions(sample_rate_hz=1000.0, command_timeout_s=0.001, max_missed=2)
     link = EchoLink(tap, silent_from)
-    rec = M.run_loop(FailingPlant(fail_at), link, tap, None, log, speed_rad_s=100.0,
+    rec = run_loop(FailingPlant(fail_at), link, tap, None, log, speed_rad_s=100.0,
                      duration_s=0.01, opts=opts, frames=frames)
-    M.drain(type("Quiet", (), {"recv": lambda self, timeout: None})(), frames)
+    drain(type("Quiet", (), {"recv": lambda self, timeout: None})(), frames)
     assert rec.end_reason == end
     times = [t for _, t in log.rows]
     assert all(b >= a for a, b in zip(times, times[1:], strict=False)), log.rows

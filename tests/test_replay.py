@@ -10,8 +10,10 @@ import can
 import pytest
 
 from cosim import replay
-from cosim.run import RunConfig, run_cosim
-from cosim.runlog import RunLog, read_metadata
+from cosim.log.reader import read_metadata
+from cosim.log.writer import RunLog
+from cosim.run.executor import run_cosim
+from cosim.run.setup import RunConfig
 from plant.scenario import apply_overrides, load_scenario
 
 
@@ -71,7 +73,7 @@ def test_plot_writes_pngs(logs, tmp_path):
     from reports.replay_plots import plot_log
 
     keep: list = []
-    files = plot_log(a["log_path"], tmp_path, keep=keep)
+    files = plot_log(replay.figure_data(a["log_path"]), tmp_path, keep=keep)
     stems = [Path(f).stem.rsplit("-", 1)[1] for f in files]
     assert stems == ["time", "orbit", "spectrum", "force", "timing", "bearings"]
     for fig, f in zip(keep, files, strict=True):
@@ -136,7 +138,7 @@ def test_to_bus_puts_every_frame_back(logs):
 
 def test_cut_short_log_is_read(logs, tmp_path):
     """Oracle: a log truncated mid-file (as after SIGKILL) still gives its first chunks in every mode."""
-    from cosim.messages import CHANNELS
+    from cosim.log.schemas import CHANNELS
 
     p = tmp_path / "cut.mcap"
     with RunLog(p, CHANNELS, metadata={"run": {"gamma": "0.0"}}, flush_every_messages=100) as log:
@@ -144,7 +146,7 @@ def test_cut_short_log_is_read(logs, tmp_path):
         for i in range(1, 2001):
             import numpy as np
 
-            from cosim.cdr import encode_f64_block
+            from cosim.log.cdr import encode_f64_block
 
             blk = np.zeros(28)
             blk[0] = i * 1e-3

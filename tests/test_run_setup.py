@@ -13,7 +13,7 @@ import can
 import numpy as np
 import pytest
 
-from cosim.config import RunConfig
+from cosim.run.setup import RunConfig
 from plant.scenario import apply_overrides, load_scenario
 from plant.transient import CycleMeasurement, label_outcome
 
@@ -58,8 +58,8 @@ def test_version_and_gamma_has_one_meaning():
 
 def test_defaults_come_from_one_place():
     """Oracle: the run set-up owns every default: 5 kHz everywhere (config, loop, in-process controller)."""
-    from cosim.config import DEFAULT_SAMPLE_RATE_HZ
-    from cosim.loop import LoopOptions
+    from cosim.run.loop import LoopOptions
+    from cosim.run.setup import DEFAULT_SAMPLE_RATE_HZ
 
     assert RunConfig().sample_rate_hz == LoopOptions().sample_rate_hz == DEFAULT_SAMPLE_RATE_HZ == 5000.0
 
@@ -143,7 +143,7 @@ class _RunawayPlant:
         self.u = 0.0
 
     def _sample(self):
-        from cosim.plant_fmu import PlantSample
+        from cosim.run.plant_fmu import PlantSample
 
         raw = np.zeros(24)
         raw[4] = raw[6] = self.u
@@ -164,7 +164,8 @@ def test_a_sensor_leaving_its_dbc_range_is_a_recorded_event():
     """Oracle: the DBC's UyfBearing1 range. The run ends with an event and keeps its record (no exception)."""
     from buscontract.codec import Codec
     from controller.law import LawParams
-    from cosim.loop import InProcessExchange, LoopOptions, run_lockstep
+    from cosim.run.exchange import InProcessExchange
+    from cosim.run.loop import LoopOptions, run_lockstep
 
     hi = Codec().measurement.signal("UyfBearing1").maximum
     ex = InProcessExchange(LawParams(-8e13, 1.0, 0), 1000.0)
@@ -185,7 +186,7 @@ class _ForeignSender:
 
 def test_final_drain_is_bounded_with_a_foreign_sender():
     """Oracle: the wall clock. Quiet time 0.2 s never comes; the drain still ends at its maximum."""
-    from cosim.master import drain
+    from cosim.run.executor import drain
 
     t0 = time.monotonic()
     n = drain(_ForeignSender(), None, quiet_s=0.2, max_s=0.6)
@@ -194,8 +195,8 @@ def test_final_drain_is_bounded_with_a_foreign_sender():
 
 def test_controller_start_follows_the_child():
     """A controller child that exits at start-up is reported at once, with its last stderr line."""
-    from cosim.master import RunError
-    from cosim.run import wait_for_controller
+    from cosim.errors import RunError
+    from cosim.run.executor import wait_for_controller
 
     class Link:
         def wait_for_controller(self, timeout, *, pair=False):
@@ -218,7 +219,8 @@ def counted_run(tmp_path_factory):
     """One controlled run with the FMU already built, counting omega_w and equilibrium solves."""
     import plant.equilibrium as E
     import plant.linear as L
-    from cosim.run import fmu_for, run_cosim
+    from cosim.run.executor import run_cosim
+    from cosim.run.plan import fmu_for
     from plant.model import build_model
 
     d = tmp_path_factory.mktemp("setup")
@@ -290,7 +292,7 @@ def test_two_workers_build_one_fmu_safely(tmp_path):
 
 
 def _build_in_worker(cache: str) -> str:
-    from cosim.run import fmu_for
+    from cosim.run.plan import fmu_for
     from plant.model import build_model
     from plant.operating_point import OperatingPoint
 
@@ -335,7 +337,7 @@ def test_stability_without_instability_is_an_answer():
 
 def test_realtime_with_most_deadlines_missed_is_not_meaningful():
     """Oracle: the stated rule (more than 10 % of deadlines missed)."""
-    from cosim.run import realtime_verdict
+    from cosim.run.report import realtime_verdict
 
     assert realtime_verdict("realtime", 4999, 5000, 5000.0) is not None
     assert realtime_verdict("realtime", 10, 5000, 5000.0) is None
@@ -352,8 +354,8 @@ def test_controlled_default_job_is_not_whip_after_1_or_2_s(tmp_path):
     """Done-when of the outcome test: the controlled default job (20 mm, +5 rpm) on its stable reference is
     not whip after 2 s (whirl: its growth slows) nor after its first second (the same record cut at 1 s,
     whose growth cannot yet be told from convergence on the attracting cycle)."""
-    from cosim.inprocess import run_inprocess
-    from cosim.summary import motion_summary
+    from cosim.run.inprocess import run_inprocess
+    from cosim.run.summary import motion_summary
 
     cfg = replace(RunConfig(), name="two", duration_s=2.0, log_dir=tmp_path, plots=False)
     s, rec = run_inprocess(load_scenario(), cfg)
@@ -370,7 +372,7 @@ def test_controlled_default_job_is_not_whip_after_1_or_2_s(tmp_path):
 def test_uncontrolled_whip_is_whip_and_a_decaying_run_is_decay(tmp_path, offset_rpm, start, kind):
     """Oracle: linear stability of the 20 mm (sub-critical) rotor: past omega_w the uncontrolled rotor
     whips (growth ~ +0.04 1/s), below omega_w a start inside the unstable cycle decays, in 2 s."""
-    from cosim.inprocess import run_inprocess
+    from cosim.run.inprocess import run_inprocess
 
     cfg = replace(RunConfig(), name=kind, duration_s=2.0, gamma=0.0, speed_offset_rpm=offset_rpm,
                   start_amplitude=start, log_dir=tmp_path, plots=False)
@@ -384,7 +386,7 @@ def test_the_reference_order_does_not_depend_on_the_machine_speed(monkeypatch):
     cycle, so an emulated or loaded machine must not start elsewhere."""
     import itertools
 
-    import cosim.reference as reference
+    import cosim.run.reference as reference
     from plant.model import build_model
     from plant.operating_point import OperatingPoint, rpm_to_rad_s
     from plant.sampled_control import SampledActuator

@@ -11,8 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 
-from cosim.cdr import MessageType, parse_schema
-from cosim.runlog import RunLog, read_messages, read_metadata, recover
+from cosim.log.cdr import MessageType, parse_schema
+from cosim.log.reader import read_messages, read_metadata, recover
+from cosim.log.writer import RunLog
 
 FRAME = MessageType("rotor_cosim/msg/CanFrame", (("float64", "t"), ("uint32", "id"), ("bool", "is_fd"),
                                                   ("uint8", "dlc"), ("uint8[]", "data")))
@@ -66,7 +67,7 @@ def test_killed_writer_is_salvaged_and_recovered(tmp_path):
     p = tmp_path / "killed.mcap"
     script = textwrap.dedent(f"""
         import sys, time
-        from cosim.runlog import RunLog
+        from cosim.log.writer import RunLog
         from tests.test_runlog import FRAME
         log = RunLog({str(p)!r}, {{"/f": FRAME}}, metadata={{"run": {{"k": "v"}}}}, flush_every_messages=500)
         log.started("/f", 0.0, 0.0, 0, False, 0, b"")
@@ -118,7 +119,7 @@ def test_fast_chunked_writer_is_byte_identical_to_the_mcap_package_writer():
 
     from mcap.writer import CompressionType, Writer
 
-    from cosim.mcap_writer import ChunkedWriter
+    from cosim.log.mcap_writer import ChunkedWriter
 
     ours, theirs = io.BytesIO(), io.BytesIO()
     _write_sample_file(ChunkedWriter(ours, chunk_size=1 << 16))

@@ -79,8 +79,8 @@ def test_fast_sampling_recovers_the_continuous_reduction(default_job):
 
 
 def _lockstep(model, w, speed, fs, n, order, duration, tmp_path):
-    from cosim.inprocess import run_inprocess
-    from cosim.run import RunConfig
+    from cosim.run.inprocess import run_inprocess
+    from cosim.run.setup import RunConfig
 
     act = SampledActuator(fs, n)
     cp = critical_pair(model, speed)
@@ -121,8 +121,8 @@ def test_run_reference_is_the_delayed_reduction_at_the_runs_rate(default_job):
     equilibrium solve and eigentriplet) at the order the run's adaptive reference chose; the run's
     reference at 5 kHz is that cycle, says so, reuses the operating point's equilibrium, and the
     continuous reference (reference_delay off) is the plain reduce_rotor one."""
-    from cosim.config import RunConfig
-    from cosim.run import run_reference
+    from cosim.run.plan import run_reference
+    from cosim.run.setup import RunConfig
     from plant.operating_point import OperatingPoint
 
     model, w, speed = default_job
@@ -150,8 +150,8 @@ def test_default_job_stays_within_1_percent_of_the_runs_own_reference(tmp_path, 
     job's controlled run (20 mm, +5 rpm, gamma = -8e13, 10 s, started on the run's reference) at
     --sample-rate fs settles within 1 % of the run's own reference, which includes the ZOH and the
     delay; at 1 kHz the continuous reference is more than 15 % off, so the check can fail."""
-    from cosim.config import RunConfig
-    from cosim.inprocess import run_inprocess
+    from cosim.run.inprocess import run_inprocess
+    from cosim.run.setup import RunConfig
 
     sc = resolve_scenario(None, [])
     cfg = RunConfig(name="controlled", sample_rate_hz=fs, log_dir=Path(tmp_path), plots=False)

@@ -1,4 +1,4 @@
-"""cosim.stdio_bridge's records are struct canfd_frame of <linux/can.h>, and survive a round trip.
+"""cosim.conformance.stdio_bridge's records are struct canfd_frame of <linux/can.h>, and survive a round trip.
 
 Oracle: the kernel's layout (can_id with CAN_EFF_FLAG 0x80000000, CAN_RTR_FLAG 0x40000000, CAN_ERR_FLAG
 0x20000000; len; flags CANFD_BRS 0x01, CANFD_ESI 0x02, CANFD_FDF 0x04; 2 reserved bytes; 64 data bytes),
@@ -10,7 +10,7 @@ from __future__ import annotations
 import can
 import numpy as np
 
-from cosim.stdio_bridge import RECORD, from_record, to_record
+from cosim.conformance.stdio_bridge import RECORD, from_record, to_record
 
 
 def test_record_layout_is_struct_canfd_frame():

@@ -6,9 +6,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.inprocess import run_inprocess
-from cosim.run import RunConfig, run_cosim
-from cosim.runlog import read_messages
+from cosim.log.reader import read_messages
+from cosim.run.executor import run_cosim
+from cosim.run.inprocess import run_inprocess
+from cosim.run.setup import RunConfig
 from cosim.sweep import SweepError, SweepSpec, load_sweep, recommend, run_sweep
 from plant.scenario import apply_overrides, load_scenario
 
@@ -60,7 +61,10 @@ def test_small_grid_runs_and_resumes_from_cache(tmp_path):
         assert r["amplitude_rms_bearing1"] == pytest.approx(r["cmr_amplitude_rms_bearing1"], rel=0.05)
     assert res.rows[1]["amplitude_rms_bearing1"] < res.rows[0]["amplitude_rms_bearing1"]  # stronger gamma: smaller
     assert res.table_csv.read_text().count("\n") == 3
-    assert all(Path(p).exists() for p in res.plots)
+    from cosim.cli.sweep import draw
+
+    draw(res, spec.target_amplitude)
+    assert res.plots and all(Path(p).exists() for p in res.plots)
     again = run_sweep(spec, tmp_path / "out", workers=2)
     assert again.cached == 2 and again.rows == res.rows
 

@@ -47,7 +47,7 @@ def parse_candump(text: str) -> list[Frame]:
 
 def mcap_frames(path: str | Path) -> list[Frame]:
     """The ``/can`` channel of a run log, in file order."""
-    from cosim.runlog import read_messages
+    from cosim.log.reader import read_messages
 
     return [Frame(int(m.data["id"]), bool(m.data["is_fd"]), bytes(m.data["data"]))
             for m in read_messages(path, ["/can"])]

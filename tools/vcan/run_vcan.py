@@ -78,8 +78,8 @@ def install() -> None:
 def build_fmu_on_host() -> tuple[Path, str]:
     """Build (or find) the FMU of the checks' run in the repository's FMU cache."""
     code = ("from pathlib import Path\n"
-            "from cosim.config import RunConfig\n"
-            "from cosim.run import fmu_for\n"
+            "from cosim.run.setup import RunConfig\n"
+            "from cosim.run.plan import fmu_for\n"
             "from plant.model import build_model\n"
             "from plant.scenario import resolve_scenario\n"
             "sc = resolve_scenario(None, [])\n"

@@ -94,7 +94,7 @@ def physics(summary: dict) -> dict:
 
 def signals(path: Path) -> tuple[list, list]:
     """(/plant raw payloads, /controller commands) of a log, for bit-for-bit comparison."""
-    from cosim.runlog import read_messages
+    from cosim.log.reader import read_messages
 
     plant, ctrl = [], []
     for m in read_messages(path, ["/plant", "/controller"]):
@@ -297,7 +297,7 @@ def c_hil_pattern(checks: Checks, scratch: Path, references: list[Reference | No
 
 
 def realtime(checks: Checks, scratch: Path) -> None:
-    from cosim.runlog import read_messages
+    from cosim.log.reader import read_messages
 
     args = [a if a != "0.1" else "0.2" for a in RUN_ARGS]
     code, rt, last = run(cli("run", "--bus", "socketcan:vcan0", "--mode", "realtime",

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from cosim.cli import UserError, add_scenario_arguments, emit_json, output_dir, scenario_from_args
+from cosim.cli import add_scenario_arguments, emit_json, output_dir, scenario_from_args
+from cosim.errors import UserError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -24,7 +25,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from cosim.reference import reference_cycle
+    from cosim.run.reference import reference_cycle
     from plant.model import build_model
     from plant.operating_point import OperatingPoint, rpm_to_rad_s
     from plant.transient import simulate_transient, start_state_at
@@ -65,8 +66,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def summarize(op, tr, gamma, args, reference: dict | None) -> dict:
-    """The transient's summary: the same figures and outcome test as a run's (cosim.summary)."""
-    from cosim.summary import motion_summary
+    """The transient's summary: the same figures and outcome test as a run's (cosim.run.summary)."""
+    from cosim.run.summary import motion_summary
     from plant.operating_point import rad_s_to_rpm
 
     model = op.model

@@ -19,15 +19,15 @@ import contextlib
 import signal
 import time
 from dataclasses import dataclass, field
-from typing import Protocol
 
 import numpy as np
 
-from buscontract.messages import Command, ControllerStatus, Measurement
-from cosim.cdr import encode_f64_block
-from cosim.messages import plant_type
-from cosim.plant_fmu import PlantError, PlantSample
-from cosim.tapbus import FaultPlan
+from buscontract.messages import Command, Measurement
+from cosim.log.cdr import encode_f64_block
+from cosim.log.schemas import plant_type
+from cosim.run.exchange import Exchange
+from cosim.run.plant_fmu import PlantError, PlantSample
+from cosim.run.tapbus import FaultPlan
 
 
 @dataclass(frozen=True)
@@ -135,94 +135,12 @@ class SlotMap:
         return cls(getattr(plant, "n_bearings", 2), tuple(getattr(plant, "actuator_bearings", (0, 1))))
 
 
-class Exchange(Protocol):
-    """One controller sample: the measurement out, the command back."""
-
-    last_status: ControllerStatus | None
-
-    def send(self, meas: Measurement, t: float) -> None:
-        """Send the measurement of sample ``meas.sample_index`` taken at simulated time ``t``.
-
-        Raises ``buscontract.codec.SignalRangeError`` when a value does not fit its DBC range.
-        """
-
-    def receive(self, meas: Measurement) -> Command | None:
-        """The command answering ``meas`` (lock-step; TimeoutError when late) or the newest one (real time)."""
-
-    def alive(self) -> bool:
-        """False once the controller is known to be gone."""
 
 
-class BusExchange:
-    """The controller process over CAN, through the master's ``PlantLink``."""
-
-    def __init__(self, link, *, mode: str, command_timeout_s: float, controller_alive=None) -> None:
-        self.link = link
-        self.mode = mode
-        self.timeout = command_timeout_s
-        self._alive = controller_alive
-
-    @property
-    def last_status(self) -> ControllerStatus | None:
-        return self.link.last_status
-
-    def send(self, meas: Measurement, t: float) -> None:
-        self.link.send_measurement(meas)
-
-    def receive(self, meas: Measurement) -> Command | None:
-        if self.mode == "lockstep":
-            return self.link.wait_command(meas.sample_index, timeout=self.timeout)
-        return _latest_command(self.link)
-
-    def alive(self) -> bool:
-        return self._alive is None or bool(self._alive())
 
 
-def _latest_command(link) -> Command | None:
-    """Real-time mode: drain what has arrived and keep the newest command (None if nothing new)."""
-    latest = None
-    while True:
-        payload = link.endpoint.receive(0.0)
-        if payload is None:
-            return latest
-        if isinstance(payload, Command):
-            latest = payload
-        elif isinstance(payload, ControllerStatus):
-            link.last_status = payload
 
 
-class InProcessExchange:
-    """The controller core in this process; every value still goes through the DBC codec's encode/decode."""
-
-    last_status = None
-
-    def __init__(self, law, sample_rate_hz: float, codec=None) -> None:
-        from buscontract.codec import Codec
-        from controller.core import ControllerCore, CoreConfig, Mode
-
-        self.codec = codec or Codec()
-        self.core = ControllerCore(CoreConfig(law, Mode.LOCKSTEP, sample_rate_hz))
-        self._answer: Command | None = None
-
-    def command_for(self, meas: Measurement, t: float) -> Command | None:
-        """The core's command for a measurement as it arrives over the wire (DBC quantization, range check)."""
-        c = self.codec
-        return self.core.on_measurement(c.decode(c.measurement, c.encode_measurement(meas, 0)), t)
-
-    def frame_of(self, cmd: Command, counter: int) -> bytes:
-        """The command frame's payload with E2E ``counter``."""
-        return bytes(self.codec.encode_command(cmd, counter))
-
-    def send(self, meas: Measurement, t: float) -> None:
-        cmd = self.command_for(meas, t)
-        self._answer = None if cmd is None else self.codec.decode(self.codec.command,
-                                                                 self.frame_of(cmd, meas.sample_index & 0xFF))
-
-    def receive(self, meas: Measurement) -> Command | None:
-        return self._answer
-
-    def alive(self) -> bool:
-        return True
 
 
 class _Interrupted(Exception):

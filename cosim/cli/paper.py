@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from cosim.cli import UserError, add_scenario_arguments, emit_json, output_dir, progress_wanted, scenario_from_args
+from cosim.cli import add_scenario_arguments, emit_json, output_dir, progress_wanted, scenario_from_args
+from cosim.errors import UserError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -1,129 +1,40 @@
-"""One co-simulation run end to end, and the default rehearsal (whip uncontrolled, whirl controlled).
+"""One co-simulation run end to end over the bus, and the default rehearsal (whip uncontrolled, whirl controlled).
 
-:func:`prepare_run` does everything before the loop once (model, operating point, reference,
-start state, FMU), so :func:`run_cosim` (controller process over the bus) and
-:func:`cosim.inprocess.run_inprocess` (controller core in this process) share it, and
-:func:`summarize` is the summary of both.
+:func:`cosim.run.plan.prepare_run` does everything before the loop once (model, operating point,
+reference, start state, FMU), so :func:`run_cosim` (controller process over the bus) and
+:func:`cosim.run.inprocess.run_inprocess` (controller core in this process) share it, and
+:func:`cosim.run.report.summarize` is the summary of both.
 """
 
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import json
 import os
 import sys
-import tempfile
 import time
-from dataclasses import asdict, dataclass, replace
+from collections.abc import Callable
+from dataclasses import asdict, replace
 from datetime import UTC, datetime
 from pathlib import Path
 
-import numpy as np
-
-from cosim.config import RunConfig
-from cosim.loop import LoopOptions, RunRecord, SlotMap
-from cosim.master import RunError, attach_log, drain, git_revision, open_log, run_loop, versions
-from cosim.messages import channels
-from cosim.reference import Reference, reference_cycle
-from cosim.summary import bearing_summaries, motion_summary
-from cosim.tapbus import TapBus
-from plant.model import RotorModel, build_model
-from plant.operating_point import OperatingPoint, rad_s_to_rpm
+from cosim.errors import RunError
+from cosim.log.frames import FrameLog, attach_log
+from cosim.log.schemas import channels
+from cosim.log.writer import RunLog, open_log
+from cosim.run.exchange import BusExchange
+from cosim.run.loop import LoopOptions, RunRecord, run_lockstep
+from cosim.run.plan import RunPlan, prepare_run, run_reference
+from cosim.run.provenance import git_revision, versions
+from cosim.run.reference import reference_message
+from cosim.run.report import summarize
+from cosim.run.setup import RunConfig
+from cosim.run.tapbus import TapBus
+from plant.model import build_model
+from plant.operating_point import rad_s_to_rpm
 from plant.scenario import Scenario
 
-#: in real time, more deadline misses than this fraction of cycles make the result meaningless
-REALTIME_MISS_LIMIT = 0.1
-
-__all__ = ["RunConfig", "RunPlan", "fmu_for", "prepare_run", "rehearsal", "run_cosim", "summarize"]
-
-
-def fmu_for(scenario: Scenario, op: OperatingPoint, cache_dir: Path) -> Path:
-    """The plant FMU for this scenario at the operating point's speed, rebuilt only when missing or stale.
-
-    Safe with any number of processes building the same FMU: each builds under a unique temporary
-    name and renames it into place atomically (the last rename wins; all are identical).
-    """
-    from fmu_export.build import GENERATOR, build_fmu, shell_source
-
-    speed = op.speed_rad_s
-    key = hashlib.sha256(json.dumps({"scenario": scenario.to_dict(), "speed": round(speed, 9),
-                                     "generator": GENERATOR}, sort_keys=True).encode()
-                         + shell_source().read_bytes()).hexdigest()[:16]
-    path = cache_dir / f"rotor-{key}.fmu"
-    if not path.exists():
-        cache_dir.mkdir(parents=True, exist_ok=True)
-        fd, tmp_name = tempfile.mkstemp(prefix=f"rotor-{key}.", suffix=".fmu", dir=cache_dir)
-        os.close(fd)
-        tmp = Path(tmp_name)
-        try:
-            build_fmu(scenario, tmp, speed_rad_s=speed)
-            os.replace(tmp, path)
-        finally:
-            tmp.unlink(missing_ok=True)
-    return path
-
-
-@dataclass(frozen=True)
-class RunPlan:
-    """Everything a run needs before its loop, computed once."""
-
-    scenario: Scenario
-    model: RotorModel
-    op: OperatingPoint
-    reference: Reference
-    start_state: np.ndarray
-    start_description: str
-    fmu_path: Path
-
-    @property
-    def r_e(self) -> np.ndarray:
-        """Bearing 1's equilibrium relative displacement (y, z), m: the summary's amplitude centre."""
-        return self.op.relative_offset_m[0]
-
-
-def run_reference(op: OperatingPoint, cfg: RunConfig) -> Reference:
-    """The run's reference: the CMR with the run's own ZOH + N-sample delay (unless cfg.reference_delay is off).
-
-    Each actuator takes its bus slot's gamma (one value when they agree); the delay is slot 1's.
-    """
-    return reference_cycle(op, cfg.actuator_gamma(op.model.n_actuators), order=cfg.reference_order,
-                           actuator=cfg.reference_actuator)
-
-
-def prepare_run(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None = None,
-                op: OperatingPoint | None = None, fmu_cache: Path | None = None) -> RunPlan:
-    """Model, operating point, reference cycle, start state and FMU of a run (cfg validated first)."""
-    from plant.transient import start_state_at
-
-    cfg.validate()
-    if op is None:
-        model = build_model(scenario)
-        op = cfg.operating_point(model, omega_w_rad_s)
-    model = op.model
-    SlotMap(model.n_bearings, model.actuator_bearings)  # more actuators than the bus's slots: ValueError
-    ref = run_reference(op, cfg)
-    if cfg.start_state is not None:
-        w0, desc = np.asarray(cfg.start_state, dtype=float), "given state"
-    else:
-        amp = cfg.start_amplitude
-        if amp is None:
-            amp = ref.cycle.amplitude_rms(0) if ref.cycle is not None else 0.03
-        if ref.cycle is not None and amp > 0.0:
-            w0, desc = ref.start_state(amp), f"cycle at RMS {amp:.4g} c_r"
-        else:
-            w0, _ = start_state_at(op, "perturbed", amp, gamma=cfg.actuator_gamma(model.n_actuators))
-            desc = f"perturbed at RMS {amp:.4g} c_r"
-    fmu_path = fmu_for(scenario, op, fmu_cache or cfg.log_dir / ".fmu-cache")
-    return RunPlan(scenario, model, op, ref, w0, desc, fmu_path)
-
-
-def realtime_verdict(mode: str, misses: int, cycles: int, rate_hz: float) -> str | None:
-    """The warning when a real-time run missed more than REALTIME_MISS_LIMIT of its deadlines (else None)."""
-    if mode != "realtime" or not cycles or misses <= REALTIME_MISS_LIMIT * cycles:
-        return None
-    return (f"{misses} of {cycles} real-time deadlines missed: the controller did not run at {rate_hz:g} Hz, "
-            "so this result is not meaningful (use --mode lockstep, or a lower rate)")
+__all__ = ["drain", "rehearsal", "run_cosim", "run_loop", "wait_for_controller"]
 
 
 def _busy_poll(cfg: RunConfig) -> tuple[dict, dict[str, str] | None]:
@@ -150,17 +61,22 @@ def _busy_poll(cfg: RunConfig) -> tuple[dict, dict[str, str] | None]:
     return {"busy_poll_us": us}, env
 
 
+#: draws a run's figures: (summary, record, plan, log_path) -> the files written (the commands pass reports/' own)
+Figures = Callable[[dict, RunRecord, RunPlan, Path], list[str]]
+
+
 def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None = None,
-              plan: RunPlan | None = None) -> dict:
+              plan: RunPlan | None = None, figures: Figures | None = None) -> dict:
     """Run one co-simulation and return its summary (also written beside the log as JSON).
 
     ``omega_w_rad_s``: the scenario's instability speed when the caller already has it (skips the scan);
-    ``plan``: a prepared run (e.g. the rehearsal's, shared by its two runs).
+    ``plan``: a prepared run (e.g. the rehearsal's, shared by its two runs); ``figures``: draws the run's
+    figures when ``cfg.plots`` (this room draws none itself).
     """
     from buscontract.busconfig import open_bus, plan_run_bus
     from buscontract.endpoint import PlantLink, foreign_traffic_warning
     from controller.launch import ControllerOptions, ControllerProcess
-    from cosim.plant_fmu import PlantFMU
+    from cosim.run.plant_fmu import PlantFMU
 
     cfg.validate()
     t_setup = time.perf_counter()
@@ -225,7 +141,8 @@ def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None
     try:
         with open_log(log_path, metadata=metadata, attachments=attachments,
                       types=channels(model.n_bearings, model.n_actuators)) as log:
-            frames = attach_log(log, tap, ref, f"speed_rad_s={speed!r} mode={cfg.mode} start={plan.start_description}")
+            frames = attach_log(log, tap, reference_message(ref),
+                                f"speed_rad_s={speed!r} mode={cfg.mode} start={plan.start_description}")
             try:
                 if controller is not None:
                     controller.start()
@@ -259,14 +176,8 @@ def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None
         warnings.append(f"during the run: {line}")
     summary["warnings"] = warnings + summary.get("warnings", [])
     files = [str(log_path)]
-    if cfg.plots:
-        from reports.case import case_label
-        from reports.run_plots import plot_run
-
-        case = case_label(bearing_length_m=model.bearing.length, speed_rad_s=speed, omega_w_rad_s=op.omega_w_rad_s,
-                          gamma=cfg.gamma)
-        summary["plots"] = plot_run(rec.trimmed(), ref, model.bearing.clearance, log_path.with_suffix(""), case=case,
-                                    clearances=[b.radial_clearance for b in model.layout.bearings])
+    if cfg.plots and figures is not None:
+        summary["plots"] = figures(summary, rec.trimmed(), plan, log_path)
         files += summary["plots"]
     json_path = log_path.with_suffix(".json")
     summary["files"] = [*files, str(json_path)]
@@ -346,83 +257,7 @@ def _flatten(d: dict, prefix: str = "") -> dict[str, str]:
     return out
 
 
-def summarize(plan: RunPlan, rec: RunRecord, cfg: RunConfig, stats: dict, tap: TapBus | None,
-              log_path: Path | None, setup_s: float) -> dict:
-    """The run summary (figures from :func:`cosim.summary.motion_summary`, as replay computes them)."""
-    op, ref = plan.op, plan.reference
-    c = plan.model.bearing.clearance
-    out: dict = {
-        "name": cfg.name,
-        "log_path": None if log_path is None else str(log_path),
-        "speed_rad_s": op.speed_rad_s,
-        "speed_offset_rpm": rad_s_to_rpm(op.speed_offset_rad_s),
-        "gamma": cfg.gamma,
-        "mode": cfg.mode,
-        "sample_rate_hz": cfg.sample_rate_hz,
-        "delay_samples": cfg.delay_samples,
-        "force_limit_n": cfg.force_limit_n,
-        "simulated_s": float(rec.t[-1]) if rec.n else 0.0,
-        "end_reason": rec.end_reason,
-        "end_detail": rec.end_detail,
-    }
-    m = motion_summary(rec.t, rec.relative1, plan.r_e, c, force=rec.force, contact=rec.end_reason == "contact",
-                       reference=ref.summary_dict())
-    out.update(m)
-    model = plan.model
-    clearances = [b.radial_clearance for b in model.layout.bearings]
-    out["bearings"] = bearing_summaries(rec.t, rec.relative, plan.op.relative_offset_m, clearances)
-    law = cfg.law_params()
-    out["actuators"] = [{"slot": s + 1, "bearing": b + 1, "gamma": law.slot_gamma[s],
-                         "force_limit_n": law.slot_force_limit[s], "delay_samples": law.slot_delay[s]}
-                        for s, b in enumerate(model.actuator_bearings)]
-    rc = ref.cycle
-    out["reference_amplitude_rms_bearing1"] = rc.amplitude_rms(0) if rc else None
-    out["reference_frequency_hz"] = rc.frequency_hz if rc else None
-    out["reference_stable"] = rc.stable if rc else None
-    out["reference_model"] = ref.model_description
-    out["reference_includes_delay"] = ref.actuator is not None and ref.gamma != 0.0
-    out["reference_order"] = ref.order
-    out["reference_converged"] = ref.converged
-    out["reference_error_rms_estimate"] = ref.error_rms
-    out["reference_cpu_s"] = ref.seconds
-    if m["amplitude_rms_bearing1"] is not None and rc:
-        out["amplitude_difference_relative"] = m["amplitude_rms_bearing1"] / rc.amplitude_rms(0) - 1
-        out["frequency_difference_hz"] = m["frequency_hz"] - rc.frequency_hz
-    if rec.end_reason not in ("completed", "contact"):
-        out["outcome"] = f"{rec.end_reason}: {m['outcome']}" if rec.end_reason == "sensor_out_of_range" \
-            else rec.end_reason
-        out["outcome_kind"] = "undetermined" if rec.end_reason != "sensor_out_of_range" else m["outcome_kind"]
-    out["saturation_duty"] = float(np.mean(rec.saturated)) if rec.n else 0.0
-    out["failsafe_samples"] = int(np.sum(rec.failsafe))
-    cyc = rec.cycle_wall_s
-    out["timing"] = {
-        "cycles": rec.n,
-        "wall_s": rec.wall_s,
-        "setup_s": setup_s,
-        "cycles_per_s": rec.n / rec.wall_s if rec.wall_s > 0 else 0.0,
-        "realtime_factor": (float(rec.t[-1]) / rec.wall_s) if rec.n and rec.wall_s > 0 else 0.0,
-        "cycle_median_us": float(np.median(cyc) * 1e6) if rec.n else 0.0,
-        "cycle_p99_us": float(np.percentile(cyc, 99) * 1e6) if rec.n else 0.0,
-        "fmu_median_us": float(np.median(rec.fmu_wall_s) * 1e6) if rec.n else 0.0,
-        "bus_median_us": float(np.median(rec.bus_wall_s) * 1e6) if rec.n else 0.0,
-        "log_median_us": float(np.median(rec.log_wall_s) * 1e6) if rec.n else 0.0,
-        "deadline_misses": rec.deadline_misses,
-    }
-    out["result_meaningful"] = True
-    out["warnings"] = []
-    verdict = realtime_verdict(cfg.mode, rec.deadline_misses, rec.n, cfg.sample_rate_hz)
-    if verdict is not None:
-        out["result_meaningful"] = False
-        out["warnings"].append(verdict)
-        out["outcome"] = f"not meaningful ({out['outcome']})"
-    if tap is not None:
-        out["bus"] = {"frames_tx": tap.frames_tx, "frames_rx": tap.frames_rx,
-                      "missed_commands": rec.missed_commands, "injected": tap.counts.to_dict()}
-    out["controller"] = stats
-    return out
-
-
-def rehearsal(scenario: Scenario, base: RunConfig) -> list[dict]:
+def rehearsal(scenario: Scenario, base: RunConfig, figures: Figures | None = None) -> list[dict]:
     """The default job: the same start, first uncontrolled (gamma = 0), then controlled (base.gamma).
 
     Both start on the CMR-predicted stable cycle of the controlled machine, so a newcomer sees at once
@@ -438,5 +273,35 @@ def rehearsal(scenario: Scenario, base: RunConfig) -> list[dict]:
     runs = []
     for name, cfg in (("uncontrolled", replace(base, gamma=0.0, gamma2=None)), ("controlled", base)):
         cfg = replace(cfg, name=name, start_state=tuple(w0))
-        runs.append(run_cosim(scenario, cfg, plan=prepare_run(scenario, cfg, op=op)))
+        runs.append(run_cosim(scenario, cfg, plan=prepare_run(scenario, cfg, op=op), figures=figures))
     return runs
+
+
+def drain(tap: TapBus, frames: FrameLog | None = None, quiet_s: float = 0.2, max_s: float = 2.0,
+          clock=time.monotonic) -> int:
+    """Receive (and so log) what is still on the bus until it is quiet for ``quiet_s``, for ``max_s`` at most.
+
+    The bound matters on a shared bus: another node sending more often than ``quiet_s`` would
+    otherwise hold the end of the run forever.
+    """
+    n = 0
+    deadline = clock() + max_s
+    try:
+        while (left := deadline - clock()) > 0 and tap.recv(min(quiet_s, left)) is not None:
+            n += 1
+    finally:
+        if frames is not None:
+            frames.flush()
+    return n
+
+
+def run_loop(plant, link, tap: TapBus, controller_alive, log: RunLog, *, speed_rad_s: float,
+             duration_s: float, opts: LoopOptions, frames: FrameLog, progress=None) -> RunRecord:
+    """Step plant and controller over the bus for ``duration_s``; returns the in-memory record.
+
+    ``controller_alive()`` tells whether the controller process still runs (None: not ours to watch).
+    """
+    exchange = BusExchange(link, mode=opts.mode, command_timeout_s=opts.command_timeout_s,
+                           controller_alive=controller_alive)
+    return run_lockstep(plant, exchange, log, speed_rad_s=speed_rad_s, duration_s=duration_s, opts=opts,
+                        frames=frames, progress=progress)

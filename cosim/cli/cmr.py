@@ -7,8 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.cli import UserError, add_scenario_arguments, emit_json, scenario_from_args
-from cosim.cmd_design import actuator_from_args, add_actuator_arguments
+from cosim.cli import add_scenario_arguments, emit_json, scenario_from_args
+from cosim.cli.design import actuator_from_args, add_actuator_arguments
+from cosim.errors import UserError
 
 DEFAULT_TIME_BUDGET_S = 60.0  # of the adaptive order (see README "CMR convergence")
 

@@ -20,18 +20,19 @@ __all__ = ["CliError", "RunFailed", "UserError", "add_scenario_arguments", "emit
 # subcommand name -> (module, help); each module has add_arguments(parser) (or build_parser(parser))
 # and run(args) -> int
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
-    "stability": ("cosim.cmd_stability", "equilibrium, instability speed, Campbell diagram"),
-    "cmr": ("cosim.cmd_cmr", "center manifold reduction: normal form, whirl/whip, predicted limit cycles"),
-    "simulate": ("cosim.cmd_simulate", "transient simulation of the full nonlinear model"),
-    "continue": ("cosim.cmd_continue", "continuation of the limit cycles (collocation, Floquet), seeded from the CMR"),
-    "paper": ("cosim.cmd_paper", "regenerate the paper's Figs. 3-8 with data and an agreement report"),
+    "stability": ("cosim.cli.stability", "equilibrium, instability speed, Campbell diagram"),
+    "cmr": ("cosim.cli.cmr", "center manifold reduction: normal form, whirl/whip, predicted limit cycles"),
+    "simulate": ("cosim.cli.simulate", "transient simulation of the full nonlinear model"),
+    "continue": ("cosim.cli.continuation",
+                 "continuation of the limit cycles (collocation, Floquet), seeded from the CMR"),
+    "paper": ("cosim.cli.paper", "regenerate the paper's Figs. 3-8 with data and an agreement report"),
     "build-fmu": ("fmu_export.cli", "write the plant as an FMI 2.0 co-simulation FMU"),
-    "run": ("cosim.cmd_run", "co-simulation: FMU plant + controller over CAN, MCAP log, CMR reference"),
-    "design": ("cosim.cmd_design", "actuator design chart: whirl/whip over a scenario key and gamma, with the force"),
-    "sweep": ("cosim.cmd_sweep", "actuator sizing sweep over gamma, force limit, rate, delay, speed"),
-    "replay": ("cosim.cmd_replay", "replay an MCAP log: info, plots, controller regression, bus, compare, export"),
+    "run": ("cosim.cli.run", "co-simulation: FMU plant + controller over CAN, MCAP log, CMR reference"),
+    "design": ("cosim.cli.design", "actuator design chart: whirl/whip over a scenario key and gamma, with the force"),
+    "sweep": ("cosim.cli.sweep", "actuator sizing sweep over gamma, force limit, rate, delay, speed"),
+    "replay": ("cosim.cli.replay", "replay an MCAP log: info, plots, controller regression, bus, compare, export"),
     "controller": ("controller.cli", "run the cubic foundation-actuator controller on a CAN bus"),
-    "check-controller": ("cosim.cmd_check_controller", "conformance check of a controller on a CAN bus"),
+    "check-controller": ("cosim.cli.check_controller", "conformance check of a controller on a CAN bus"),
     "wiretime": ("buscontract.wiretime", "CAN wire-time and bus-load check of the frame plan"),
 }
 

@@ -1,8 +1,8 @@
 """In-process lock-step co-simulation: the same controller code and the same DBC quantization, no bus.
 
 Sweeps run thousands of points, so each point skips the processes and the bus. The one lock-step
-loop (:func:`cosim.loop.run_lockstep`) drives the controller core through
-:class:`cosim.loop.InProcessExchange`, where every measurement and command still goes through the
+loop (:func:`cosim.run.loop.run_lockstep`) drives the controller core through
+:class:`cosim.run.loop.InProcessExchange`, where every measurement and command still goes through the
 DBC codec's encode/decode, so the numbers are those of the separate-process run, bit for bit
 (tests/test_sweep.py shows it).
 """
@@ -12,9 +12,11 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from cosim.config import RunConfig
-from cosim.loop import InProcessExchange, LoopOptions, run_lockstep
-from cosim.run import prepare_run, summarize
+from cosim.run.exchange import InProcessExchange
+from cosim.run.loop import LoopOptions, run_lockstep
+from cosim.run.plan import prepare_run
+from cosim.run.report import summarize
+from cosim.run.setup import RunConfig
 from plant.scenario import Scenario
 
 
@@ -25,7 +27,7 @@ def run_inprocess(scenario: Scenario, cfg: RunConfig, *, fmu_cache: str | None =
     ``omega_w_rad_s``: the scenario's instability speed when the caller already has it (a sweep computes
     it once per scenario); it skips the scan, which is most of a point's setup.
     """
-    from cosim.plant_fmu import PlantFMU
+    from cosim.run.plant_fmu import PlantFMU
 
     t_setup = time.perf_counter()
     plan = prepare_run(scenario, cfg, omega_w_rad_s=omega_w_rad_s, fmu_cache=Path(fmu_cache) if fmu_cache else None)

@@ -18,7 +18,8 @@ import shlex
 import subprocess
 import sys
 
-from cosim.cli import UserError, emit_json
+from cosim.cli import emit_json
+from cosim.errors import UserError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -56,7 +57,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _spec(args: argparse.Namespace):
-    from cosim.check_controller import ControllerSpec
+    from cosim.conformance.checker import ControllerSpec
 
     spec = ControllerSpec(
         gamma=args.gamma, force_limit=args.force_limit, delay_samples=args.delay_samples,
@@ -93,7 +94,7 @@ def _start(args: argparse.Namespace, spec, interface: str | None, channel: str |
                                  status_period=spec.status_period, bus_interface=interface, bus_channel=channel)
         return _Builtin(ControllerProcess(opts).start())
     if args.controller_stdio:
-        from cosim.stdio_bridge import StdioBridge
+        from cosim.conformance.stdio_bridge import StdioBridge
 
         argv = shlex.split(args.controller_stdio)
         bus = open_bus(interface, channel)
@@ -132,7 +133,7 @@ class _Bridged:
 
 def run(args: argparse.Namespace) -> int:
     from buscontract.busconfig import BusUnavailableError, open_bus
-    from cosim.check_controller import CheckResult, check_controller
+    from cosim.conformance.checker import CheckResult, check_controller
 
     spec = _spec(args)
     if args.session is not None and not 1 <= args.session <= 65535:

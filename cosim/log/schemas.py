@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from cosim.cdr import MessageType
+from cosim.log.cdr import MessageType
 
 
 def plant_type(n_bearings: int = 2, n_actuators: int = 2) -> MessageType:
     """/plant of a rotor with ``n_bearings`` bearings and ``n_actuators`` actuators: one float64 block.
 
-    The master fills it by field name (cosim.loop.SampleLog), replay reads it by name; the array
+    The master fills it by field name (cosim.run.loop.SampleLog), replay reads it by name; the array
     sizes are in the schema, and the run's metadata records ``n_bearings`` and ``n_actuators``.
     """
     nb, na = int(n_bearings), int(n_actuators)

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from cosim.cli import UserError, emit_json, output_dir, progress_wanted
+from cosim.cli import emit_json, output_dir, progress_wanted
+from cosim.errors import UserError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -13,6 +14,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask distributed scheduler")
     p.add_argument("--out", default="logs/sweep", help="output folder (default logs/sweep); its cache resumes runs")
     p.add_argument("--json", action="store_true", help="print the recommendation and the table as JSON")
+
+
+def draw(res, target_amplitude: float) -> None:
+    """The sweep's figures (reports.sweep_plots) into its output folder; their paths go to ``res.plots``."""
+    from reports.sweep_plots import plot_sweep
+
+    res.plots = plot_sweep(res.rows, target_amplitude, res.out_dir, scenario=res.scenario)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -24,6 +32,7 @@ def run(args: argparse.Namespace) -> int:
     out = output_dir(args.out, "--out")
     res = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler,
                     progress=None if progress_wanted(args) else Quiet())
+    draw(res, spec.target_amplitude)
     if args.json:
         emit_json({"recommendation": res.recommendation, "rows": res.rows, "table": str(res.table_csv),
                    "plots": res.plots, "cached": res.cached})

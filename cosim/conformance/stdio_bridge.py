@@ -7,7 +7,7 @@ CANFD_ESI and CANFD_FDF for a CAN FD frame, two reserved bytes, 64 data bytes) o
 stdout; the bridge forwards every frame of the bus to the program and every record of the program
 to the bus. The C example controller does this with ``--stdio``::
 
-    python -m cosim.stdio_bridge --bus rotorbus:rig1 -- examples/c_controller/build/rotor_ctrl --stdio \
+    python -m cosim.conformance.stdio_bridge --bus rotorbus:rig1 -- examples/c_controller/build/rotor_ctrl --stdio \
         --gamma -8e13 --force-limit 1 --sample-rate 5000
 
 It adds one process hop each way (tens of microseconds); the frames and their order are unchanged.
@@ -153,10 +153,11 @@ class StdioBridge:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m cosim.stdio_bridge --bus I[:C] -- PROGRAM [ARGS...]``; exits with the program's code."""
+    """``python -m cosim.conformance.stdio_bridge --bus I[:C] -- PROGRAM [ARGS...]``; exits with the program's code."""
     from buscontract.busconfig import BusUnavailableError, open_bus
 
-    parser = argparse.ArgumentParser(prog="python -m cosim.stdio_bridge", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m cosim.conformance.stdio_bridge",
+                                     description=__doc__.splitlines()[0])
     parser.add_argument("--bus", metavar="I[:C]", help="python-can bus (default: python-can config, else rotorbus)")
     parser.add_argument("program", nargs=argparse.REMAINDER, help="-- PROGRAM [ARGS...]")
     args = parser.parse_args(argv)

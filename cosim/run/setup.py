@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from cosim.tapbus import FaultPlan
+from cosim.run.tapbus import FaultPlan
 
 DEFAULT_GAMMA = -8e13  # N/m^3, the rehearsal's controlled run
 DEFAULT_SAMPLE_RATE_HZ = 5000.0
@@ -52,7 +52,7 @@ class RunConfig:
     command_timeout_s: float = 0.25
     controller_start_timeout_s: float = 60.0  # a slow target or an emulated kernel takes tens of seconds
     external_controller: bool = False  # pair with a controller already on the bus instead of starting one
-    reference_order: int | None = None  # None: adaptive, converged (cosim.reference.REFERENCE_CONTROL)
+    reference_order: int | None = None  # None: adaptive, converged (cosim.run.reference.REFERENCE_CONTROL)
     reference_delay: bool = True  # the reference includes the controller's ZOH + N-sample delay
     plots: bool = True
     progress: bool = False  # a progress line on stderr (the CLI sets it for a terminal)

@@ -1,19 +1,13 @@
-"""MCAP run logs, the one module that reads and writes them: ros2msg/CDR channels readable in Foxglove.
+"""MCAP run logs, the reading side (and recovery of a cut log): fields by name through each channel's schema.
 
-Writes are crash-safe. Reads go by field name through each channel's schema (:func:`read_table`
-gives a structured array of a fixed-layout channel; :func:`read_messages` decoded dicts), and
-salvage files cut short (no footer) up to their last chunk.
-
-Writing order: header, metadata and attachments first, then the schemas and channels together
-with a first message, flushed at once. After that, one chunk is closed every
-``flush_every_messages`` messages or ``flush_every_s`` of wall time. A run killed at any moment
-leaves a file readable up to its last closed chunk. ``log_time`` is simulated time.
+:func:`read_table` gives a structured array of a fixed-layout channel, :func:`read_messages` decoded
+dicts; both salvage files cut short (no footer) up to their last chunk. The writing side is
+:mod:`cosim.log.writer`.
 """
 
 from __future__ import annotations
 
 import struct
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,90 +15,14 @@ from pathlib import Path
 import numpy as np
 from mcap.reader import NonSeekingReader, make_reader
 
-from cosim.cdr import MessageType, parse_schema
-from cosim.mcap_writer import ChunkedWriter
+from cosim.log.cdr import MessageType, parse_schema
+from cosim.log.mcap_writer import ChunkedWriter
 
 MAGIC = b"\x89MCAP0\r\n"
 
 
 class LogFormatError(ValueError):
     """The file is not an MCAP run log (empty, another format, or no channel of that name)."""
-
-
-def ns(t_s: float) -> int:
-    return int(round(t_s * 1e9))
-
-
-class RunLog:
-    """One run's MCAP file. Use as a context manager: the file is finished on every exit path."""
-
-    def __init__(self, path: str | Path, types: dict[str, MessageType], *, metadata: dict[str, dict[str, str]],
-                 attachments: dict[str, tuple[str, bytes]] | None = None, flush_every_messages: int = 20000,
-                 flush_every_s: float = 1.0, chunk_size: int = 4 << 20):
-        self.path = Path(path)
-        if not self.path.parent.is_dir():
-            raise FileNotFoundError(f"log folder {str(self.path.parent)!r} does not exist")
-        self._fh = open(self.path, "wb")  # noqa: SIM115 - closed in close()
-        self._w = ChunkedWriter(self._fh, chunk_size=chunk_size)
-        self._w.start(profile="ros2", library="rotor-cosim")
-        for name, data in metadata.items():
-            self._w.add_metadata(name, {k: str(v) for k, v in data.items()})
-        now = time.time_ns()
-        for name, (media_type, blob) in (attachments or {}).items():
-            self._w.add_attachment(create_time=now, log_time=0, name=name, media_type=media_type, data=blob)
-        self._channels: dict[str, int] = {}
-        self._types = types
-        for topic, mtype in types.items():
-            sid = self._w.register_schema(name=mtype.name, encoding="ros2msg", data=mtype.schema_text.encode())
-            self._channels[topic] = self._w.register_channel(topic=topic, message_encoding="cdr", schema_id=sid)
-        self._count = 0
-        self._since_flush = 0
-        self._last_flush = time.monotonic()
-        self._flush_every_messages = flush_every_messages
-        self._flush_every_s = flush_every_s
-        self._closed = False
-
-    def started(self, first_topic: str, t_s: float, *values) -> None:
-        """Write the first message and flush, so that schemas and channels are on disk at once."""
-        self.write(first_topic, t_s, *values)
-        self.flush()
-
-    def write(self, topic: str, t_s: float, *values) -> None:
-        self.write_raw(topic, t_s, self._types[topic].encode(*values))
-
-    def write_raw(self, topic: str, t_s: float, payload: bytes) -> None:
-        t = ns(t_s)
-        self._w.add_message(self._channels[topic], log_time=t, data=payload, publish_time=t, sequence=self._count)
-        self._count += 1
-        self._since_flush += 1
-        if self._since_flush >= self._flush_every_messages or (
-            self._since_flush & 255 == 0 and time.monotonic() - self._last_flush > self._flush_every_s
-        ):
-            self.flush()
-
-    def flush(self) -> None:
-        self._w.flush()
-        self._since_flush = 0
-        self._last_flush = time.monotonic()
-
-    @property
-    def message_count(self) -> int:
-        return self._count
-
-    def close(self) -> None:
-        if self._closed:
-            return
-        self._closed = True
-        try:
-            self._w.finish()
-        finally:
-            self._fh.close()
-
-    def __enter__(self) -> RunLog:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
 
 @dataclass(frozen=True)
@@ -268,10 +186,10 @@ def log_statistics(path: str | Path) -> tuple[bool, dict[str, int], int | None, 
 def read_table(path: str | Path, topic: str, mtype: MessageType | None = None) -> np.ndarray:
     """Every message of a fixed-layout channel as one structured array, fields by name (schema offsets).
 
-    ``mtype``: the channel's message type (default: the run log's, :data:`cosim.messages.CHANNELS`).
+    ``mtype``: the channel's message type (default: the run log's, :data:`cosim.log.schemas.CHANNELS`).
     """
     if mtype is None:
-        from cosim.messages import CHANNELS
+        from cosim.log.schemas import CHANNELS
 
         mtype = CHANNELS[topic]
     return read_tables(path, {topic: mtype})[topic]

@@ -37,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
 
         out = output_dir(args.plot)
         replay.require_channel(log, "/plant")  # before the folder is made
-        d = {"plots": plot_log(log, out)}
+        d = {"plots": plot_log(replay.figure_data(log), out)}
         text = "files written:\n" + "\n".join(f"  {p}" for p in d["plots"])
     elif args.controller:
         d = replay.replay_controller(log)
@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
         d = {"files": replay.export_log(log, args.export, output_dir(args.out, "--out"))}
         text = "files written:\n" + "\n".join(f"  {p}" for p in d["files"])
     else:
-        from cosim.runlog import recover
+        from cosim.log.reader import recover
 
         d = {"messages": recover(log, args.recover), "out": args.recover, "files": [args.recover]}
         text = f"recovered {d['messages']} messages into {d['out']}"

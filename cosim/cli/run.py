@@ -2,7 +2,7 @@
 
 ``--rehearsal`` (and ``run`` with no option that shapes the run) rehearses the default job: the
 L_b = 20 mm rotor 5 rpm past omega_w, first uncontrolled (whip), then with gamma = -8e13 N/m^3
-(whirl), both started on the predicted cycle. gamma: see :mod:`cosim.config`.
+(whirl), both started on the predicted cycle. gamma: see :mod:`cosim.run.setup`.
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from dataclasses import fields, replace
 from pathlib import Path
 
 from cosim.cli import add_scenario_arguments, emit_json, progress_wanted, scenario_from_args
-from cosim.config import RunConfig
 from cosim.errors import UserError
+from cosim.run.setup import RunConfig
 
 D = {f.name: f.default for f in fields(RunConfig)}
 
@@ -92,7 +92,7 @@ def actuator_slots(args: argparse.Namespace, scenario) -> dict:
     samples), else the run default. An actuator's ``sample_rate`` is the run's (``--sample-rate`` must
     agree). A slot without an actuator takes slot 1's law; it measures 0 and its command is ignored.
     """
-    from cosim.loop import BUS_SLOTS
+    from cosim.run.loop import BUS_SLOTS
 
     acts = scenario.layout.actuators
     if len(acts) > BUS_SLOTS:
@@ -146,7 +146,7 @@ def actuator_slots(args: argparse.Namespace, scenario) -> dict:
 
 def config_from_args(args: argparse.Namespace, scenario) -> RunConfig:
     from buscontract.busconfig import parse_bus_spec
-    from cosim.tapbus import FaultPlan
+    from cosim.run.tapbus import FaultPlan
 
     def given(name, default):
         v = getattr(args, name)
@@ -179,12 +179,13 @@ def config_from_args(args: argparse.Namespace, scenario) -> RunConfig:
 def run(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args)
     cfg = config_from_args(args, scenario)  # every check before the heavy imports and any computation
-    from cosim.run import rehearsal, run_cosim
+    from cosim.run.executor import rehearsal, run_cosim
 
     if wants_rehearsal(args):
-        results = rehearsal(scenario, cfg)
+        results = rehearsal(scenario, cfg, figures=run_figures)
     else:
-        results = [run_cosim(scenario, replace(cfg, name="uncontrolled" if cfg.gamma == 0 else "controlled"))]
+        results = [run_cosim(scenario, replace(cfg, name="uncontrolled" if cfg.gamma == 0 else "controlled"),
+                             figures=run_figures)]
     if args.json:
         emit_json(results if len(results) > 1 else results[0])
     else:
@@ -199,6 +200,18 @@ def run(args: argparse.Namespace) -> int:
             for f in r["files"]:
                 print(f"  {f}")
     return 0 if all(r["end_reason"] in ("completed", "contact", "sensor_out_of_range") for r in results) else 1
+
+
+def run_figures(summary: dict, rec, plan, log_path: Path) -> list[str]:
+    """The run's figures (reports.run_plots) beside its log: envelope, orbits, force, timing."""
+    from reports.case import case_label
+    from reports.run_plots import plot_run
+
+    model, op = plan.model, plan.op
+    case = case_label(bearing_length_m=model.bearing.length, speed_rad_s=op.speed_rad_s,
+                      omega_w_rad_s=op.omega_w_rad_s, gamma=summary["gamma"])
+    return plot_run(rec, plan.reference, model.bearing.clearance, log_path.with_suffix(""), case=case,
+                    clearances=[b.radial_clearance for b in model.layout.bearings])
 
 
 def _reference_how(r: dict) -> str:

@@ -8,7 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.cli import UserError, add_scenario_arguments, emit_json, scenario_from_args
+from cosim.cli import add_scenario_arguments, emit_json, scenario_from_args
+from cosim.errors import UserError
 
 DEFAULT_ORDER = 7  # the chart's order P: (P + 1) / 2 reductions per key value; see README "design"
 DEFAULT_GAMMA_RANGE = "-1e14:1e13"

@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cosim.cli import UserError, add_scenario_arguments, emit_json, scenario_from_args
+from cosim.cli import add_scenario_arguments, emit_json, scenario_from_args
+from cosim.errors import UserError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -1,0 +1,101 @@
+"""A run's summary: motion figures, reference, actuators, timing and the real-time verdict, as a dict (the JSON)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from cosim.run.loop import RunRecord
+from cosim.run.plan import RunPlan
+from cosim.run.setup import RunConfig
+from cosim.run.summary import bearing_summaries, motion_summary
+from cosim.run.tapbus import TapBus
+from plant.operating_point import rad_s_to_rpm
+
+#: in real time, more deadline misses than this fraction of cycles make the result meaningless
+REALTIME_MISS_LIMIT = 0.1
+
+
+def realtime_verdict(mode: str, misses: int, cycles: int, rate_hz: float) -> str | None:
+    """The warning when a real-time run missed more than REALTIME_MISS_LIMIT of its deadlines (else None)."""
+    if mode != "realtime" or not cycles or misses <= REALTIME_MISS_LIMIT * cycles:
+        return None
+    return (f"{misses} of {cycles} real-time deadlines missed: the controller did not run at {rate_hz:g} Hz, "
+            "so this result is not meaningful (use --mode lockstep, or a lower rate)")
+
+
+def summarize(plan: RunPlan, rec: RunRecord, cfg: RunConfig, stats: dict, tap: TapBus | None,
+              log_path: Path | None, setup_s: float) -> dict:
+    """The run summary (figures from :func:`cosim.run.summary.motion_summary`, as replay computes them)."""
+    op, ref = plan.op, plan.reference
+    c = plan.model.bearing.clearance
+    out: dict = {
+        "name": cfg.name,
+        "log_path": None if log_path is None else str(log_path),
+        "speed_rad_s": op.speed_rad_s,
+        "speed_offset_rpm": rad_s_to_rpm(op.speed_offset_rad_s),
+        "gamma": cfg.gamma,
+        "mode": cfg.mode,
+        "sample_rate_hz": cfg.sample_rate_hz,
+        "delay_samples": cfg.delay_samples,
+        "force_limit_n": cfg.force_limit_n,
+        "simulated_s": float(rec.t[-1]) if rec.n else 0.0,
+        "end_reason": rec.end_reason,
+        "end_detail": rec.end_detail,
+    }
+    m = motion_summary(rec.t, rec.relative1, plan.r_e, c, force=rec.force, contact=rec.end_reason == "contact",
+                       reference=ref.summary_dict())
+    out.update(m)
+    model = plan.model
+    clearances = [b.radial_clearance for b in model.layout.bearings]
+    out["bearings"] = bearing_summaries(rec.t, rec.relative, plan.op.relative_offset_m, clearances)
+    law = cfg.law_params()
+    out["actuators"] = [{"slot": s + 1, "bearing": b + 1, "gamma": law.slot_gamma[s],
+                         "force_limit_n": law.slot_force_limit[s], "delay_samples": law.slot_delay[s]}
+                        for s, b in enumerate(model.actuator_bearings)]
+    rc = ref.cycle
+    out["reference_amplitude_rms_bearing1"] = rc.amplitude_rms(0) if rc else None
+    out["reference_frequency_hz"] = rc.frequency_hz if rc else None
+    out["reference_stable"] = rc.stable if rc else None
+    out["reference_model"] = ref.model_description
+    out["reference_includes_delay"] = ref.actuator is not None and ref.gamma != 0.0
+    out["reference_order"] = ref.order
+    out["reference_converged"] = ref.converged
+    out["reference_error_rms_estimate"] = ref.error_rms
+    out["reference_cpu_s"] = ref.seconds
+    if m["amplitude_rms_bearing1"] is not None and rc:
+        out["amplitude_difference_relative"] = m["amplitude_rms_bearing1"] / rc.amplitude_rms(0) - 1
+        out["frequency_difference_hz"] = m["frequency_hz"] - rc.frequency_hz
+    if rec.end_reason not in ("completed", "contact"):
+        out["outcome"] = f"{rec.end_reason}: {m['outcome']}" if rec.end_reason == "sensor_out_of_range" \
+            else rec.end_reason
+        out["outcome_kind"] = "undetermined" if rec.end_reason != "sensor_out_of_range" else m["outcome_kind"]
+    out["saturation_duty"] = float(np.mean(rec.saturated)) if rec.n else 0.0
+    out["failsafe_samples"] = int(np.sum(rec.failsafe))
+    cyc = rec.cycle_wall_s
+    out["timing"] = {
+        "cycles": rec.n,
+        "wall_s": rec.wall_s,
+        "setup_s": setup_s,
+        "cycles_per_s": rec.n / rec.wall_s if rec.wall_s > 0 else 0.0,
+        "realtime_factor": (float(rec.t[-1]) / rec.wall_s) if rec.n and rec.wall_s > 0 else 0.0,
+        "cycle_median_us": float(np.median(cyc) * 1e6) if rec.n else 0.0,
+        "cycle_p99_us": float(np.percentile(cyc, 99) * 1e6) if rec.n else 0.0,
+        "fmu_median_us": float(np.median(rec.fmu_wall_s) * 1e6) if rec.n else 0.0,
+        "bus_median_us": float(np.median(rec.bus_wall_s) * 1e6) if rec.n else 0.0,
+        "log_median_us": float(np.median(rec.log_wall_s) * 1e6) if rec.n else 0.0,
+        "deadline_misses": rec.deadline_misses,
+    }
+    out["result_meaningful"] = True
+    out["warnings"] = []
+    verdict = realtime_verdict(cfg.mode, rec.deadline_misses, rec.n, cfg.sample_rate_hz)
+    if verdict is not None:
+        out["result_meaningful"] = False
+        out["warnings"].append(verdict)
+        out["outcome"] = f"not meaningful ({out['outcome']})"
+    if tap is not None:
+        out["bus"] = {"frames_tx": tap.frames_tx, "frames_rx": tap.frames_rx,
+                      "missed_commands": rec.missed_commands, "injected": tap.counts.to_dict()}
+    out["controller"] = stats
+    return out

@@ -116,8 +116,8 @@ def bench_lockstep(args) -> None:
     from cosim.run import RunConfig
     from plant.linear import instability_speed
     from plant.model import build_model
-    from plant.rotor_cmr import RPM
-    from plant.sampled_control import SampledActuator, critical_pair
+    from plant.rotor_cmr import RPM, critical_pair
+    from plant.sampled_control import SampledActuator
     from plant.scenario import resolve_scenario
 
     sc = resolve_scenario(None, [])

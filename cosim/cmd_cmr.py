@@ -52,8 +52,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from plant.cmr import CMRError, OrderControl, check_order
+    from plant.cmr_study import cmr_study
+    from plant.gamma_design import gamma_for_target_amplitude, gamma_for_type_change
     from plant.model import build_model
-    from plant.rotor_cmr import cmr_study, gamma_for_target_amplitude, gamma_for_type_change
 
     try:
         if args.order is not None:

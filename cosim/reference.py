@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from plant.cmr import OrderControl
+from plant.cmr_convergence import ErrorEstimate, adapt_order, cycles_estimate
 from plant.operating_point import OperatingPoint
 from plant.rotor_cmr import PredictedCycle, RotorReduction
 from plant.sampled_control import SampledActuator
@@ -122,27 +123,17 @@ def reference_cycle(op: OperatingPoint, gamma: float, *, order: int | None = 11,
 def _converged(op: OperatingPoint, gamma: float, actuator: SampledActuator | None,
                control: OrderControl) -> tuple[RotorReduction, bool]:
     """The lowest order (from control.first_order) at which the cycle the run is measured against has an
-    estimated error <= control.amplitude_tol (plant.cmr_convergence's rules, applied to that one cycle:
-    other roots of the amplitude equation do not hold the reference back)."""
-    from plant.cmr import orders_needed
-    from plant.cmr_convergence import next_order
+    estimated error <= control.amplitude_tol (plant.cmr_convergence.adapt_order, applied to that one
+    cycle: other roots of the amplitude equation do not hold the reference back; no cycle: converged)."""
 
-    deadline = math.inf  # deterministic: the same orders on a fast, a loaded or an emulated machine
-    order = control.first_order
-    while True:
-        t0 = time.process_time()
-        red = op.reduction(gamma, order, actuator)
-        seconds = time.process_time() - t0
+    def estimate(red: RotorReduction) -> ErrorEstimate:
         target = _choose([c for c in red.cycles(include_invalid=True) if c.plausible])
-        if target is None:
-            return red, True  # no cycle to converge: the equilibrium is the reference
-        err = target.error_rms
-        ok = err is not None and err <= control.amplitude_tol
-        steps = orders_needed(target.error_history or [], control.amplitude_tol)
-        nxt = None if ok else next_order(order, control, steps, seconds, deadline)
-        if nxt is None:
-            return red, ok
-        order = nxt
+        return cycles_estimate([] if target is None else [target])
+
+    # deterministic: no time budget, the same orders on a fast, a loaded or an emulated machine
+    run = adapt_order(lambda order, _previous: op.reduction(gamma, order, actuator), estimate, control,
+                      control.amplitude_tol, deadline=math.inf)
+    return run.result, run.converged
 
 
 def reference_message(ref: Reference) -> tuple:

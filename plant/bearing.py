@@ -10,6 +10,8 @@ the film force on the journal is ``f_r e_r + f_t e_t`` with e_t = (-sin a, cos a
 direction of rotation: f_r < 0 pushes the journal back toward the centre, f_t > 0 acts in the
 direction of rotation. (Eqs. (6)-(7) of the paper, read literally with z up, flip the vertical
 component; this form is the one that carries load.)
+
+Layer 3 (model): may import layers 0-3 (jets, reduction core, actuator, model).
 """
 
 from __future__ import annotations

@@ -16,6 +16,9 @@ tables). Terms with k1 - k2 = 1 are (near-)resonant (Eq. 22): they go into the r
 through a bordered system [[A - Lambda_k B, -B phi], [psi^H B, 0]], which stays regular at exact
 resonance; all others go into W. Only sparse shifted solves in physical coordinates are used
 (as in SSMTool), never a full modal matrix. Conjugate symmetry halves the work.
+
+Layer 1 (reduction core): may import layer 0 (jets); it knows nothing of the rotor (the pencil,
+the nonlinearity and the critical pair are given).
 """
 
 from __future__ import annotations

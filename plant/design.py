@@ -10,7 +10,7 @@ How gamma is shared. The actuator force gamma u_yf^3 (Eq. 10) is purely cubic (u
 equilibrium), so the linear part, the equilibrium and the eigentriplet do not depend on gamma. By
 induction over the order m of the invariance equation (Eq. 21), every coefficient W_k, |k| = m, is a
 polynomial in gamma of degree <= (m - 1) / 2, and R_{1,(n+1,n)} one of degree <= n: c1 is affine in gamma
-(exact, from one reduction: dR_21/dgamma is the closed form kappa of plant.sampled_control), d1 quadratic,
+(exact, from one reduction: dR_21/dgamma is the closed form kappa of plant.rotor_cmr.CriticalPair), d1 quadratic,
 and the whole order-P parameterization a polynomial of degree (P - 1) / 2. So (P + 1) / 2 reductions at
 Chebyshev nodes of the gamma range determine the parameterization for every gamma exactly (to rounding),
 and the gamma grid costs only polynomial evaluations. Amplitudes, forces and folds therefore carry
@@ -20,6 +20,8 @@ Folds of cycles. The amplitude equation (24a) is known exactly at omega_w (order
 omega_w + Delta (order P). Between the two speeds its b1, c1, d1 are taken linear in the speed
 (higher coefficients from omega_w + Delta), so the branch is Omega - omega_w = t(s) Delta with
 t(s) = -N_0(s) / (b1_Delta + N_Delta(s) - N_0(s)), and the fold is the first turning point dt/ds = 0.
+
+Layer 6 (studies): may import layers 0-6 (everything below, and other studies).
 """
 
 from __future__ import annotations
@@ -35,8 +37,8 @@ from plant.cmr import check_order
 from plant.equilibrium import solve_equilibrium
 from plant.linear import eigenvalues, instability_speed
 from plant.model import RotorModel, build_model
-from plant.rotor_cmr import RPM
-from plant.sampled_control import CriticalPair, SampledActuator, critical_pair
+from plant.rotor_cmr import RPM, CriticalPair, critical_pair
+from plant.sampled_control import SampledActuator
 from plant.scenario import Scenario, ScenarioError, apply_overrides
 
 N_THETA = 128  # phase samples per cycle: RMS of a trigonometric polynomial of degree P < 64 is exact

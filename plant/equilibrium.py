@@ -1,4 +1,7 @@
-"""Static equilibrium x_e(Omega) of Eq. (1) with zero velocities (Eq. 2), by damped Newton."""
+"""Static equilibrium x_e(Omega) of Eq. (1) with zero velocities (Eq. 2), by damped Newton.
+
+Layer 3 (model): may import layers 0-3 (jets, reduction core, actuator, model).
+"""
 
 from __future__ import annotations
 

@@ -4,6 +4,8 @@ DOFs per shaft node: (u_y, u_z, theta_y, theta_z), with theta_z = du_y/dx and th
 (right-handed rotations about +y and +z). Element matrices are integrated by Gauss quadrature of
 the interdependent Timoshenko shape functions (Friswell et al. 2010, Sect. 5.4), which reproduce
 the closed-form element stiffness EI/(L^3(1+Phi)) [12, 6L, ...] exactly.
+
+Layer 3 (model): may import layers 0-3 (jets, reduction core, actuator, model).
 """
 
 from __future__ import annotations

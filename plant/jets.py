@@ -5,6 +5,8 @@ degree ``order``; coefficients may carry trailing batch axes (e.g. one per beari
 complex. Arithmetic (+, -, *, /, ** real, sqrt) follows power-series rules, so a force law written
 with plain operators evaluates on floats, numpy arrays and jets alike. The CMR uses it to get the
 higher-order terms of Eq. (9) automatically, at any order, instead of coefficient tables.
+
+Layer 0 (jets): imports nothing of plant.
 """
 
 from __future__ import annotations

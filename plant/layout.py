@@ -6,6 +6,8 @@ the README's scenario table) or derived from the paper's one-disk format (:func:
 so the paper's rotor is one instance of it. Positions are axial coordinates x in metres from the
 shaft's left end. Every mass property is resolved here (disks and journal sleeves from their
 geometry, or given directly), so the model only adds up matrices.
+
+Layer 3 (model): may import layers 0-3 (jets, reduction core, actuator, model).
 """
 
 from __future__ import annotations

@@ -2,6 +2,8 @@
 
 Small models use a dense eigensolver; large ones (n_state > ``DENSE_EIG_LIMIT``) use sparse
 shift-invert on the generalized first-order pencil, so nothing dense of size n_state is formed.
+
+Layer 3 (model): may import layers 0-3 (jets, reduction core, actuator, model).
 """
 
 from __future__ import annotations

@@ -8,6 +8,8 @@ with B and C the second and third derivatives of G. For the pencil B_m z' = A z 
 J = B_m^-1 A and G = B_m^-1 F, so <p, B_m^-1 v> = psi^H v with psi^H B_m q = 1,
 J^-1 B_m^-1 = A^-1 and (2iw - J)^-1 B_m^-1 = (2iw B_m - A)^-1. The multilinear forms are exact
 directional derivatives of F, taken with jets in 2 and 3 directions (not the CMR's composition).
+
+Layer 1 (reduction core): may import layers 0-1 (jets, reduction core).
 """
 
 from __future__ import annotations

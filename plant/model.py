@@ -5,6 +5,8 @@ foundation; bearings excluded), the gravity load, the DOF maps, and methods for 
 nonlinear first-order vector field w' = F(w; Omega, gamma) with w = (x, x_dot), and its exact
 Jacobian. Bearing forces act on the journal-minus-foundation motion (Eq. 6) and react on the
 foundation; the control force gamma*u_yf^3 (Eq. 10) acts horizontally on each foundation mass.
+
+Layer 3 (model): may import layers 0-3 (jets, reduction core, actuator, model).
 """
 
 from __future__ import annotations

@@ -2,8 +2,10 @@
 
 Everything downstream (the reference cycle, the start state, the summary's equilibrium offset, the
 FMU's nominal speed) takes this object instead of re-deriving omega_w or the equilibrium. The
-reductions (Eqs. 11-24) are memoized by (gamma, order), so a run's reference and start state share
-one CMR.
+reductions (Eqs. 11-24) are memoized by (gamma, order, actuator), so a run's reference and start state
+share one CMR.
+
+Layer 4 (rotor reduction): may import layers 0-4 (jets, reduction core, actuator, model, rotor reduction).
 """
 
 from __future__ import annotations
@@ -15,6 +17,8 @@ import numpy as np
 from plant.equilibrium import Equilibrium, solve_equilibrium
 from plant.linear import instability_speed
 from plant.model import RotorModel
+from plant.rotor_cmr import RotorReduction, reduce_rotor
+from plant.sampled_control import SampledActuator
 
 #: rad/s per rpm; rpm exists only at the user interface (CLI, JSON, sweep files)
 RAD_S_PER_RPM = np.pi / 30.0
@@ -70,15 +74,14 @@ class OperatingPoint:
         """Equilibrium journal-minus-foundation displacement (y, z) of each bearing, shape (n_bearings, 2), m."""
         return self.model.relative(self.equilibrium.x)
 
-    def reduction(self, gamma: float | None = None, order: int = 11, actuator=None):
-        """The CMR at this speed for ``gamma`` (None: the scenario's control.gamma; one value for every
-        actuator or one per actuator), memoized.
+    def reduction(self, gamma: float | None = None, order: int = 11,
+                  actuator: SampledActuator | None = None) -> RotorReduction:
+        """The CMR at this speed at the fixed ``order`` for ``gamma`` (None: the scenario's control.gamma;
+        one value for every actuator or one per actuator), memoized.
 
-        ``actuator``: a :class:`plant.sampled_control.SampledActuator` the cubic force goes through
-        (None: the continuous force of Eq. 10).
+        ``actuator``: the sampled actuator the cubic force goes through (None: the continuous force of
+        Eq. 10). The adaptive order over these reductions: cosim.reference.
         """
-        from plant.rotor_cmr import reduce_rotor
-
         g = self.model.gamma if gamma is None else gamma
         g = float(g) if np.ndim(g) == 0 else tuple(float(v) for v in np.ravel(g))
         key = (g, int(order)) if actuator is None else (g, int(order), actuator)

@@ -2,6 +2,8 @@
 
 Each function takes a model (or scenario) and returns plain arrays and dicts; nothing here writes a
 file or draws.
+
+Layer 6 (studies): may import layers 0-6 (everything below, and other studies).
 """
 
 from __future__ import annotations
@@ -9,9 +11,10 @@ from __future__ import annotations
 import numpy as np
 
 from plant.bearing import film_force
+from plant.fold import locate_fold
 from plant.model import RotorModel
 from plant.operating_point import OperatingPoint, rpm_to_rad_s
-from plant.rotor_cmr import locate_fold, reduce_rotor
+from plant.rotor_cmr import reduce_rotor
 from plant.rotor_continuation import continue_rotor_cycles
 from plant.transient import measure_cycle, simulate_transient, start_state_at
 

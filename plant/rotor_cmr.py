@@ -1,8 +1,16 @@
-"""CMR of the rotor-foundation model: predicted limit cycles, fold of cycles, control design.
+"""CMR of the rotor-foundation model at one speed and a fixed order: the reduction and its predicted cycles.
+
+The rotor's nonlinearity F(W(p)) of Eq. (3) (bearing forces, Eqs. 5-9, and the cubic control force of
+Eq. 10, through the sampled actuator if one is given) goes into the invariance equation of
+:mod:`plant.cmr` (Eqs. 11-24); a :class:`RotorReduction` maps the roots of Eq. (24a) to physical cycles
+through h(p) (Eqs. 17a, 13). Everything here is at the order it is given: raising the order until the
+cycles converge is :mod:`plant.cmr_convergence`.
 
 Amplitude convention: the critical eigenvector is scaled so that a cycle of normal-form amplitude
 ``a`` has, at first order, bearing 1 RMS relative motion a*c_r. Hence c1, d1 are in 1/s and
 "amplitude_rms_bearing1" (measured through h(p), all orders) is close to a for small cycles.
+
+Layer 4 (rotor reduction): may import layers 0-3 (jets, reduction core, actuator, model).
 """
 
 from __future__ import annotations
@@ -10,25 +18,23 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq
 
 from plant.bearing import film_force
 from plant.cmr import (
-    CMRError,
     HopfProblem,
-    OrderControl,
     Parameterization,
     amplitude_roots,
     critical_eigentriplet,
-    fold_of_cycles,
     series_radius,
     solve_invariance,
+    solve_invariance_many,
     truncation_error,
 )
 from plant.equilibrium import Equilibrium, solve_equilibrium
 from plant.jets import Jet, JetSpace
-from plant.linear import critical_eigenvalue, eigenvalues, first_order_pencil, instability_speed, normalize_mode
+from plant.linear import critical_eigenvalue, eigenvalues, first_order_pencil, normalize_mode
 from plant.model import RotorModel
+from plant.sampled_control import SampledActuator, monomial_transfer
 
 RPM = 30.0 / np.pi
 N_THETA = 256
@@ -36,11 +42,11 @@ FREQUENCY_TOLERANCE = 0.25  # |f / f_whirl - 1| beyond this: a series artefact, 
 UNCONVERGED_FRACTION = 0.1  # an estimated truncation error beyond this fraction of the RMS: not a prediction
 
 
-def rotor_nonlinearity(model: RotorModel, eq: Equilibrium, gamma: float, *, actuator=None,
-                       lam: complex | None = None) -> callable:
+def rotor_nonlinearity(model: RotorModel, eq: Equilibrium, gamma: float, *,
+                       actuator: SampledActuator | None = None, lam: complex | None = None) -> callable:
     """F(W(p)) of Eq. (3) as jets: bearing forces on the relative motion (Eq. 6) and gamma u_yf^3.
 
-    ``actuator`` (a :class:`plant.sampled_control.SampledActuator`): the cubic force goes through its
+    ``actuator``: the cubic force goes through its
     zero-order hold and N-sample delay, each monomial of it weighted by H(Lambda_k) at the critical
     eigenvalue ``lam`` (plant.sampled_control); None: a continuous actuator.
     """
@@ -77,8 +83,6 @@ def rotor_nonlinearity(model: RotorModel, eq: Equilibrium, gamma: float, *, actu
             u.coef[0] = eq.x[fy_dofs]
             fc = ((u * u * u) * g).coef
             if actuator is not None:
-                from plant.sampled_control import monomial_transfer
-
                 fc = fc * monomial_transfer(actuator, space, lam)[:, None]
             out[n + fy_dofs] += fc.T
         out[:, 0] = 0.0
@@ -95,7 +99,7 @@ class RotorReduction:
     equilibrium: Equilibrium
     gamma: float
     param: Parameterization
-    actuator: object = None  # the SampledActuator the cubic force went through (None: continuous)
+    actuator: SampledActuator | None = None  # what the cubic force went through (None: continuous)
 
     @property
     def speed_rad_s(self) -> float:
@@ -306,23 +310,16 @@ def _sigma_guess(model: RotorModel, eq: Equilibrium, gamma: float) -> complex:
     return critical_eigenvalue(eigenvalues(model, eq, gamma=gamma))
 
 
-def reduce_rotor(model: RotorModel, speed_rad_s: float, *, order: int | None = 5, gamma: float | None = None,
+def reduce_rotor(model: RotorModel, speed_rad_s: float, *, order: int = 5, gamma: float | None = None,
                  x0: np.ndarray | None = None, sigma: complex | None = None,
-                 equilibrium: Equilibrium | None = None, control: OrderControl | None = None,
-                 actuator=None) -> RotorReduction:
-    """The CMR of the rotor at ``speed_rad_s`` (Eqs. 11-24) at a fixed ``order``; ``equilibrium``: the one
-    there, if known; ``actuator``: the sampled actuator of the cubic force (None: continuous, Eq. 10).
+                 equilibrium: Equilibrium | None = None, actuator: SampledActuator | None = None) -> RotorReduction:
+    """The CMR of the rotor at ``speed_rad_s`` (Eqs. 11-24) at the fixed, odd ``order``.
 
-    ``order=None``: the lowest order (from ``control.first_order`` up) at which every valid predicted cycle's
-    amplitude moves less than ``control.amplitude_tol`` (:func:`plant.cmr_convergence.converged_reduction`);
-    the cycles then carry their estimated error.
+    ``equilibrium``: the one there, if known (else solved from ``x0``); ``sigma``: a guess of the critical
+    eigenvalue; ``actuator``: the sampled actuator of the cubic force (None: continuous, Eq. 10). The
+    order that makes the cycles converge: :func:`plant.cmr_convergence.converged_reduction`.
     """
     gamma = model.gamma if gamma is None else _gain(gamma)
-    if order is None:
-        from plant.cmr_convergence import converged_reduction
-
-        return converged_reduction(model, speed_rad_s, gamma=gamma, control=control or OrderControl(),
-                                   x0=x0, sigma=sigma, equilibrium=equilibrium, actuator=actuator).reduction
     eq = solve_equilibrium(model, speed_rad_s, x0) if equilibrium is None else equilibrium
     A, B = first_order_pencil(model, eq, gamma)
     if sigma is None:
@@ -335,191 +332,71 @@ def reduce_rotor(model: RotorModel, speed_rad_s: float, *, order: int | None = 5
 
 
 @dataclass
-class CMRStudy:
-    """The CMR around omega_w: the reduction there, the predicted branch and the fold."""
+class CriticalPair:
+    """The gamma-independent linear part at one speed: equilibrium, pencil and critical eigentriplet.
 
-    order: int
-    gamma: float
-    instability_speed_rad_s: float
-    at_onset: RotorReduction
-    branch: list[tuple[float, PredictedCycle]]  # (speed offset rpm, cycle), invalid cycles flagged
-    fold: dict | None
-    convergence: dict | None = None  # the adaptive order's report (None: fixed order)
-
-    def to_dict(self) -> dict:
-        red = self.at_onset
-        return {
-            "order": self.order,
-            "gamma": self.gamma,
-            "instability_speed_rad_s": self.instability_speed_rad_s,
-            "instability_speed_rpm": self.instability_speed_rad_s * RPM,
-            "normal_form": red.normal_form(),
-            "resonant_coefficients": red.higher_coefficients(),
-            "classification": red.classification(),
-            "series_radius_amplitude": red.series_radius_amplitude(),
-            "fold": self.fold,
-            "branch": [{"speed_offset_rpm": off, **c.to_dict()} for off, c in self.branch],
-            "convergence": self.convergence,
-            "warnings": red.param.warnings,
-        }
-
-
-def predicted_branch(model: RotorModel, omega_w: float, offsets_rpm: np.ndarray, *, order: int, gamma: float,
-                     x0: np.ndarray | None = None, actuator=None) -> list[tuple[float, PredictedCycle]]:
-    """Predicted cycles at each speed offset, recomputing the reduction at every speed (invalid ones flagged)."""
-    out = []
-    sigma = None
-    for off in offsets_rpm:
-        red = reduce_rotor(model, omega_w + off / RPM, order=order, gamma=gamma, x0=x0, sigma=sigma,
-                           actuator=actuator)
-        x0, sigma = red.equilibrium.x, red.param.lam
-        out.extend((float(off), c) for c in red.cycles(include_invalid=True))
-    return out
-
-
-def locate_fold(model: RotorModel, omega_w: float, onset: RotorReduction, *, order: int, gamma: float,
-                iterations: int = 4, speed0: float | None = None, actuator=None) -> dict | None:
-    """Fold of cycles: where the amplitude equation turns (g'(s) = 0), refined at the fold's own speed.
-
-    ``speed0``: a first guess of the fold's speed (e.g. the fold at a lower order); the iteration then
-    starts with a reduction there instead of at ``onset``.
+    The cubic actuator adds nothing to it (u_yf = 0 at equilibrium), so one CriticalPair serves every
+    gamma and every actuator at that speed (the design map's reductions, :mod:`plant.design`).
     """
-    found = fold_reduction(model, omega_w, onset, order=order, gamma=gamma, iterations=iterations,
-                           speed0=speed0, actuator=actuator)
-    return None if found is None else found[0]
+
+    model: RotorModel
+    equilibrium: Equilibrium
+    A: object
+    B: object
+    lam: complex
+    phi: np.ndarray  # normalized: bearing 1 RMS c_r per unit normal-form amplitude (plant.linear.normalize_mode)
+    psi: np.ndarray  # psi^H B phi = 1
+
+    @property
+    def speed_rad_s(self) -> float:
+        return self.equilibrium.speed_rad_s
+
+    def control_cubic_coefficient(self) -> complex:
+        """kappa = dR_21/dgamma for a continuous actuator: the control's share of R_{1,(2,1)} per unit gamma
+        (Eq. 23a; :mod:`plant.sampled_control` multiplies it by H(Lambda_21))."""
+        m = self.model
+        fy = m.foundation_dofs[:, 0]
+        u = self.phi[fy]
+        return complex(np.sum(np.conj(self.psi[m.n_dof + fy]) * 3.0 * u * u * np.conj(u)))
+
+    def _nonlinearity(self, gamma: float, actuator: SampledActuator | None):
+        return rotor_nonlinearity(self.model, self.equilibrium, gamma, actuator=actuator, lam=self.lam)
+
+    def reductions(self, gammas, order: int, actuator: SampledActuator | None = None) -> list[RotorReduction]:
+        """:meth:`reduction` at each of ``gammas``, sharing the shifted systems' LU factorizations."""
+        Fs = [self._nonlinearity(float(g), actuator) for g in gammas]
+        problem = HopfProblem(self.A, self.B, Fs[0], self.lam, self.phi, self.psi)
+        return [RotorReduction(self.model, self.equilibrium, float(g), param, actuator)
+                for g, param in zip(gammas, solve_invariance_many(problem, Fs, order), strict=True)]
+
+    def reduction(self, gamma: float, order: int, actuator: SampledActuator | None = None) -> RotorReduction:
+        """The CMR (Eqs. 18-23) at this speed for control gain ``gamma`` applied through ``actuator``."""
+        problem = HopfProblem(self.A, self.B, self._nonlinearity(float(gamma), actuator), self.lam, self.phi, self.psi)
+        return RotorReduction(self.model, self.equilibrium, float(gamma), solve_invariance(problem, order), actuator)
 
 
-def fold_reduction(model: RotorModel, omega_w: float, onset: RotorReduction, *, order: int, gamma: float,
-                   iterations: int = 4, speed0: float | None = None,
-                   tol_rad_s: float = 1e-8, actuator=None) -> tuple[dict, RotorReduction, float] | None:
-    """:func:`locate_fold` plus the reduction at the fold's speed and d Re(lambda_1)/d Omega there."""
-    red = onset
-    if speed0 is not None:
-        red = reduce_rotor(model, speed0, order=order, gamma=gamma, x0=onset.equilibrium.x, sigma=onset.param.lam,
-                           actuator=actuator)
-    fold = fold_of_cycles(red.param.amplitude_coefficients)
-    if fold is None:
-        return None
-    speed = red.speed_rad_s
-    slope = _b1_slope(model, speed, gamma, red)
-    for _ in range(iterations):
-        s_f, b1_f = fold
-        # the speed at which b1 = Re(lambda_1) reaches b1_f (b1 is monotone near omega_w)
-        speed_new = speed + (b1_f - red.param.lam.real) / slope
-        if not np.isfinite(speed_new) or speed_new <= 0 or abs(speed_new - omega_w) > 0.5 * omega_w:
-            return None
-        step, speed = abs(speed_new - speed), speed_new
-        red = reduce_rotor(model, speed, order=order, gamma=gamma, x0=red.equilibrium.x, sigma=red.param.lam,
-                           actuator=actuator)
-        fold = fold_of_cycles(red.param.amplitude_coefficients)
-        if fold is None:
-            return None
-        if step < tol_rad_s:
-            break
-        slope = _b1_slope(model, speed, gamma, red)
-    s_f, _ = fold
-    cyc = red.cycle(np.sqrt(s_f), stable=False)
-    return {
-        "speed_offset_rpm": (speed - omega_w) * RPM,
-        "speed_rad_s": speed,
-        "amplitude_rms_bearing1": cyc.amplitude_rms(0),
-        "eccentricity_max_bearing1": cyc.eccentricity_max(0),
-        "normal_form_amplitude": float(np.sqrt(s_f)),
-        "order": red.order,
-    }, red, slope
+def critical_pair(model: RotorModel, speed_rad_s: float, *, x0: np.ndarray | None = None,
+                  sigma: complex | None = None) -> CriticalPair:
+    """Equilibrium, pencil and critical eigentriplet at ``speed_rad_s`` (as :func:`reduce_rotor`, gamma = 0)."""
+    eq = solve_equilibrium(model, speed_rad_s, x0)
+    A, B = first_order_pencil(model, eq, 0.0)
+    if sigma is None:
+        sigma = critical_eigenvalue(eigenvalues(model, eq, gamma=0.0))
+    lam, phi, psi = critical_eigentriplet(A, B, sigma * (1 + 1e-7) + 1e-9j)
+    phi_n = normalize_mode(model, phi)
+    psi = psi / np.conj(np.conj(psi) @ (B @ phi_n))
+    return CriticalPair(model, eq, A, B, lam, phi_n, psi)
 
 
-def _b1_slope(model: RotorModel, speed: float, gamma: float, red: RotorReduction) -> float:
-    h = 1e-4 * speed
-    from plant.linear import growth_rate
+def sampled_reference_cycle(model: RotorModel, speed_rad_s: float, gamma: float, *, order: int = 11,
+                            sample_rate_hz: float | None = None, delay_samples: int = 0):
+    """The reference limit cycle of a run whose controller samples at ``sample_rate_hz`` with N samples delay.
 
-    hi, _, _ = growth_rate(model, speed + h, red.equilibrium.x, gamma)
-    lo, _, _ = growth_rate(model, speed - h, red.equilibrium.x, gamma)
-    return (hi - lo) / (2 * h)
-
-
-def cmr_study(model: RotorModel, *, order: int | None = None, gamma: float | None = None,
-              offsets_rpm: np.ndarray | None = None, omega_w: float | None = None,
-              control: OrderControl | None = None, actuator=None) -> CMRStudy:
-    """The CMR at omega_w, the predicted branch over ``offsets_rpm`` and the fold of cycles.
-
-    ``order=None`` (default) adapts the order to the fold and to every cycle until they stop moving
-    (:mod:`plant.cmr_convergence`, tolerances and time budget in ``control``); an integer fixes it.
-    ``actuator``: the cubic force through a sampled, delayed actuator (plant.sampled_control).
+    Returns (chosen cycle or None, all predicted cycles), chosen like cosim.reference.reference_cycle:
+    the smallest stable cycle, else the smallest one. ``sample_rate_hz=None`` is the continuous actuator.
     """
-    gamma = model.gamma if gamma is None else float(gamma)
-    if omega_w is None:
-        omega_w = instability_speed(model).speed_rad_s
-    if offsets_rpm is None:
-        offsets_rpm = np.arange(-20.0, 20.5, 1.0)
-    offsets_rpm = np.asarray(offsets_rpm, dtype=float)
-    if order is None:
-        from plant.cmr_convergence import adaptive_study
-
-        return adaptive_study(model, omega_w, offsets_rpm, gamma=gamma, control=control or OrderControl(),
-                              actuator=actuator)
-    onset = reduce_rotor(model, omega_w, order=order, gamma=gamma, actuator=actuator)
-    branch = predicted_branch(model, omega_w, offsets_rpm, order=order, gamma=gamma, x0=onset.equilibrium.x,
-                              actuator=actuator)
-    fold = locate_fold(model, omega_w, onset, order=order, gamma=gamma, actuator=actuator)
-    return CMRStudy(order, gamma, omega_w, onset, branch, fold)
-
-
-# ---- control design (Sect. 2.2, Eq. 10) ---------------------------------------------------------
-def coefficients_vs_gamma(model: RotorModel, omega_w: float, gammas: np.ndarray, *, order: int = 5,
-                          actuator=None) -> np.ndarray:
-    """c1 and d1 at omega_w for each gamma, shape (len(gammas), 2)."""
-    out = []
-    x0 = sigma = None
-    for g in gammas:
-        red = reduce_rotor(model, omega_w, order=order, gamma=float(g), x0=x0, sigma=sigma, actuator=actuator)
-        x0, sigma = red.equilibrium.x, red.param.lam
-        nf = red.normal_form()
-        out.append((nf["c1"], nf.get("d1", np.nan)))
-    return np.array(out)
-
-
-def gamma_for_type_change(model: RotorModel, omega_w: float, *, order: int = 5, actuator=None) -> float:
-    """The gamma at which c1 = 0 (sub- <-> super-critical). c1 is affine in gamma (gamma enters at cubic order)."""
-    c = coefficients_vs_gamma(model, omega_w, np.array([0.0, -1e13]), order=order, actuator=actuator)[:, 0]
-    slope = (c[1] - c[0]) / -1e13
-    if slope == 0:
-        raise CMRError("the control force does not change c1 for this model")
-    return float(-c[0] / slope)
-
-
-def gamma_for_target_amplitude(model: RotorModel, omega_w: float, offset_rpm: float, target_rms: float, *,
-                               order: int = 5, gamma_max: float = -1e16, actuator=None) -> dict:
-    """The weakest gamma (closest to 0) whose stable predicted cycle at ``offset_rpm`` has RMS <= target.
-
-    Returns the gamma, the predicted cycle and its peak actuator force. Larger |gamma| always helps
-    for a hardening (negative) gamma, so the amplitude is monotone and a bracketing root-find works.
-    """
-    if not 0 < target_rms < 1:
-        raise CMRError(f"target amplitude {target_rms!r} must be in (0, 1) of the clearance")
-    speed = omega_w + offset_rpm / RPM
-
-    def amplitude(g: float) -> float:
-        red = reduce_rotor(model, speed, order=order, gamma=g, actuator=actuator)
-        stable = [c for c in red.cycles() if c.stable]
-        return min((c.amplitude_rms(0) for c in stable), default=np.inf) if stable else np.inf
-
-    if amplitude(0.0) <= target_rms:
-        g = 0.0
-    else:
-        lo, hi = 0.0, -1e11
-        while amplitude(hi) > target_rms:
-            lo, hi = hi, hi * 4
-            if hi < gamma_max:
-                raise CMRError(f"no gamma down to {gamma_max:g} N/m^3 reaches RMS {target_rms} at {offset_rpm} rpm")
-        g = brentq(lambda x: (amplitude(x) if np.isfinite(amplitude(x)) else 10.0) - target_rms, hi, lo, rtol=1e-6)
-    red = reduce_rotor(model, speed, order=order, gamma=g, actuator=actuator)
-    stable = [c for c in red.cycles() if c.stable]
-    cyc = min(stable, key=lambda c: c.amplitude_rms(0)) if stable else None
-    return {
-        "gamma": float(g),
-        "speed_offset_rpm": offset_rpm,
-        "target_amplitude_rms_bearing1": target_rms,
-        "cycle": None if cyc is None else cyc.to_dict(),
-        "peak_control_force_n": None if cyc is None else cyc.peak_control_force_n(),
-    }
+    act = None if sample_rate_hz is None else SampledActuator(float(sample_rate_hz), int(delay_samples))
+    cycles = reduce_rotor(model, speed_rad_s, order=order, gamma=gamma, actuator=act).cycles()
+    stable = [c for c in cycles if c.stable]
+    chosen = min(stable, key=lambda c: c.a) if stable else (min(cycles, key=lambda c: c.a) if cycles else None)
+    return chosen, cycles

@@ -5,6 +5,8 @@ y = (w - w_ref) / s, with s = c_r for displacements and c_r * omega_w for veloci
 parameter p = speed offset from omega_w in rpm. Orthogonal collocation, pseudo-arclength and Floquet
 multipliers come from :mod:`plant.continuation`. The definitions of amplitude and eccentricity are
 those of the CMR (bearing 1, relative to the equilibrium at the cycle's own speed).
+
+Layer 6 (studies): may import layers 0-6 (everything below, and other studies).
 """
 
 from __future__ import annotations

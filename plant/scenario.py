@@ -10,6 +10,8 @@ Two TOML formats are read (``plant/scenarios/default.toml`` when no file is give
 Either is overridden with ``key=value`` strings such as ``bearing.length=0.0175`` (paper format) or
 ``bearings.2.viscosity=0.03`` (general format, 1-based list items); ``control.gamma=...`` sets the
 gain of every actuator in both. ``Scenario.layout`` is the resolved geometry the model assembles.
+
+Layer 3 (model): may import layers 0-3 (jets, reduction core, actuator, model).
 """
 
 from __future__ import annotations

@@ -1,4 +1,7 @@
-"""Validation helpers shared by the scenario formats: one clear line per mistake."""
+"""Validation helpers shared by the scenario formats: one clear line per mistake.
+
+Layer 3 (model): may import layers 0-3 (jets, reduction core, actuator, model).
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,7 @@
-"""Stability analysis of a scenario: equilibrium, instability speed, Campbell data with tracked modes."""
+"""Stability analysis of a scenario: equilibrium, instability speed, Campbell data with tracked modes.
+
+Layer 3 (model): may import layers 0-3 (jets, reduction core, actuator, model).
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,7 @@
-"""Direct time integration of the full nonlinear model with a stiff scipy integrator (validation)."""
+"""Direct time integration of the full nonlinear model with a stiff scipy integrator (validation).
+
+Layer 6 (studies): may import layers 0-6 (everything below, and other studies).
+"""
 
 from __future__ import annotations
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from plant.rotor_cmr import CMRStudy
+from plant.cmr_study import CMRStudy
 from reports._pyplot import pyplot as _pyplot
 
 MAX_ORBITS = 10

@@ -18,10 +18,12 @@ from plant.cmr import (
     solve_invariance,
     truncation_error,
 )
+from plant.cmr_study import cmr_study
+from plant.gamma_design import coefficients_vs_gamma
 from plant.jets import Jet, JetSpace
 from plant.linear import first_order_pencil, instability_speed
 from plant.lyapunov import first_lyapunov
-from plant.rotor_cmr import RPM, cmr_study, coefficients_vs_gamma, reduce_rotor, rotor_nonlinearity
+from plant.rotor_cmr import RPM, reduce_rotor, rotor_nonlinearity
 
 LAM = -0.02 + 3.0j
 ALPHA, BETA, DELTA, EPS = -0.7, 0.4, 0.25, -0.9  # cubic and quintic normal-form coefficients
@@ -273,7 +275,7 @@ def test_adaptive_fold_matches_the_continuation(model_for):
     """Oracle: numerical continuation (plant.continuation): the 17.5 mm fold of cycles at +5.770 rpm. The
     adaptive order gets there (P = 11 alone is 0.25 rpm off) and its error estimate covers the difference."""
     from plant.cmr import OrderControl
-    from plant.cmr_convergence import converged_fold
+    from plant.fold import converged_fold
 
     m = model_for("bearing.length=0.0175")
     w = instability_speed(m).speed_rad_s

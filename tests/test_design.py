@@ -9,9 +9,11 @@ import pytest
 
 from cosim.cli import main
 from plant.design import GammaPolynomial, analyze_key, hopf_curve
+from plant.fold import locate_fold
+from plant.gamma_design import gamma_for_type_change
 from plant.linear import instability_speed
 from plant.model import build_model
-from plant.rotor_cmr import RPM, gamma_for_type_change, locate_fold, reduce_rotor
+from plant.rotor_cmr import RPM, reduce_rotor
 from plant.sampled_control import SampledActuator
 from plant.scenario import resolve_scenario
 
@@ -60,7 +62,7 @@ def test_gamma_polynomial_reconstruction_is_exact():
 
 
 def test_fold_agrees_with_the_reduction_at_the_folds_own_speed():
-    """Oracle: plant.rotor_cmr.locate_fold (re-reduces at the fold's own speed, 4 iterations) for 18.75 mm,
+    """Oracle: plant.fold.locate_fold (re-reduces at the fold's own speed, 4 iterations) for 18.75 mm,
     gamma = 0 (whirl turning into whip at +0.36 rpm); the chart's two-speed model gives it to 2 %."""
     [pt] = hopf_curve(BASE, "bearing.length", np.array([0.01875]))
     k = analyze_key(pt, -1e13, 1e13, offset_rpm=1.0, order=7, actuator=None)

@@ -53,8 +53,9 @@ def test_paper_rotor_in_general_format_is_the_same_model(default_model, paper_ge
 @pytest.mark.slow
 def test_paper_rotor_in_general_format_gives_todays_numbers(model_for):
     """Oracle: today's default scenario: omega_w, c1 and the fold of cycles at L_b = 17.5 mm to 1e-10."""
+    from plant.fold import locate_fold
     from plant.linear import instability_speed
-    from plant.rotor_cmr import locate_fold, reduce_rotor
+    from plant.rotor_cmr import reduce_rotor
 
     sc = apply_overrides(load_scenario(EXAMPLES / "paper_rotor.toml"),
                          ["bearings.1.length=0.0175", "bearings.2.length=0.0175"])

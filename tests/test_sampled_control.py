@@ -9,8 +9,8 @@ import pytest
 
 from plant.linear import instability_speed
 from plant.model import build_model
-from plant.rotor_cmr import RPM, reduce_rotor
-from plant.sampled_control import SampledActuator, critical_pair, sampled_reference_cycle
+from plant.rotor_cmr import RPM, critical_pair, reduce_rotor, sampled_reference_cycle
+from plant.sampled_control import SampledActuator
 from plant.scenario import resolve_scenario
 
 GAMMA = -8e13
@@ -117,7 +117,7 @@ def test_predicted_whip_from_delay_grows_in_lockstep(default_job, tmp_path):
 
 # ---- the run's reference includes the delay ----------------------------------------------------------
 def test_run_reference_is_the_delayed_reduction_at_the_runs_rate(default_job):
-    """Oracle: the delayed reduction built independently (plant.sampled_control.critical_pair: its own
+    """Oracle: the delayed reduction built independently (plant.rotor_cmr.critical_pair: its own
     equilibrium solve and eigentriplet) at the order the run's adaptive reference chose; the run's
     reference at 5 kHz is that cycle, says so, reuses the operating point's equilibrium, and the
     continuous reference (reference_delay off) is the plain reduce_rotor one."""
@@ -167,7 +167,7 @@ def test_default_job_stays_within_1_percent_of_the_runs_own_reference(tmp_path, 
 
 
 def test_cmr_takes_the_sampled_actuator(capsys):
-    """Oracles: (1) the delayed reduction from plant.sampled_control.critical_pair at +5 rpm (order 5);
+    """Oracles: (1) the delayed reduction from plant.rotor_cmr.critical_pair at +5 rpm (order 5);
     (2) cmr's type-change gamma against the closed form -c1(0) / Re(kappa H(Lambda_21)) at omega_w."""
     import json
 

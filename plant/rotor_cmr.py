@@ -24,6 +24,7 @@ from plant.cmr import (
     HopfProblem,
     Parameterization,
     amplitude_roots,
+    check_order,
     critical_eigentriplet,
     series_radius,
     solve_invariance,
@@ -46,9 +47,9 @@ def rotor_nonlinearity(model: RotorModel, eq: Equilibrium, gamma: float, *,
                        actuator: SampledActuator | None = None, lam: complex | None = None) -> callable:
     """F(W(p)) of Eq. (3) as jets: bearing forces on the relative motion (Eq. 6) and gamma u_yf^3.
 
-    ``actuator``: the cubic force goes through its
-    zero-order hold and N-sample delay, each monomial of it weighted by H(Lambda_k) at the critical
-    eigenvalue ``lam`` (plant.sampled_control); None: a continuous actuator.
+    ``actuator``: the cubic force goes through its zero-order hold and N-sample delay, each monomial of it
+    weighted by H(Lambda_k) at the critical eigenvalue ``lam`` (plant.sampled_control); None: a continuous
+    actuator.
     """
     if actuator is not None and lam is None:
         raise ValueError("a sampled actuator needs the critical eigenvalue lam")
@@ -319,6 +320,7 @@ def reduce_rotor(model: RotorModel, speed_rad_s: float, *, order: int = 5, gamma
     eigenvalue; ``actuator``: the sampled actuator of the cubic force (None: continuous, Eq. 10). The
     order that makes the cycles converge: :func:`plant.cmr_convergence.converged_reduction`.
     """
+    order = check_order(order)  # before any work (None is not "adaptive" here)
     gamma = model.gamma if gamma is None else _gain(gamma)
     eq = solve_equilibrium(model, speed_rad_s, x0) if equilibrium is None else equilibrium
     A, B = first_order_pencil(model, eq, gamma)

@@ -185,13 +185,14 @@ def test_small_cycle_amplitude_convention(default_model):
 
 
 def test_orders_up_to_15_and_bad_order(default_model):
-    """Oracle: the order contract (odd, 3..41); high orders run and keep the low coefficients."""
+    """Oracle: the order contract (odd, 3..41; None is no order: the adaptive one is
+    plant.cmr_convergence's); high orders run and keep the low coefficients."""
     w = instability_speed(default_model).speed_rad_s
     r5 = reduce_rotor(default_model, w, order=5)
     r15 = reduce_rotor(default_model, w, order=15)
     assert len(r15.param.resonant) == 7
     np.testing.assert_allclose(r15.param.resonant[:2], r5.param.resonant, rtol=1e-12)
-    for bad in (4, 1, 43):
+    for bad in (4, 1, 43, None):
         with pytest.raises(CMRError, match="odd integer"):
             reduce_rotor(default_model, w, order=bad)
 

@@ -394,8 +394,8 @@ def sampled_reference_cycle(model: RotorModel, speed_rad_s: float, gamma: float,
                             sample_rate_hz: float | None = None, delay_samples: int = 0):
     """The reference limit cycle of a run whose controller samples at ``sample_rate_hz`` with N samples delay.
 
-    Returns (chosen cycle or None, all predicted cycles), chosen like cosim.reference.reference_cycle:
-    the smallest stable cycle, else the smallest one. ``sample_rate_hz=None`` is the continuous actuator.
+    Returns (chosen cycle or None, all predicted cycles), chosen by the rule of the run's reference
+    (cosim's reference_cycle): the smallest stable cycle, else the smallest one. ``sample_rate_hz=None`` is the continuous actuator.
     """
     act = None if sample_rate_hz is None else SampledActuator(float(sample_rate_hz), int(delay_samples))
     cycles = reduce_rotor(model, speed_rad_s, order=order, gamma=gamma, actuator=act).cycles()

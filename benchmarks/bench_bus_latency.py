@@ -35,6 +35,7 @@ from buscontract.endpoint import Endpoint, PlantLink  # noqa: E402
 from buscontract.messages import Command, Measurement  # noqa: E402
 from buscontract.rotorbus import RotorBus  # noqa: E402
 from controller.launch import ControllerOptions, ControllerProcess  # noqa: E402
+from controller.law import ControlLaw  # noqa: E402
 
 READY_ID, STOP_ID, DATA_ID = 0x7F0, 0x7F1, 0x100
 
@@ -113,9 +114,8 @@ def lockstep_rate(channel: str, cycles: int, codec: Codec) -> float:
     """Cycles/s: measurement out, command back, through the real controller process."""
     with RotorBus(channel) as bus:
         link = PlantLink(bus, codec)
-        opts = ControllerOptions(gamma=-8e13, force_limit=50.0, sample_rate=5000.0,
-                                 delay_samples=2, bus_interface="rotorbus", bus_channel=channel,
-                                 session=link.session)
+        opts = ControllerOptions(ControlLaw.uniform(-8e13, 50.0, 2, 5000.0), bus_interface="rotorbus",
+                                 bus_channel=channel, session=link.session)
         with ControllerProcess(opts) as cp:
             link.wait_for_controller(60.0, alive=cp.alive)
             for k in range(200):  # warm-up

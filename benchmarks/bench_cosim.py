@@ -21,6 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from controller.law import ControlLaw
 from cosim.run.executor import run_cosim
 from cosim.run.inprocess import run_inprocess
 from cosim.run.setup import RunConfig
@@ -41,8 +42,8 @@ def main() -> None:
     sc = apply_overrides(load_scenario(), ["bearing.length=0.0175"])
     tmp = Path(tempfile.mkdtemp(prefix="bench-cosim-"))
     rate = 5000.0
-    cfg = RunConfig(name="bench", speed_offset_rpm=2.0, duration_s=args.cycles / rate, gamma=-8e13,
-                    sample_rate_hz=rate, log_dir=tmp, plots=False)
+    cfg = RunConfig(name="bench", speed_offset_rpm=2.0, duration_s=args.cycles / rate, log_dir=tmp, plots=False,
+                    law=ControlLaw.uniform(-8e13, sample_rate_hz=rate))
     run_cosim(sc, RunConfig(**{**cfg.__dict__, "duration_s": 0.05}))  # build/cache the FMU
     full, sleeping, base, shares = [], [], [], []
     for _ in range(args.repeats):
@@ -87,8 +88,8 @@ def main() -> None:
 
 def replay_bench(sc, tmp: Path, minutes: float) -> None:
     rate = 1000.0
-    cfg = RunConfig(name="long", speed_offset_rpm=2.0, duration_s=60 * minutes, gamma=-8e13, sample_rate_hz=rate,
-                    log_dir=tmp, plots=False)
+    cfg = RunConfig(name="long", speed_offset_rpm=2.0, duration_s=60 * minutes, log_dir=tmp, plots=False,
+                    law=ControlLaw.uniform(-8e13, sample_rate_hz=rate))
     t0 = time.perf_counter()
     s = run_cosim(sc, cfg)
     rec = time.perf_counter() - t0

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks._timing import median_time
+from controller.law import ControlLaw
 
 QUIET_BASELINE_S = 0.054  # one reduce_rotor(P = 11) on the default model, quiet machine (RESULTS.md)
 
@@ -101,7 +102,7 @@ def bench_reference(args) -> None:
     print("| f_s | N | reference order P | converged | est. error | RMS/c_r | CPU | x former reference |")
     print("|---|---|---|---|---|---|---|---|")
     for fs, n in ((1000.0, 0), (2000.0, 0), (5000.0, 0), (5000.0, 2)):
-        cfg = RunConfig(sample_rate_hz=fs, delay_samples=n)
+        cfg = RunConfig(law=ControlLaw.uniform(-8e13, delay_samples=n, sample_rate_hz=fs))
         ref = run_reference(fresh(), cfg)
         t = cpu(lambda cfg=cfg: run_reference(fresh(), cfg))
         rms = "none" if ref.cycle is None else f"{ref.cycle.amplitude_rms(0):.5f}"
@@ -147,8 +148,8 @@ def bench_lockstep(args) -> None:
         else:
             start, rate = {"start_amplitude": 0.0335}, None
         dur = args.duration if cyc is not None else min(args.duration, 10.0)
-        cfg = RunConfig(name="bench-design", sample_rate_hz=fs, delay_samples=n, duration_s=dur, gamma=gamma,
-                        log_dir=tmp, plots=False, **start)
+        cfg = RunConfig(name="bench-design", duration_s=dur, log_dir=tmp, plots=False, **start,
+                        law=ControlLaw.uniform(gamma, delay_samples=n, sample_rate_hz=fs))
         t0 = time.perf_counter()
         out, _ = run_inprocess(sc, cfg, fmu_cache=str(tmp / "fmu"), omega_w_rad_s=w)
         wall = time.perf_counter() - t0

@@ -12,44 +12,22 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
-import math
 import os
 import re
 import sys
-from collections.abc import Callable
-from pathlib import Path
 
 import can
 
 from buscontract.busconfig import BusUnavailableError, open_bus
 from buscontract.wiretime import reject_extra_arguments
-from controller.core import SAMPLE_RATE_MAX, WATCHDOG_MAX, CoreConfig, Mode
-from controller.law import DELAY_MAX, FORCE_LIMIT_MAX, GAMMA_MIN, LawParams
+from controller.core import CoreConfig, Mode
+from controller.law import LawError
 from controller.lifecycle import exit_with_parent, parent_alive
-from controller.process import HEARTBEAT_TIMEOUT, ControllerLoop, LoopConfig, StopFlag
+from controller.options import HEARTBEAT_TIMEOUT, from_namespace
+from controller.options import add_arguments as add_option_table
+from controller.process import ControllerLoop, LoopConfig, StopFlag
 
 PROG = "rotor-cosim controller"
-
-
-def _number(option: str, lo: float, hi: float, unit: str, lo_open: bool = False,
-            integer: bool = False) -> Callable[[str], float]:
-    """argparse type: a number in [lo, hi] (or (lo, hi]) with a message naming the range."""
-    left = "(" if lo_open else "["
-    kind = "an integer" if integer else "a number"
-    text = f"must be {kind} in {left}{lo:.10g}, {hi:.10g}]{(' ' + unit) if unit else ''}"
-
-    def parse(raw: str) -> float:
-        try:
-            value = int(raw) if integer else float(raw)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text}, got {raw!r}") from None
-        ok = math.isfinite(value) and (lo < value if lo_open else lo <= value) and value <= hi
-        if not ok:
-            raise argparse.ArgumentTypeError(f"{text}, got {raw!r}")
-        return value
-
-    parse.__name__ = option.lstrip("-")
-    return parse
 
 
 #: Negative numbers in scientific notation ("-8e12") are values, not options. argparse's
@@ -58,68 +36,12 @@ _NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$")
 
 
 def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """Add the controller options to ``parser`` (a top-level parser or a subparser)."""
+    """Add the controller options (controller.options' table) to ``parser`` (a top-level parser or a subparser)."""
     if hasattr(parser, "_negative_number_matcher"):
         parser._negative_number_matcher = _NEGATIVE_NUMBER  # accept --gamma -8e12
-    bus = parser.add_argument_group("bus selection (default: python-can config, else rotorbus)")
-    bus.add_argument("--bus-interface", metavar="I",
-                     help="python-can interface, e.g. rotorbus or socketcan")
-    bus.add_argument("--bus-channel", metavar="C", help="channel, e.g. rotor or vcan0")
-    bus.add_argument("--bus", metavar="I[:C]", dest="bus_spec",
-                     help="shorthand for --bus-interface I --bus-channel C")
-    bus.add_argument("--bus-context", metavar="NAME",
-                     help="section of the python-can config file (~/can.conf) to use")
-    law = parser.add_argument_group("control law f = sat(gamma*u_yf^3, +-F_max), delayed")
-    law.add_argument("--gamma", required=True, metavar="G",
-                     type=_number("--gamma", GAMMA_MIN, 0.0, "N/m^3"),
-                     help="cubic gain in N/m^3, <= 0 (hardening), typical -8e12 .. -8e13")
-    law.add_argument("--force-limit", required=True, metavar="F",
-                     type=_number("--force-limit", 0.0, FORCE_LIMIT_MAX, "N", lo_open=True),
-                     help=f"actuator force limit F_max in N, (0, {FORCE_LIMIT_MAX}]")
-    law.add_argument("--delay-samples", default=0, metavar="N",
-                     type=_number("--delay-samples", 0, DELAY_MAX, "", integer=True),
-                     help="delay in controller samples (0: answer sample k from sample k)")
-    law.add_argument("--gamma2", default=None, metavar="G",
-                     type=_number("--gamma2", GAMMA_MIN, 0.0, "N/m^3"),
-                     help="actuator slot 2's own gain (default: --gamma; the options above are slot 1's)")
-    law.add_argument("--force-limit2", default=None, metavar="F",
-                     type=_number("--force-limit2", 0.0, FORCE_LIMIT_MAX, "N", lo_open=True),
-                     help="actuator slot 2's own force limit (default: --force-limit)")
-    law.add_argument("--delay-samples2", default=None, metavar="N",
-                     type=_number("--delay-samples2", 0, DELAY_MAX, "", integer=True),
-                     help="actuator slot 2's own delay (default: --delay-samples)")
-    timing = parser.add_argument_group("timing")
-    timing.add_argument("--sample-rate", required=True, metavar="HZ",
-                        type=_number("--sample-rate", 0.0, SAMPLE_RATE_MAX, "Hz", lo_open=True),
-                        help="controller sample rate (real time); lock-step: the master's rate")
-    timing.add_argument("--mode", choices=[m.value for m in Mode], default=Mode.LOCKSTEP.value,
-                        help="lockstep: one command per measurement; realtime: own clock")
-    timing.add_argument("--watchdog-timeout", metavar="S", default=None,
-                        type=_number("--watchdog-timeout", 0.0, WATCHDOG_MAX, "s", lo_open=True),
-                        help="failsafe after S seconds without measurements "
-                             "(default 1 s lock-step, max(0.05, 20/HZ) real time)")
-    timing.add_argument("--status-period", metavar="S", default=0.1,
-                        type=_number("--status-period", 0.0, 3600.0, "s"),
-                        help="ControllerStatus period in s (0: only at start and exit)")
-    timing.add_argument("--cpu", metavar="K", default=None, type=int,
-                        help="pin this process to CPU K (lock-step hand-offs are cheaper)")
-    pairing = parser.add_argument_group("pairing and lifetime (docs/bus.md, Sessions)")
-    pairing.add_argument("--session", metavar="ID", default=None,
-                         type=_number("--session", 1, 65535, "", integer=True),
-                         help="serve only the master of this session id (1..65535; the master "
-                              "passes it to the controller it starts); default: pair with the "
-                              "first master that asks for a free controller")
-    pairing.add_argument("--heartbeat-timeout", metavar="S", default=HEARTBEAT_TIMEOUT,
-                         type=_number("--heartbeat-timeout", 0.0, 3600.0, "s", lo_open=True),
-                         help="once paired, exit (code 1) after S s without a PlantStatus of "
-                              f"the master (default {HEARTBEAT_TIMEOUT:g})")
-    pairing.add_argument("--parent-pid", metavar="PID", default=None, type=int,
-                         help="exit when process PID (the master that started this "
-                              "controller) ends, by any signal (Linux parent-death signal)")
-    parser.add_argument("--stats-json", metavar="PATH", type=Path,
-                        help="also write the exit statistics to PATH")
-    parser.add_argument("--json", action="store_true",
-                        help="print the exit statistics as one JSON line (default: a table)")
+    parser.add_argument("--bus", metavar="I[:C]", dest="bus_spec",
+                        help="shorthand for --bus-interface I --bus-channel C")
+    add_option_table(parser)
     reject_extra_arguments(parser)
     return parser
 
@@ -193,11 +115,11 @@ def run(args: argparse.Namespace) -> int:
             return _error(f"--cpu must be one of {allowed}, got {args.cpu}")
         os.sched_setaffinity(0, {args.cpu})
     try:
-        core = CoreConfig(LawParams(args.gamma, args.force_limit, args.delay_samples, args.gamma2,
-                                    args.force_limit2, args.delay_samples2),
-                          Mode(args.mode), args.sample_rate, args.watchdog_timeout)
-        config = LoopConfig(core, args.status_period, args.session, args.heartbeat_timeout)
-    except ValueError as exc:
+        options = from_namespace(args)
+        core = CoreConfig(options.law, Mode(options.mode), options.watchdog_timeout)
+        config = LoopConfig(core, options.status_period, options.session,
+                            HEARTBEAT_TIMEOUT if options.heartbeat_timeout is None else options.heartbeat_timeout)
+    except (LawError, ValueError) as exc:
         return _error(str(exc))
     stop = StopFlag()
     stop.install()
@@ -212,11 +134,11 @@ def run(args: argparse.Namespace) -> int:
     except (can.CanInterfaceNotImplementedError, ValueError) as exc:
         return _error(f"bus configuration: {exc}")
     pairing = f"session 0x{args.session:04X}" if args.session else "unbound (pairs on request)"
-    lp = config.core.law
-    slot2 = "" if (args.gamma2, args.force_limit2, args.delay_samples2) == (None, None, None) else (
-        f" (slot 2: gamma={lp.slot_gamma[1]:g} N/m^3, F_max={lp.slot_force_limit[1]:g} N, N={lp.slot_delay[1]})")
-    _say(f"{PROG}: {config.core.mode.value} on {bus.channel_info}, gamma={args.gamma:g} N/m^3, "
-         f"F_max={args.force_limit:g} N, N={args.delay_samples}{slot2}, {args.sample_rate:g} Hz, "
+    s1, s2 = options.law.slots
+    slot2 = "" if s2 == s1 else (
+        f" (slot 2: gamma={s2.gamma:g} N/m^3, F_max={s2.force_limit_n:g} N, N={s2.delay_samples})")
+    _say(f"{PROG}: {config.core.mode.value} on {bus.channel_info}, gamma={s1.gamma:g} N/m^3, "
+         f"F_max={s1.force_limit_n:g} N, N={s1.delay_samples}{slot2}, {options.law.sample_rate_hz:g} Hz, "
          f"watchdog {config.core.timeout:g} s, {pairing}", sys.stderr)
     loop = ControllerLoop(bus, config, stop)
     code = 0

@@ -18,11 +18,10 @@ from buscontract.messages import (
     ControllerStatus,
     Measurement,
 )
-from controller.law import CubicLaw, LawParams
+from controller.law import ControlLaw, CubicLaw
 from controller.stats import ControllerStats
 from controller.watchdog import Watchdog
 
-SAMPLE_RATE_MAX = 100_000.0
 WATCHDOG_MAX = 3600.0
 
 
@@ -42,21 +41,21 @@ def default_watchdog_timeout(mode: Mode, sample_rate: float) -> float:
 
 @dataclass(frozen=True)
 class CoreConfig:
-    """Law parameters, timing mode, controller sample rate [Hz], watchdog timeout [s]."""
+    """The law (with its sample rate), timing mode, watchdog timeout [s]."""
 
-    law: LawParams
+    law: ControlLaw
     mode: Mode = Mode.LOCKSTEP
-    sample_rate: float = 1000.0
     watchdog_timeout: float | None = None
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.sample_rate) and 0 < self.sample_rate <= SAMPLE_RATE_MAX):
-            raise ValueError(
-                f"sample_rate must be in (0, {SAMPLE_RATE_MAX:g}] Hz, got {self.sample_rate!r}"
-            )
         wd = self.watchdog_timeout
         if wd is not None and not (math.isfinite(wd) and 0 < wd <= WATCHDOG_MAX):
             raise ValueError(f"watchdog_timeout must be in (0, {WATCHDOG_MAX:g}] s, got {wd!r}")
+
+    @property
+    def sample_rate(self) -> float:
+        """The law's sample rate [Hz]."""
+        return self.law.sample_rate_hz
 
     @property
     def timeout(self) -> float:

@@ -1,4 +1,7 @@
-"""Start the controller as a separate process (for the co-simulation master and tests)."""
+"""Start the controller as a separate process (for the co-simulation master and tests).
+
+Its arguments come from :class:`controller.options.ControllerOptions` (the one option table).
+"""
 
 from __future__ import annotations
 
@@ -7,61 +10,14 @@ import os
 import signal
 import subprocess
 import sys
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+from controller.options import ControllerOptions
+
 CHILD_HEARTBEAT_TIMEOUT = 60.0  # [s] master heartbeat timeout of a child tied to its master (see child_options)
-
-
-@dataclass(frozen=True)
-class ControllerOptions:
-    """Command-line options of ``python -m controller`` as a parameter set."""
-
-    gamma: float
-    force_limit: float
-    sample_rate: float
-    delay_samples: int = 0
-    mode: str = "lockstep"
-    watchdog_timeout: float | None = None
-    status_period: float = 0.1
-    bus_interface: str | None = None
-    bus_channel: str | None = None
-    bus_context: str | None = None
-    stats_json: Path | None = None
-    cpu: int | None = None
-    session: int | None = None  # the master's session id; None: pair on request
-    heartbeat_timeout: float | None = None
-    parent_pid: int | None = None  # exit when this process ends (ControllerProcess sets it)
-    gamma2: float | None = None  # actuator slot 2's own law (None: as slot 1)
-    force_limit2: float | None = None
-    delay_samples2: int | None = None
-
-    def argv(self) -> list[str]:
-        """The command-line arguments (without the program)."""
-        out = ["--gamma", repr(self.gamma), "--force-limit", repr(self.force_limit),
-               "--sample-rate", repr(self.sample_rate), "--delay-samples",
-               str(self.delay_samples), "--mode", self.mode,
-               "--status-period", repr(self.status_period), "--json"]
-        optional = {
-            "--session": self.session,
-            "--heartbeat-timeout": self.heartbeat_timeout,
-            "--parent-pid": self.parent_pid,
-            "--watchdog-timeout": self.watchdog_timeout,
-            "--bus-interface": self.bus_interface,
-            "--bus-channel": self.bus_channel,
-            "--bus-context": self.bus_context,
-            "--stats-json": self.stats_json,
-            "--cpu": self.cpu,
-            "--gamma2": None if self.gamma2 is None else repr(self.gamma2),
-            "--force-limit2": None if self.force_limit2 is None else repr(self.force_limit2),
-            "--delay-samples2": self.delay_samples2,
-        }
-        for flag, value in optional.items():
-            if value is not None:
-                out += [flag, str(value)]
-        return out
 
 
 class ControllerProcess:

@@ -1,69 +1,237 @@
-"""The control law: f_c = sat(gamma * u_yf**3, +-F_max) per actuator slot, delayed by N samples.
+"""The control law, owned here with its limits: f_c = sat(gamma * u_yf**3, +-F_max) per actuator slot (Eq. 10),
+delayed by N samples, at one sample rate.
 
-The bus carries two actuator slots. Both use ``gamma``, ``force_limit`` and ``delay_samples``
-unless slot 2 has its own (``gamma2``, ``force_limit2``, ``delay_samples2``; None: as slot 1).
+One record, :class:`ControlLaw`, carries the law of both bus slots (:class:`SlotLaw`: gamma, force limit,
+delay) and the sample rate. It is validated once, when it is made; everything that needs the law (the
+controller process and its command line, the master's launch arguments, the run set-up, the CMR reference,
+the log's metadata, replay) takes this record. :data:`LAW_OPTIONS` is the law's part of the controller's
+command line: the one table from which the controller's options are parsed and the master's launch
+arguments are written.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Any
 
+#: The bus contract's actuator slots (UyfBearing1/2, ForceActuator1/2 in buscontract/rotor.dbc).
+N_SLOTS = 2
 #: Largest force the ActuatorCommand frame can carry [N] (28-bit signed, 1e-6 N steps).
 FORCE_LIMIT_MAX = 134.217727
-GAMMA_MIN = -1e16
-DELAY_MAX = 100_000
+GAMMA_MIN = -1e16  # [N/m^3]
+DELAY_MAX = 1000  # [samples]
+SAMPLE_RATE_MIN, SAMPLE_RATE_MAX = 10.0, 20_000.0  # [Hz]; buscontract.wiretime checks the frame plan's load
+
+
+class LawError(ValueError):
+    """A law parameter outside its range; the message names the parameter (``param``) and the range."""
+
+    def __init__(self, param: str, message: str) -> None:
+        super().__init__(message)
+        self.param = param
+
+
+def _slot_name(field: str, slot: int) -> str:
+    """``gamma`` for slot 1, ``gamma2`` for slot 2 (the controller's option names without dashes)."""
+    return field if slot == 0 else f"{field}{slot + 1}"
+
+
+def check_gamma(value: float, name: str = "gamma") -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not (
+            math.isfinite(value) and GAMMA_MIN <= value <= 0.0):
+        raise LawError(name, f"{name} must be a finite number in [{GAMMA_MIN:g}, 0] N/m^3 (negative = hardening), "
+                             f"got {value!r}")
+    return float(value)
+
+
+def check_force_limit(value: float, name: str = "force_limit") -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not (
+            math.isfinite(value) and 0.0 < value <= FORCE_LIMIT_MAX):
+        raise LawError(name, f"{name} must be in (0, {FORCE_LIMIT_MAX}] N (the ActuatorCommand frame's range), "
+                             f"got {value!r}")
+    return float(value)
+
+
+def check_delay(value: int, name: str = "delay_samples") -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= DELAY_MAX:
+        raise LawError(name, f"{name} must be an integer in [0, {DELAY_MAX}] samples, got {value!r}")
+    return value
+
+
+def check_sample_rate(value: float, name: str = "sample_rate") -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not (
+            math.isfinite(value) and SAMPLE_RATE_MIN <= value <= SAMPLE_RATE_MAX):
+        raise LawError(name, f"{name} must be in [{SAMPLE_RATE_MIN:g}, {SAMPLE_RATE_MAX:g}] Hz, got {value!r}")
+    return float(value)
 
 
 @dataclass(frozen=True)
-class LawParams:
-    """Cubic law parameters: gamma [N/m^3] (<= 0, hardening), F_max [N], delay N [samples].
-
-    ``gamma``, ``force_limit``, ``delay_samples``: slot 1, and slot 2 unless it has its own.
-    """
+class SlotLaw:
+    """One actuator slot's law: gamma [N/m^3] (<= 0, hardening), force limit F_max [N], delay N [samples]."""
 
     gamma: float
-    force_limit: float
+    force_limit_n: float = 1.0
     delay_samples: int = 0
-    gamma2: float | None = None
-    force_limit2: float | None = None
-    delay_samples2: int | None = None
+
+    def checked(self, slot: int) -> SlotLaw:
+        """This law with every value checked (LawError names slot ``slot``'s parameter)."""
+        return SlotLaw(check_gamma(self.gamma, _slot_name("gamma", slot)),
+                       check_force_limit(self.force_limit_n, _slot_name("force_limit", slot)),
+                       check_delay(self.delay_samples, _slot_name("delay_samples", slot)))
+
+
+@dataclass(frozen=True)
+class ControlLaw:
+    """The law of both bus slots and the sample rate [Hz]; checked when made (LawError names the parameter).
+
+    Slot s carries the scenario's actuator s (a slot without an actuator measures 0 and its command is
+    ignored). Make one with :meth:`uniform` (both slots alike) or from two :class:`SlotLaw`.
+    """
+
+    slots: tuple[SlotLaw, ...]
+    sample_rate_hz: float
 
     def __post_init__(self) -> None:
-        _check(self.gamma, self.force_limit, self.delay_samples, "")
-        _check(self.slot_gamma[1], self.slot_force_limit[1], self.slot_delay[1], "2")
+        slots = tuple(self.slots)
+        if len(slots) != N_SLOTS or not all(isinstance(s, SlotLaw) for s in slots):
+            raise LawError("slots", f"a law has exactly {N_SLOTS} SlotLaw slots (the bus contract's actuator "
+                                    f"slots), got {self.slots!r}")
+        object.__setattr__(self, "slots", tuple(s.checked(i) for i, s in enumerate(slots)))
+        object.__setattr__(self, "sample_rate_hz", check_sample_rate(self.sample_rate_hz))
+
+    @classmethod
+    def uniform(cls, gamma: float, force_limit_n: float = 1.0, delay_samples: int = 0,
+                sample_rate_hz: float = 5000.0) -> ControlLaw:
+        """Both slots with the same law."""
+        s = SlotLaw(gamma, force_limit_n, delay_samples)
+        return cls((s, s), sample_rate_hz)
 
     @property
-    def slot_gamma(self) -> tuple[float, float]:
-        return self.gamma, self.gamma if self.gamma2 is None else self.gamma2
+    def gammas(self) -> tuple[float, ...]:
+        return tuple(s.gamma for s in self.slots)
 
     @property
-    def slot_force_limit(self) -> tuple[float, float]:
-        return self.force_limit, self.force_limit if self.force_limit2 is None else self.force_limit2
+    def force_limits_n(self) -> tuple[float, ...]:
+        return tuple(s.force_limit_n for s in self.slots)
 
     @property
-    def slot_delay(self) -> tuple[int, int]:
-        return self.delay_samples, self.delay_samples if self.delay_samples2 is None else self.delay_samples2
+    def delays(self) -> tuple[int, ...]:
+        return tuple(s.delay_samples for s in self.slots)
+
+    @property
+    def uniform_slots(self) -> bool:
+        return len(set(self.slots)) == 1
+
+    def actuator_gammas(self, n_actuators: int) -> tuple[float, ...]:
+        """gamma on each of the model's ``n_actuators`` actuators (actuator s on slot s), for the CMR."""
+        return self.gammas[:max(n_actuators, 1)]
+
+    def with_gamma(self, gamma: float) -> ControlLaw:
+        """The same law with ``gamma`` on every slot (0: uncontrolled)."""
+        return replace(self, slots=tuple(replace(s, gamma=gamma) for s in self.slots))
+
+    def with_sample_rate(self, sample_rate_hz: float) -> ControlLaw:
+        return replace(self, sample_rate_hz=sample_rate_hz)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain values (the log's metadata, the run summary's JSON); :meth:`from_dict` reads them back."""
+        return {"sample_rate_hz": self.sample_rate_hz,
+                "slots": [{"gamma": s.gamma, "force_limit_n": s.force_limit_n, "delay_samples": s.delay_samples}
+                          for s in self.slots]}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> ControlLaw:
+        try:
+            return cls(tuple(SlotLaw(float(s["gamma"]), float(s["force_limit_n"]), int(s["delay_samples"]))
+                             for s in d["slots"]), float(d["sample_rate_hz"]))
+        except (KeyError, TypeError) as exc:
+            raise LawError("law", f"not a control law record: {exc!r} in {d!r}") from None
 
 
-def _check(gamma: float, force_limit: float, delay_samples: int, slot: str) -> None:
-    """ValueError naming the parameter (``slot`` "2": slot 2's own) outside its range."""
-    if not (math.isfinite(gamma) and GAMMA_MIN <= gamma <= 0.0):
-        raise ValueError(
-            f"gamma{slot} must be a finite number in [{GAMMA_MIN:g}, 0] N/m^3 "
-            f"(negative = hardening), got {gamma!r}"
-        )
-    if not (math.isfinite(force_limit) and 0.0 < force_limit <= FORCE_LIMIT_MAX):
-        raise ValueError(
-            f"force_limit{slot} must be in (0, {FORCE_LIMIT_MAX}] N, got {force_limit!r}"
-        )
-    if not (isinstance(delay_samples, int) and 0 <= delay_samples <= DELAY_MAX):
-        raise ValueError(
-            f"delay_samples{slot} must be an integer in [0, {DELAY_MAX}], "
-            f"got {delay_samples!r}"
-        )
+# --------------------------------------------------------------------------- the law's command-line options
+@dataclass(frozen=True)
+class LawOption:
+    """One command-line option of the law: ``flag`` sets ``field`` of slot ``slot`` (None: the law's own field).
+
+    A slot-2 option left out means "as slot 1" (``default`` None).
+    """
+
+    flag: str
+    field: str
+    slot: int | None
+    metavar: str
+    help: str
+    default: float | int | None = None
+
+    @property
+    def dest(self) -> str:
+        return self.flag.lstrip("-").replace("-", "_")
 
 
+#: The law's options, in the controller's command line and in the master's launch arguments alike.
+LAW_OPTIONS: tuple[LawOption, ...] = (
+    LawOption("--gamma", "gamma", 0, "G", "cubic gain in N/m^3, <= 0 (hardening), typical -8e12 .. -8e13"),
+    LawOption("--force-limit", "force_limit_n", 0, "F", f"actuator force limit F_max in N, (0, {FORCE_LIMIT_MAX}]"),
+    LawOption("--delay-samples", "delay_samples", 0, "N",
+              f"delay in samples, [0, {DELAY_MAX}] (0: answer sample k from sample k)", 0),
+    LawOption("--gamma2", "gamma", 1, "G", "actuator slot 2's own gain (default: --gamma; the options above are "
+              "slot 1's)"),
+    LawOption("--force-limit2", "force_limit_n", 1, "F", "actuator slot 2's own force limit (default: --force-limit)"),
+    LawOption("--delay-samples2", "delay_samples", 1, "N", "actuator slot 2's own delay (default: --delay-samples)"),
+    LawOption("--sample-rate", "sample_rate_hz", None, "HZ",
+              f"sample rate in Hz, [{SAMPLE_RATE_MIN:g}, {SAMPLE_RATE_MAX:g}] (the master's rate; the delay counts "
+              "these samples)"),
+)
+
+_CHECKS = {"gamma": check_gamma, "force_limit_n": check_force_limit, "delay_samples": check_delay,
+           "sample_rate_hz": check_sample_rate}
+
+
+def parse_option(option: LawOption, raw: str) -> float | int:
+    """The value of ``option`` typed on a command line, checked against the law's limits (LawError names the flag)."""
+    integer = option.field == "delay_samples"
+    try:
+        value: float | int = int(raw) if integer else float(raw)
+    except ValueError:
+        value = raw  # type: ignore[assignment]  # refused below with the range
+    return _CHECKS[option.field](value, option.flag)
+
+
+def law_from_options(values: dict[str, Any]) -> ControlLaw:
+    """The law from option values by ``LawOption.dest`` (slot-2 values None: as slot 1)."""
+    per_slot: list[dict[str, Any]] = [{}, {}]
+    rate = None
+    for opt in LAW_OPTIONS:
+        v = values.get(opt.dest, opt.default)
+        if opt.slot is None:
+            rate = v
+        elif v is not None:
+            per_slot[opt.slot][opt.field] = v
+    missing = [o.flag for o in LAW_OPTIONS if o.slot in (0, None) and o.default is None and values.get(o.dest) is None]
+    if missing:
+        raise LawError(missing[0].lstrip("-"), f"the law needs {', '.join(missing)}")
+    s1 = SlotLaw(**per_slot[0])
+    s2 = replace(s1, **per_slot[1])
+    return ControlLaw((s1, s2), rate)  # type: ignore[arg-type]
+
+
+def law_argv(law: ControlLaw) -> list[str]:
+    """The law as command-line arguments (slot 2's options only where it differs from slot 1)."""
+    out: list[str] = []
+    s1, s2 = law.slots
+    for opt in LAW_OPTIONS:
+        if opt.slot is None:
+            value = law.sample_rate_hz
+        else:
+            value = getattr(law.slots[opt.slot], opt.field)
+            if opt.slot == 1 and value == getattr(s1, opt.field):
+                continue
+        out += [opt.flag, repr(value)]
+    return out
+
+
+# --------------------------------------------------------------------------- evaluation
 @dataclass(frozen=True, slots=True)
 class LawOutput:
     """Forces [N] of both actuators and whether each was clipped to +-F_max."""
@@ -83,18 +251,18 @@ class CubicLaw:
     Slots with different delays each take their force from their own sample k - N_s.
     """
 
-    __slots__ = ("params", "_line", "_pos", "_g1", "_g2", "_fmax1", "_fmax2", "_d1", "_d2", "_split")
+    __slots__ = ("law", "_line", "_pos", "_g1", "_g2", "_fmax1", "_fmax2", "_d1", "_d2", "_split")
 
-    def __init__(self, params: LawParams) -> None:
-        self.params = params
-        self._g1, self._g2 = params.slot_gamma
-        self._fmax1, self._fmax2 = params.slot_force_limit
-        self._d1, self._d2 = params.slot_delay
+    def __init__(self, law: ControlLaw) -> None:
+        self.law = law
+        self._g1, self._g2 = law.gammas
+        self._fmax1, self._fmax2 = law.force_limits_n
+        self._d1, self._d2 = law.delays
         self._split = self._d1 != self._d2
         self.reset()
 
     def evaluate(self, u1: float, u2: float) -> LawOutput:
-        """Undelayed law for one sample."""
+        """Undelayed law for one sample, ((gamma u) u) u in double precision, clipped to +-F_max."""
         fmax1, fmax2 = self._fmax1, self._fmax2
         f1 = self._g1 * u1 * u1 * u1
         f2 = self._g2 * u2 * u2 * u2

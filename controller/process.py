@@ -25,13 +25,13 @@ from buscontract.endpoint import SESSION_MAX, Endpoint
 from buscontract.messages import ControllerState, Measurement, Payload, PlantState, PlantStatus
 from buscontract.spec import CONTROLLER_NODE
 from controller.core import ControllerCore, CoreConfig, Mode
+from controller.options import HEARTBEAT_TIMEOUT
 from controller.stats import ControllerStats
 from controller.watchdog import TickScheduler
 
 MAX_WAIT = 0.05  # longest blocking receive, bounds the reaction time to signals [s]
 
 
-HEARTBEAT_TIMEOUT = 3.0  # default: a bound controller ends after this long without PlantStatus [s]
 
 
 class StopFlag:

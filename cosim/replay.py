@@ -56,6 +56,7 @@ def log_info(path: str | Path) -> dict:
         "messages": sum(counts.values()),
         "simulated_s": 0.0 if t0 is None else (t1 - t0) / 1e9,
         "run": meta.get("run", {}),
+        "law": None if (law := log_law(meta.get("run", {}))) is None else law.to_dict(),
         "versions": meta.get("versions", {}),
         "scenario": meta.get("scenario", {}),
         "reference": meta.get("reference", {}),
@@ -190,6 +191,7 @@ class LogFigureData:
     """What replay's figures show of one log, read once (reports.replay_plots.plot_log draws it)."""
 
     name: str  # the log's file name (figure titles, output file stems)
+    case: dict  # reports.case.case_label's arguments: bearing_length_m, speed_rad_s, omega_w_rad_s, gamma
     columns: PlantColumns
     cycle_wall_s: np.ndarray
     metadata: dict
@@ -219,8 +221,19 @@ def figure_data(path: str | Path) -> LogFigureData:
     cols, cyc = plant_and_timing(path)
     meta = read_metadata(path)
     f, source = whirl_frequency(path)
-    return LogFigureData(Path(path).name, cols, cyc, meta, clearances(meta, cols.n_bearings), reference_orbit(path),
-                         f, source)
+    run, sc = meta.get("run", {}), meta.get("scenario", {})
+    law = log_law(run)
+
+    def num(d: dict, key: str) -> float | None:
+        try:
+            return float(d[key])
+        except (KeyError, TypeError, ValueError):
+            return None
+
+    case = {"bearing_length_m": num(sc, "bearing.length"), "speed_rad_s": num(run, "speed_rad_s"),
+            "omega_w_rad_s": num(run, "instability_speed_rad_s"), "gamma": None if law is None else law.gammas[0]}
+    return LogFigureData(Path(path).name, case, cols, cyc, meta, clearances(meta, cols.n_bearings),
+                         reference_orbit(path), f, source)
 
 
 def compare_logs(a: str | Path, b: str | Path) -> dict:
@@ -242,24 +255,16 @@ def replay_controller(path: str | Path) -> dict:
     counter of the recorded frame it answers, so the comparison covers the law, the delay line, the
     saturation flags and the encoding. Reports the first divergence.
     """
-    from controller.law import LawParams
     from cosim.run.exchange import InProcessExchange
 
     path = open_log_checked(path)
     meta = read_metadata(path).get("run", {})
-    def optional(key, kind):
-        v = meta.get(key, "None")
-        return None if v == "None" else kind(v)
-
-    try:
-        law = LawParams(float(meta["gamma"]), float(meta["force_limit_n"]), int(meta["delay_samples"]),
-                        optional("gamma2", float), optional("force_limit2_n", float), optional("delay_samples2", int))
-        rate = float(meta["sample_rate_hz"])
-    except KeyError as exc:
-        raise ReplayError(f"{path}: metadata lacks {exc} (not a rotor-cosim run log?)") from None
+    law = log_law(meta)
+    if law is None:
+        raise ReplayError(f"{path}: its metadata has no control law (not a rotor-cosim run log?)")
     if meta.get("mode", "lockstep") != "lockstep":
         raise ReplayError(f"{path}: only lock-step runs replay deterministically (this one is {meta.get('mode')})")
-    exchange = InProcessExchange(law, rate)
+    exchange = InProcessExchange(law)
     codec = exchange.codec
     meas_spec, cmd_spec = codec.measurement, codec.command
     pending: list = []  # replayed commands awaiting their recorded twin
@@ -288,7 +293,30 @@ def replay_controller(path: str | Path) -> dict:
         raise ReplayError(f"{path}: no measurement/command frames to replay")
     return {"log_path": str(path), "commands_compared": compared, "commands_matched": matched,
             "identical": matched == compared, "first_divergence": first,
-            "law": {"gamma": law.gamma, "force_limit_n": law.force_limit, "delay_samples": law.delay_samples}}
+            "law": law.to_dict()}
+
+
+def log_law(run_meta: dict[str, str]):
+    """The control law of a log's run (its "law" record; older logs: the separate gamma, force limit and delay
+    fields), or None when the log has none."""
+    import json
+
+    from controller.law import ControlLaw, LawError, SlotLaw
+
+    try:
+        if "law" in run_meta:
+            return ControlLaw.from_dict(json.loads(run_meta["law"]))
+        s1 = SlotLaw(float(run_meta["gamma"]), float(run_meta["force_limit_n"]), int(run_meta["delay_samples"]))
+
+        def slot2(key: str, field: str, kind):
+            v = run_meta.get(key, "None")
+            return {} if v == "None" else {field: kind(v)}
+
+        s2 = dc_replace(s1, **slot2("gamma2", "gamma", float), **slot2("force_limit2_n", "force_limit_n", float),
+                        **slot2("delay_samples2", "delay_samples", int))
+        return ControlLaw((s1, s2), float(run_meta["sample_rate_hz"]))
+    except (KeyError, ValueError, LawError):
+        return None
 
 
 def _cmd_dict(c) -> dict:

@@ -35,8 +35,10 @@ from pathlib import Path
 
 from cosim.errors import UserError
 
-RUN_AXES = {"gamma": "gamma", "force_limit": "force_limit_n", "sample_rate": "sample_rate_hz",
-            "delay_samples": "delay_samples", "speed_offset_rpm": "speed_offset_rpm"}
+#: axis -> the run set-up's LawRequest field (the law's axes) or RunConfig field (speed)
+LAW_AXES = {"gamma": "gamma", "force_limit": "force_limit_n", "sample_rate": "sample_rate_hz",
+            "delay_samples": "delay_samples"}
+RUN_AXES = {**LAW_AXES, "speed_offset_rpm": "speed_offset_rpm"}
 INT_AXES = {"delay_samples"}
 
 
@@ -142,7 +144,7 @@ def _flatten_axes(axes: dict, prefix: str = "") -> dict:
 
 def point_key(spec: SweepSpec, point: dict) -> str:
     blob = json.dumps({"point": point, "duration": spec.duration_s, "controller": spec.controller,
-                       "scenario": spec.scenario, "set": spec.overrides, "version": 2}, sort_keys=True)
+                       "scenario": spec.scenario, "set": spec.overrides, "version": 3}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 
@@ -157,14 +159,16 @@ def run_point(spec: SweepSpec, point: dict, out_dir: str, omega_w_rad_s: float |
     ``omega_w_rad_s``: the point's instability speed, computed once per scenario by the parent.
     """
     from cosim.run.executor import run_cosim
-    from cosim.run.setup import RunConfig
+    from cosim.run.setup import LawRequest, RunConfig, law_for_scenario
     from plant.scenario import resolve_scenario
 
     row: dict = {**point}
     try:
         scenario = resolve_scenario(spec.scenario, list(_scenario_overrides(spec, point)))
-        kw = {RUN_AXES[k]: v for k, v in point.items() if k in RUN_AXES}
-        cfg = RunConfig(name="sweep", duration_s=spec.duration_s, plots=False, log_dir=Path(out_dir) / "logs", **kw)
+        law = law_for_scenario(scenario, LawRequest(**{LAW_AXES[k]: v for k, v in point.items() if k in LAW_AXES}))
+        kw = {RUN_AXES[k]: v for k, v in point.items() if k in RUN_AXES and k not in LAW_AXES}
+        cfg = RunConfig(name="sweep", duration_s=spec.duration_s, law=law, plots=False,
+                        log_dir=Path(out_dir) / "logs", **kw)
         if spec.controller == "inprocess":
             from cosim.run.inprocess import run_inprocess
 
@@ -212,6 +216,13 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, workers: int | None = Non
     except ValueError as exc:
         raise SweepError(f"sweep scenario: {exc}") from None
     points = spec.points()
+    from cosim.run.setup import LawRequest, law_for_scenario
+
+    for p in points:  # every point's law is checked before any work (a bad value is one line, not a failed row)
+        try:
+            law_for_scenario(scenario, LawRequest(**{LAW_AXES[k]: v for k, v in p.items() if k in LAW_AXES}))
+        except ValueError as exc:
+            raise SweepError(f"sweep point {p}: {exc}") from None
     todo, rows_by_key = [], {}
     for p in points:
         k = point_key(spec, p)

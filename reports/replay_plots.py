@@ -18,20 +18,6 @@ from reports.run_plots import force_figure
 PSD_DECADES = 7  # the spectrum shows this many decades below its peak
 
 
-def _float(d: dict, key: str) -> float | None:
-    try:
-        return float(d[key])
-    except (KeyError, TypeError, ValueError):
-        return None
-
-
-def log_case(meta: dict) -> str:
-    """The case line of a log's figures, from its run and scenario metadata."""
-    run, sc = meta.get("run", {}), meta.get("scenario", {})
-    return case_label(bearing_length_m=_float(sc, "bearing.length"), speed_rad_s=_float(run, "speed_rad_s"),
-                      omega_w_rad_s=_float(run, "instability_speed_rad_s"), gamma=_float(run, "gamma"))
-
-
 def plot_log(data, out_dir: str | Path, *, keep: list | None = None) -> list[str]:
     """Time history, orbit over the reference orbit, spectrum (whirl frequency), control force, timing histogram.
 
@@ -52,7 +38,7 @@ def plot_log(data, out_dir: str | Path, *, keep: list | None = None) -> list[str
     has_ref = ref is not None and len(ref["orbit_y"]) > 0
     f_whirl, f_source = data.whirl_frequency_hz, data.whirl_frequency_source
     period = 1.0 / f_whirl if f_whirl else None
-    case = log_case(data.metadata)
+    case = case_label(**data.case)
     out = []
 
     def save(fig, name):

@@ -19,6 +19,7 @@ from buscontract.busconfig import open_bus
 from buscontract.endpoint import ContractMismatchError, PlantLink
 from buscontract.messages import Measurement
 from controller.launch import ControllerOptions, ControllerProcess
+from controller.law import ControlLaw
 from cosim.conformance.stdio_bridge import StdioBridge
 from tests import _controller_drive as drive
 from tests._c_build import controller_binary, have_gcc
@@ -28,8 +29,8 @@ pytestmark = pytest.mark.skipif(not have_gcc(), reason="needs gcc and make")
 
 def _builtin(channel: str) -> tuple[list, dict]:
     bus = open_bus("rotorbus", channel)
-    opts = ControllerOptions(gamma=drive.GAMMA, force_limit=drive.FMAX, sample_rate=drive.RATE,
-                             delay_samples=drive.DELAY, watchdog_timeout=drive.WATCHDOG, bus_interface="rotorbus",
+    opts = ControllerOptions(ControlLaw.uniform(drive.GAMMA, drive.FMAX, drive.DELAY, drive.RATE),
+                             watchdog_timeout=drive.WATCHDOG, bus_interface="rotorbus",
                              bus_channel=channel, session=drive.SESSION)
     ctrl = ControllerProcess(opts).start()
     try:

@@ -19,7 +19,7 @@ from buscontract import e2e
 from buscontract.busconfig import open_bus
 from buscontract.codec import Codec
 from controller.core import CoreConfig, Mode
-from controller.law import LawParams
+from controller.law import ControlLaw
 from controller.process import ControllerLoop, LoopConfig
 from cosim.cli import main
 from cosim.conformance.checker import Checker, ControllerSpec, check_controller
@@ -45,7 +45,8 @@ class _CrcBlindCodec(Codec):
 
 def _broken_loop(flaw: str, bus: can.BusABC, session: int | None = None) -> ControllerLoop:
     """The built-in controller's loop with one flaw ("none": none), free or bound to ``session``."""
-    config = LoopConfig(CoreConfig(LawParams(GAMMA, FMAX, DELAY), Mode.LOCKSTEP, 5000.0, WATCHDOG), 0.1, session)
+    law = ControlLaw.uniform(GAMMA, FMAX, DELAY, 5000.0)
+    config = LoopConfig(CoreConfig(law, Mode.LOCKSTEP, WATCHDOG), 0.1, session)
     loop = ControllerLoop(bus, config, codec=_CrcBlindCodec() if flaw == "ignores-crc" else None)
     if flaw == "wrong-sign":
         loop.core.law._g1 = loop.core.law._g2 = -GAMMA  # both actuator slots
@@ -129,7 +130,7 @@ def test_nothing_listening_fails_the_handshake_and_skips_the_rest(capsys):
 
 
 @pytest.mark.parametrize(("argv", "message"), [
-    (["--gamma", "-8e13", "--force-limit", "500"], "force_limit must be in (0, 134.217727] N, got 500.0"),
+    (["--gamma", "-8e13", "--force-limit", "500"], "force_limit must be in (0, 134.217727] N"),
     (["--gamma", "1e13", "--force-limit", "1"], "gamma must be a finite number in [-1e+16, 0]"),
     (["--gamma", "-8e13", "--force-limit", "1", "--status-period", "0"], "status_period must be in (0, 10] s"),
     (["--gamma", "-8e13", "--force-limit", "1", "--session", "0"], "--session must be in [1, 65535], got 0"),

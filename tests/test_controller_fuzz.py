@@ -12,7 +12,7 @@ from buscontract.endpoint import Endpoint
 from buscontract.messages import Command, Measurement, PlantState, PlantStatus
 from buscontract.spec import CONTROLLER_NODE, PLANT_NODE
 from controller.core import CoreConfig, Mode
-from controller.law import LawParams
+from controller.law import ControlLaw
 from controller.process import ControllerLoop, LoopConfig
 
 CODEC = Codec()
@@ -34,7 +34,7 @@ class FakeBus:
 
 def new_loop() -> tuple[ControllerLoop, FakeBus]:
     bus = FakeBus()
-    cfg = LoopConfig(CoreConfig(LawParams(-8e13, 50.0, 0), Mode.LOCKSTEP, 1000.0), 0.0, SESSION)
+    cfg = LoopConfig(CoreConfig(ControlLaw.uniform(-8e13, 50.0, 0, 1000.0), Mode.LOCKSTEP), 0.0, SESSION)
     return ControllerLoop(bus, cfg, codec=CODEC), bus  # type: ignore[arg-type]
 
 

@@ -25,7 +25,7 @@ from buscontract.messages import (
 from buscontract.rotorbus import RotorBus
 from controller import cli
 from controller.launch import ControllerOptions, ControllerProcess
-from controller.law import CubicLaw, LawParams
+from controller.law import ControlLaw, CubicLaw
 
 __all__ = ["bus_dir"]
 CODEC = Codec()
@@ -33,10 +33,10 @@ GAMMA, FMAX = -8e13, 50.0
 
 
 def options(channel: str, **kw: object) -> ControllerOptions:
-    base = {"gamma": GAMMA, "force_limit": FMAX, "sample_rate": 5000.0, "delay_samples": 3,
-            "bus_interface": "rotorbus", "bus_channel": channel, "status_period": 0.05}
+    law = kw.pop("law", ControlLaw.uniform(GAMMA, FMAX, 3, 5000.0))
+    base = {"bus_interface": "rotorbus", "bus_channel": channel, "status_period": 0.05}
     base.update(kw)
-    return ControllerOptions(**base)  # type: ignore[arg-type]
+    return ControllerOptions(law, **base)  # type: ignore[arg-type]
 
 
 def expected_command(law: CubicLaw, m: Measurement, session: int) -> Command:
@@ -72,7 +72,7 @@ def test_lockstep_answers_n_frames_with_exactly_n_commands(bus_dir: Path) -> Non
         cp = ControllerProcess(options("ls")).start()  # unbound: pairs on request
         try:
             assert link.wait_for_controller(10.0, pair=True).state is ControllerState.INIT
-            law = CubicLaw(LawParams(GAMMA, FMAX, 3))
+            law = CubicLaw(ControlLaw.uniform(GAMMA, FMAX, 3, 5000.0))
             for k in range(n):
                 m = sample(k)
                 assert link.exchange(m, timeout=5.0) == expected_command(law, m, link.session)
@@ -102,7 +102,8 @@ def test_sigint_clean_shutdown_writes_stats_json(bus_dir: Path, tmp_path: Path) 
     out = tmp_path / "stats.json"
     with RotorBus("si") as bus:
         link = PlantLink(bus, CODEC)
-        with ControllerProcess(options("si", session=link.session, stats_json=out, delay_samples=0)) as cp:
+        law = ControlLaw.uniform(GAMMA, FMAX, 0, 5000.0)
+        with ControllerProcess(options("si", session=link.session, stats_json=out, law=law)) as cp:
             link.wait_for_controller(10.0)
             link.exchange(sample(0), timeout=5.0)
             stats = cp.stop(signal.SIGINT)
@@ -116,7 +117,8 @@ def test_live_bad_frames_counted_and_plant_stop_ends_the_process(bus_dir: Path) 
     """Oracle: reject counting over a real bus; PlantStatus STOP makes the process exit 0."""
     with RotorBus("bad") as bus:
         link = PlantLink(bus, CODEC)
-        with ControllerProcess(options("bad", session=link.session, delay_samples=0)) as cp:
+        law = ControlLaw.uniform(GAMMA, FMAX, 0, 5000.0)
+        with ControllerProcess(options("bad", session=link.session, law=law)) as cp:
             link.wait_for_controller(10.0)
             good = link.endpoint.encode(sample(0))
             corrupt = link.endpoint.encode(sample(1))
@@ -138,8 +140,8 @@ def test_realtime_mode_watchdog_trips_and_recovers(bus_dir: Path) -> None:
     rate, timeout = 500.0, 0.2
     with RotorBus("rt") as bus:
         link = PlantLink(bus, CODEC)
-        opts = options("rt", session=link.session, mode="realtime", sample_rate=rate, watchdog_timeout=timeout,
-                       delay_samples=0)
+        opts = options("rt", session=link.session, mode="realtime", watchdog_timeout=timeout,
+                       law=ControlLaw.uniform(GAMMA, FMAX, 0, rate))
         with ControllerProcess(opts) as cp:
             link.wait_for_controller(10.0)
             log: list[tuple[float, Command]] = []
@@ -177,14 +179,14 @@ def test_realtime_mode_watchdog_trips_and_recovers(bus_dir: Path) -> None:
 @pytest.mark.parametrize(
     ("argv", "message"),
     [(["--gamma", "5", "--force-limit", "10", "--sample-rate", "100"],
-      "argument --gamma: must be a number in [-1e+16, 0] N/m^3"),
-     (["--gamma", "abc", "--force-limit", "10", "--sample-rate", "100"], "argument --gamma: must be a number"),
+      "argument --gamma: must be a finite number in [-1e+16, 0] N/m^3"),
+     (["--gamma", "abc", "--force-limit", "10", "--sample-rate", "100"], "argument --gamma: must be a finite number"),
      (["--gamma", "-1e13", "--force-limit", "500", "--sample-rate", "100"],
-      "argument --force-limit: must be a number in (0, 134.217727] N"),
+      "argument --force-limit: must be in (0, 134.217727] N"),
      (["--gamma", "-1e13", "--force-limit", "5", "--sample-rate", "0"],
-      "argument --sample-rate: must be a number in (0, 100000] Hz"),
+      "argument --sample-rate: must be in [10, 20000] Hz"),
      (["--gamma", "-1e13", "--force-limit", "5", "--sample-rate", "10", "--delay-samples", "-2"],
-      "argument --delay-samples: must be an integer in [0, 100000]"),
+      "argument --delay-samples: must be an integer in [0, 1000]"),
      (["--gamma", "-1e13", "--force-limit", "5", "--sample-rate", "10", "--mode", "fast"],
       "invalid choice: 'fast'"),
      (["--gamma", "-1e13", "--force-limit", "5", "--sample-rate", "10", "--watchdog-timeout",

@@ -6,10 +6,10 @@ import pytest
 
 from buscontract.messages import ControllerState, Measurement
 from controller.core import ControllerCore, CoreConfig, Mode
-from controller.law import CubicLaw, LawParams
+from controller.law import ControlLaw, CubicLaw
 from controller.watchdog import TickScheduler, Watchdog, WatchdogState
 
-PARAMS = LawParams(-8e13, 50.0, 1)
+PARAMS = ControlLaw.uniform(-8e13, 50.0, 1, 1000.0)
 
 
 def meas(k: int, u: float = 1e-5) -> Measurement:
@@ -41,7 +41,7 @@ def test_tick_scheduler_counts_skipped_and_late_ticks() -> None:
 def test_lockstep_failsafe_frame_keeps_the_answers_reproducible() -> None:
     """Oracle: lock-step contract — a watchdog trip sends one zero-force failsafe command and
     leaves the law untouched, so the answers equal an uninterrupted run bit for bit."""
-    core = ControllerCore(CoreConfig(PARAMS, Mode.LOCKSTEP, 1000.0, watchdog_timeout=1.0))
+    core = ControllerCore(CoreConfig(PARAMS, Mode.LOCKSTEP, watchdog_timeout=1.0))
     ref = CubicLaw(PARAMS)
     us = [1e-5, 3e-5, 1e-4, -2e-5]
     got = [core.on_measurement(meas(0, us[0]), 0.0), core.on_measurement(meas(1, us[1]), 0.5)]
@@ -61,7 +61,7 @@ def test_lockstep_failsafe_frame_keeps_the_answers_reproducible() -> None:
 def test_realtime_ticks_hold_latest_sample_and_fail_safe() -> None:
     """Oracle: real-time contract — zero-order hold of the latest sample, failsafe before the
     first sample and after the timeout, delay line emptied on a trip."""
-    core = ControllerCore(CoreConfig(LawParams(-8e13, 50.0, 0), Mode.REALTIME, 1000.0,
+    core = ControllerCore(CoreConfig(ControlLaw.uniform(-8e13, 50.0, 0, 1000.0), Mode.REALTIME,
                                      watchdog_timeout=0.01))
     first = core.on_tick(0.000)
     assert first.failsafe and first.force == (0.0, 0.0)
@@ -80,7 +80,7 @@ def test_realtime_ticks_hold_latest_sample_and_fail_safe() -> None:
 
 def test_realtime_trip_clears_delayed_forces() -> None:
     """Oracle: after a trip with N = 2, the first two ticks after recovery send zero force."""
-    core = ControllerCore(CoreConfig(LawParams(-8e13, 50.0, 2), Mode.REALTIME, 1000.0,
+    core = ControllerCore(CoreConfig(ControlLaw.uniform(-8e13, 50.0, 2, 1000.0), Mode.REALTIME,
                                      watchdog_timeout=0.01))
     core.on_measurement(meas(1, 1e-4), 0.0)
     for t in (0.001, 0.002, 0.003):
@@ -95,9 +95,9 @@ def test_realtime_trip_clears_delayed_forces() -> None:
 def test_core_config_validation() -> None:
     """Oracle: parameter ranges — sample rate (0, 1e5] Hz, watchdog (0, 3600] s."""
     with pytest.raises(ValueError, match="sample_rate must be in"):
-        CoreConfig(PARAMS, sample_rate=0.0)
+        PARAMS.with_sample_rate(0.0)
     with pytest.raises(ValueError, match="watchdog_timeout must be in"):
         CoreConfig(PARAMS, watchdog_timeout=-1.0)
-    assert CoreConfig(PARAMS, Mode.REALTIME, 5000.0).timeout == pytest.approx(0.05)
-    assert CoreConfig(PARAMS, Mode.REALTIME, 100.0).timeout == pytest.approx(0.2)
-    assert CoreConfig(PARAMS, Mode.LOCKSTEP, 100.0).timeout == 1.0
+    assert CoreConfig(PARAMS.with_sample_rate(5000.0), Mode.REALTIME).timeout == pytest.approx(0.05)
+    assert CoreConfig(PARAMS.with_sample_rate(100.0), Mode.REALTIME).timeout == pytest.approx(0.2)
+    assert CoreConfig(PARAMS.with_sample_rate(100.0), Mode.LOCKSTEP).timeout == 1.0

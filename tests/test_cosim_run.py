@@ -12,6 +12,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from controller.law import ControlLaw
 from cosim.log.reader import read_messages, read_metadata
 from cosim.run.executor import run_cosim
 from cosim.run.setup import RunConfig
@@ -24,8 +25,8 @@ SUPER = apply_overrides(load_scenario(), ["bearing.length=0.0175"])
 @pytest.fixture(scope="module")
 def base(tmp_path_factory):
     d = tmp_path_factory.mktemp("cosim")
-    return RunConfig(name="t", speed_offset_rpm=2.0, duration_s=1.0, gamma=0.0, sample_rate_hz=2000.0,
-                     log_dir=d, plots=False)
+    return RunConfig(name="t", speed_offset_rpm=2.0, duration_s=1.0, log_dir=d, plots=False,
+                     law=ControlLaw.uniform(0.0, sample_rate_hz=2000.0))
 
 
 def children_of(pid: int) -> list[int]:
@@ -55,7 +56,7 @@ def test_supercritical_run_matches_cmr_reference(base):
 def test_lockstep_runs_are_deterministic(base, tmp_path):
     """Oracle: lock-step semantics. Two runs with control log bit-identical plant signals."""
     # a generous command timeout: on a loaded machine a late answer is waited for, not held over
-    cfg = replace(base, gamma=-8e13, duration_s=0.5, command_timeout_s=10.0)
+    cfg = replace(base, law=base.law.with_gamma(-8e13), duration_s=0.5, command_timeout_s=10.0)
     paths = []
     for i in range(2):
         r = run_cosim(SUPER, replace(cfg, log_path=tmp_path / f"d{i}.mcap"))
@@ -175,7 +176,7 @@ def test_summary_json_written(base):
 
 def test_realtime_mode_paces_to_the_wall_clock_and_counts_misses(base):
     """Oracle: the wall clock. A 1 kHz real-time run of 0.5 s takes about 0.5 s and reports its deadline misses."""
-    r = run_cosim(SUPER, replace(base, mode="realtime", sample_rate_hz=1000.0, duration_s=0.5))
+    r = run_cosim(SUPER, replace(base, mode="realtime", law=base.law.with_sample_rate(1000.0), duration_s=0.5))
     t = r["timing"]
     assert r["end_reason"] == "completed" and t["cycles"] == 500
     assert 0.45 < t["wall_s"] < 1.5
@@ -200,7 +201,7 @@ def test_busy_poll_applies_to_lockstep_on_the_embedded_bus_only(monkeypatch):
     monkeypatch.setenv("ROTORBUS_BUSY_POLL_US", "0")
     assert _busy_poll(RunConfig(bus_interface="rotorbus")) == ({}, None)
     with pytest.raises(ValueError, match=r"busy_poll_us = -5.0 is outside its allowed range \[0, 100000\] us"):
-        RunConfig(busy_poll_us=-5.0).validate()
+        RunConfig(busy_poll_us=-5.0)
 
 
 def test_log_time_never_decreases_in_file_order(base, tmp_path):

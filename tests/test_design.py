@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from controller.law import ControlLaw
 from cosim.cli import main
 from plant.design import GammaPolynomial, analyze_key, hopf_curve
 from plant.linear import instability_speed
@@ -135,8 +136,9 @@ def test_map_point_against_lockstep_run(tmp_path):
     red = reduce_rotor(pt.model, pt.omega_w_rad_s + 5.0 / RPM, order=11, gamma=g, actuator=act)
     # the delayed series' root-test radius puts this cycle at a/rho = 1.005, so it comes flagged
     cyc = min((c for c in red.cycles(include_invalid=True) if c.stable), key=lambda c: c.a)
-    cfg = RunConfig(name="design-point", sample_rate_hz=5000.0, duration_s=10.0, gamma=g, log_dir=Path(tmp_path),
-                    plots=False, start_state=tuple(cyc.state_at(0, pt.model, red)))
+    cfg = RunConfig(name="design-point", duration_s=10.0, log_dir=Path(tmp_path), plots=False,
+                    start_state=tuple(cyc.state_at(0, pt.model, red)), law=ControlLaw.uniform(g,
+                    sample_rate_hz=5000.0))
     out, _ = run_inprocess(pt.model.scenario, cfg, fmu_cache=str(Path(tmp_path) / "fmu"),
                            omega_w_rad_s=pt.omega_w_rad_s)
     assert out["outcome_kind"] == "whirl"

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.law import CubicLaw, LawParams
+from controller.law import ControlLaw, CubicLaw, LawError, SlotLaw
 from cosim.run.exchange import InProcessExchange
 from cosim.run.loop import LoopOptions, SlotMap, run_lockstep
 from cosim.run.plant_fmu import PlantSample
@@ -20,7 +20,7 @@ EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
 def test_each_slot_has_its_own_gain_limit_and_delay():
     """Oracle: the closed form sat(gamma_s u^3, F_s) of sample k - N_s, slot by slot."""
-    law = CubicLaw(LawParams(-2.0, 10.0, 2, gamma2=-3.0, force_limit2=20.0, delay_samples2=0))
+    law = CubicLaw(ControlLaw((SlotLaw(-2.0, 10.0, 2), SlotLaw(-3.0, 20.0, 0)), 1000.0))
     u = [1.0, 2.0, 3.0, 0.5, 1.5]
     out = [law.step(x, x) for x in u]
     for k, o in enumerate(out):
@@ -29,10 +29,10 @@ def test_each_slot_has_its_own_gain_limit_and_delay():
         assert o.force == (f1, f2)
         assert o.saturated == (k >= 2 and abs(2.0 * u[k - 2] ** 3) > 10, abs(3.0 * u[k] ** 3) > 20)
     # one law for both slots (the paper's rotor): the outputs of a single shared delay line
-    same = CubicLaw(LawParams(-2.0, 100.0, 1, gamma2=-2.0, delay_samples2=1))
+    same = CubicLaw(ControlLaw((SlotLaw(-2.0, 100.0, 1), SlotLaw(-2.0, 100.0, 1)), 1000.0))
     assert [same.step(x, -x).force for x in u] == [(0.0, 0.0)] + [(-2.0 * x ** 3, 2.0 * x ** 3) for x in u[:-1]]
-    with pytest.raises(ValueError, match=r"gamma2 must be a finite number in \[-1e\+16, 0\]"):
-        LawParams(-1.0, 1.0, gamma2=1.0)
+    with pytest.raises(LawError, match=r"gamma2 must be a finite number in \[-1e\+16, 0\]"):
+        ControlLaw((SlotLaw(-1.0, 1.0), SlotLaw(1.0, 1.0)), 1000.0)
 
 
 class _LayoutPlant:
@@ -65,7 +65,7 @@ class _LayoutPlant:
 
 class _Recording(InProcessExchange):
     def __init__(self, law):
-        super().__init__(law, 1000.0)
+        super().__init__(law)
         self.sent: list = []
 
     def send(self, meas, t):
@@ -83,7 +83,7 @@ def test_slots_carry_each_actuators_foundation(bearings, actuators, tmp_path):
     from cosim.replay import plant_columns
 
     plant = _LayoutPlant(bearings, actuators)
-    ex = _Recording(LawParams(-1e12, 1.0, 0, gamma2=-2e12))
+    ex = _Recording(ControlLaw((SlotLaw(-1e12, 1.0, 0), SlotLaw(-2e12, 1.0, 0)), 1000.0))
     meta = {"run": {"n_bearings": str(bearings), "n_actuators": str(len(actuators))}}
     path = tmp_path / "slots.mcap"
     with open_log(path, metadata=meta, attachments={}, types=channels(bearings, len(actuators))) as log:
@@ -121,29 +121,21 @@ def test_more_actuators_than_bus_slots_is_refused(tmp_path):
 def test_scenario_actuators_set_the_slots_law():
     """Oracle: the overhung example's [[actuators]]: F_max 50 N and 0.2 ms = 1 sample at 5000 Hz on both slots;
     options override them, and a delay that is no whole number of samples is refused."""
-    import argparse
-
-    from cosim.cli.run import actuator_slots
-    from cosim.errors import UserError
+    from cosim.run.setup import LawRequest, SlotError, law_for_scenario
     from plant.scenario import load_scenario, resolve_scenario
 
-    def args(**kw):
-        base = dict(gamma=None, force_limit=None, delay_samples=None, sample_rate=None, overrides=[])
-        return argparse.Namespace(**{**base, **kw})
-
     sc = load_scenario(EXAMPLES / "overhung_rotor.toml")
-    s = actuator_slots(args(), sc)
-    assert (s["force_limit_n"], s["force_limit2_n"], s["delay_samples"], s["delay_samples2"]) == (50.0, None, 1, None)
-    assert s["gamma"] == -8e13 and s["sample_rate_hz"] == 5000.0  # gamma 0 in the file: the run's default
-    s = actuator_slots(args(gamma=-1e13, force_limit=2.0, delay_samples=0), sc)
-    assert (s["gamma"], s["force_limit_n"], s["delay_samples"]) == (-1e13, 2.0, 0)
+    law = law_for_scenario(sc)
+    assert law.force_limits_n == (50.0, 50.0) and law.delays == (1, 1)
+    assert law.gammas == (-8e13, -8e13) and law.sample_rate_hz == 5000.0  # gamma 0 in the file: the run's default
+    law = law_for_scenario(sc, LawRequest(gamma=-1e13, force_limit_n=2.0, delay_samples=0))
+    assert law.slots[0] == SlotLaw(-1e13, 2.0, 0) and law.uniform_slots
     sc2 = resolve_scenario(EXAMPLES / "overhung_rotor.toml", ["actuators.2.gamma=-3e13", "actuators.1.gamma=-1e13"])
-    s = actuator_slots(args(), sc2)
-    assert (s["gamma"], s["gamma2"]) == (-1e13, -3e13)
-    with pytest.raises(UserError, match=r"actuators.1.delay = 0.00015 s is not a whole number of samples"):
-        actuator_slots(args(), resolve_scenario(EXAMPLES / "overhung_rotor.toml", ["actuators.1.delay=0.00015"]))
-    with pytest.raises(UserError, match=r"actuators.1.sample_rate = 5000 Hz differs from --sample-rate"):
-        actuator_slots(args(sample_rate=2000.0), sc)
+    assert law_for_scenario(sc2).gammas == (-1e13, -3e13)
+    with pytest.raises(SlotError, match=r"actuators.1.delay = 0.00015 s is not a whole number of samples"):
+        law_for_scenario(resolve_scenario(EXAMPLES / "overhung_rotor.toml", ["actuators.1.delay=0.00015"]))
+    with pytest.raises(SlotError, match=r"actuators.1.sample_rate = 5000 Hz differs from the run's sample rate"):
+        law_for_scenario(sc, LawRequest(sample_rate_hz=2000.0))
 
 
 def _direct_sampled(plan, gammas, force_limit_n: float, rate_hz: float, n: int) -> np.ndarray:
@@ -193,19 +185,20 @@ def test_three_bearing_run_matches_direct_integration_at_every_bearing(tmp_path)
     c = plan.model.bearing.clearance
     summary, rec = run_inprocess(sc, cfg, omega_w_rad_s=plan.op.omega_w_rad_s)
     assert rec.n == n and rec.relative.shape == (3, 2, n) and summary["end_reason"] == "completed"
-    direct = _direct_sampled(plan, [cfg.gamma] * 2, cfg.force_limit_n, cfg.sample_rate_hz, n)
+    direct = _direct_sampled(plan, list(cfg.law.gammas), cfg.law.slots[0].force_limit_n, cfg.sample_rate_hz, n)
     assert np.abs(rec.relative - direct).max() / c < 1e-6
     assert np.abs(rec.relative[0] - rec.relative[2]).max() / c < 1e-9
     assert np.ptp(rec.relative[0, 0]) / c > 0.02  # a whirl orbit, not a rotor at rest
     assert [b["bearing"] for b in summary["bearings"]] == [1, 2, 3]
 
     sc2 = resolve_scenario(EXAMPLES / "two_disk_three_bearings.toml", ["actuators.2.gamma=-3e13"])
-    cfg2 = RunConfig(name="g3bus", duration_s=0.03, log_dir=tmp_path, plots=False, gamma=-8e13, gamma2=-3e13)
+    cfg2 = RunConfig(name="g3bus", duration_s=0.03, log_dir=tmp_path, plots=False,
+                     law=ControlLaw((SlotLaw(-8e13, 1.0), SlotLaw(-3e13, 1.0)), 5000.0))
     plan2 = prepare_run(sc2, cfg2)
     bus = run_cosim(sc2, cfg2, plan=plan2)
     assert bus["end_reason"] == "completed" and bus["bus"]["missed_commands"] == 0
     cols = plant_columns(bus["log_path"])
-    direct2 = _direct_sampled(plan2, [-8e13, -3e13], cfg2.force_limit_n, cfg2.sample_rate_hz, n)
+    direct2 = _direct_sampled(plan2, [-8e13, -3e13], cfg2.law.slots[0].force_limit_n, cfg2.sample_rate_hz, n)
     assert cols.relative.shape == (3, 2, n)
     assert np.abs(cols.relative - direct2).max() / c < 1e-6
     assert np.abs(cols.relative[0] - cols.relative[2]).max() / c > 1e-5  # the unequal gains break the symmetry

@@ -40,7 +40,7 @@ from buscontract.rotorbus import RotorBus
 from controller import cli
 from controller.core import CoreConfig, Mode
 from controller.launch import ControllerOptions, ControllerProcess
-from controller.law import CubicLaw, LawParams
+from controller.law import ControlLaw, CubicLaw
 from controller.process import ControllerLoop, LoopConfig
 
 __all__ = ["bus_dir"]
@@ -81,7 +81,8 @@ def expected(law: CubicLaw, m: Measurement, session: int) -> Command:
 
 def bound_loop(session: int | None = 0x1234, heartbeat_timeout: float = 3.0) -> tuple[ControllerLoop, FakeBus]:
     bus = FakeBus()
-    cfg = LoopConfig(CoreConfig(LawParams(-8e13, 50.0, 0), Mode.LOCKSTEP, 1000.0), 0.0, session, heartbeat_timeout)
+    law = ControlLaw.uniform(-8e13, 50.0, 0, 1000.0)
+    cfg = LoopConfig(CoreConfig(law, Mode.LOCKSTEP), 0.0, session, heartbeat_timeout)
     return ControllerLoop(bus, cfg, codec=CODEC, log=lambda line: None), bus  # type: ignore[arg-type]
 
 
@@ -158,7 +159,7 @@ def test_a_child_tied_to_its_master_gets_a_long_heartbeat_timeout() -> None:
     a controller tied to another process keeps the standalone default (no --heartbeat-timeout: 3 s)."""
     from controller.launch import CHILD_HEARTBEAT_TIMEOUT
 
-    base = ControllerOptions(-8e13, 1.0, 1000.0)
+    base = ControllerOptions(ControlLaw.uniform(-8e13, 1.0, 0, 1000.0))
     child = ControllerProcess(base).child_options()
     assert child.parent_pid == os.getpid() and child.heartbeat_timeout == CHILD_HEARTBEAT_TIMEOUT == 60.0
     assert "--heartbeat-timeout" in child.argv() and "60.0" in child.argv()
@@ -258,12 +259,11 @@ def test_two_pairs_on_one_named_channel_answer_only_their_own_master(bus_dir: Pa
     """Oracle: the in-process law of each pair (different gamma and delay) bit for bit, while the
     other pair's frames share the channel; each side counts the other's frames as foreign."""
     n = 150
-    laws = (LawParams(-8e13, 50.0, 0), LawParams(-2e13, 20.0, 3))
+    laws = (ControlLaw.uniform(-8e13, 50.0, 0, 5000.0), ControlLaw.uniform(-2e13, 20.0, 3, 5000.0))
     with RotorBus("shared") as bus_a, RotorBus("shared") as bus_b:
         links = (PlantLink(bus_a, CODEC, sample_rate=5000.0), PlantLink(bus_b, CODEC, sample_rate=5000.0))
-        opts = [ControllerOptions(gamma=p.gamma, force_limit=p.force_limit, sample_rate=5000.0,
-                                  delay_samples=p.delay_samples, bus_interface="rotorbus", bus_channel="shared",
-                                  session=link.session) for p, link in zip(laws, links, strict=True)]
+        opts = [ControllerOptions(p, bus_interface="rotorbus", bus_channel="shared", session=link.session)
+                for p, link in zip(laws, links, strict=True)]
         with ControllerProcess(opts[0]) as cp_a, ControllerProcess(opts[1]) as cp_b:
             for link, cp in ((links[0], cp_a), (links[1], cp_b)):
                 link.wait_for_controller(60.0, alive=cp.alive)
@@ -286,12 +286,13 @@ from buscontract.rotorbus import RotorBus
 from buscontract.endpoint import PlantLink
 from buscontract.messages import Measurement
 from controller.launch import ControllerOptions, ControllerProcess
+from controller.law import ControlLaw
 pair = sys.argv[2] == "pair"
 with RotorBus(sys.argv[1]) as bus:
     link = PlantLink(bus, sample_rate=1000.0)
     cp = None
     if not pair:
-        cp = ControllerProcess(ControllerOptions(-8e13, 1.0, 1000.0, bus_interface="rotorbus",
+        cp = ControllerProcess(ControllerOptions(ControlLaw.uniform(-8e13, 1.0, 0, 1000.0), bus_interface="rotorbus",
                                bus_channel=sys.argv[1], session=link.session)).start()
     link.wait_for_controller(60.0, pair=pair)
     link.exchange(Measurement(0, (1e-5, 1e-5), 100.0), 5.0)
@@ -335,7 +336,8 @@ def test_sigkill_of_the_master_ends_its_controller_child_within_5_s(bus_dir: Pat
 def test_standalone_controller_ends_after_its_master_dies_with_one_line(bus_dir: Path) -> None:
     """Oracle: --heartbeat-timeout 1 s — a controller started on its own, paired with a master that
     is then SIGKILLed, exits with code 1 within 5 s, naming the lost heartbeat, no traceback."""
-    opts = ControllerOptions(-8e13, 1.0, 1000.0, bus_interface="rotorbus", bus_channel="hil", heartbeat_timeout=1.0)
+    opts = ControllerOptions(ControlLaw.uniform(-8e13, 1.0, 0, 1000.0), bus_interface="rotorbus", bus_channel="hil",
+                             heartbeat_timeout=1.0)
     with ControllerProcess(opts) as cp:
         master = _start_master("hil", "pair")
         try:
@@ -361,7 +363,7 @@ def test_controller_of_another_contract_version_exits_1_with_one_line(bus_dir: P
     with code 1 and the one-line reason, no traceback."""
     with RotorBus("ver") as bus:
         link = PlantLink(bus, CODEC)
-        opts = ControllerOptions(-8e13, 1.0, 1000.0, bus_interface="rotorbus", bus_channel="ver",
+        opts = ControllerOptions(ControlLaw.uniform(-8e13, 1.0, 0, 1000.0), bus_interface="rotorbus", bus_channel="ver",
                                  session=link.session)
         with ControllerProcess(opts) as cp:
             link.wait_for_controller(60.0, alive=cp.alive)

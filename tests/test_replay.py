@@ -9,6 +9,7 @@ from pathlib import Path
 import can
 import pytest
 
+from controller.law import ControlLaw
 from cosim import replay
 from cosim.log.reader import read_metadata
 from cosim.log.writer import RunLog
@@ -21,12 +22,12 @@ from plant.scenario import apply_overrides, load_scenario
 def logs(tmp_path_factory):
     d = tmp_path_factory.mktemp("replay")
     sc = apply_overrides(load_scenario(), ["bearing.length=0.0175"])
-    base = RunConfig(name="r", speed_offset_rpm=2.0, duration_s=0.6, gamma=-8e13, sample_rate_hz=2000.0,
-                     log_dir=d, plots=False)
+    base = RunConfig(name="r", speed_offset_rpm=2.0, duration_s=0.6, log_dir=d, plots=False,
+                     law=ControlLaw.uniform(-8e13, sample_rate_hz=2000.0))
     a = run_cosim(sc, base)
     from dataclasses import replace
 
-    b = run_cosim(sc, replace(base, name="r2", gamma=0.0))
+    b = run_cosim(sc, replace(base, name="r2", law=base.law.with_gamma(0.0)))
     return a, b, d
 
 
@@ -40,7 +41,7 @@ def test_info_reports_channels_and_run(logs):
     a, _, _ = logs
     d = replay.log_info(a["log_path"])
     assert d["complete"] and d["channels"]["/plant"] == 1200 and d["channels"]["/timing"] == 1200
-    assert float(d["run"]["gamma"]) == -8e13 and d["summary"]["outcome"] == a["outcome"]
+    assert d["law"]["slots"][0]["gamma"] == -8e13 and d["summary"]["outcome"] == a["outcome"]
     assert d["simulated_s"] == pytest.approx(0.6, abs=1e-3)
     p = cli(a["log_path"], "--info", "--json")
     assert p.returncode == 0 and json.loads(p.stdout)["channels"]["/plant"] == 1200
@@ -56,7 +57,7 @@ def test_controller_replay_is_bit_identical_and_detects_a_change(logs, tmp_path,
     original = law.CubicLaw.__init__
 
     def changed(self, params, *args, **kw):
-        original(self, law.LawParams(params.gamma * 1.01, params.force_limit, params.delay_samples), *args, **kw)
+        original(self, params.with_gamma(params.gammas[0] * 1.01), *args, **kw)
 
     monkeypatch.setattr(law.CubicLaw, "__init__", changed)
     d2 = replay.replay_controller(a["log_path"])

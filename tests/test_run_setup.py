@@ -13,6 +13,7 @@ import can
 import numpy as np
 import pytest
 
+from controller.law import ControlLaw
 from cosim.run.setup import RunConfig
 from plant.scenario import apply_overrides, load_scenario
 from plant.transient import CycleMeasurement, label_outcome
@@ -163,12 +164,12 @@ class _RunawayPlant:
 def test_a_sensor_leaving_its_dbc_range_is_a_recorded_event():
     """Oracle: the DBC's UyfBearing1 range. The run ends with an event and keeps its record (no exception)."""
     from buscontract.codec import Codec
-    from controller.law import LawParams
+    from controller.law import ControlLaw
     from cosim.run.exchange import InProcessExchange
     from cosim.run.loop import LoopOptions, run_lockstep
 
     hi = Codec().measurement.signal("UyfBearing1").maximum
-    ex = InProcessExchange(LawParams(-8e13, 1.0, 0), 1000.0)
+    ex = InProcessExchange(ControlLaw.uniform(-8e13, 1.0, 0, 1000.0))
     rec = run_lockstep(_RunawayPlant(), ex, None, speed_rad_s=260.0, duration_s=10.0,
                        opts=LoopOptions(sample_rate_hz=1000.0, handle_signals=False))
     assert rec.end_reason == "sensor_out_of_range" and "UyfBearing1" in rec.end_detail
@@ -224,8 +225,8 @@ def counted_run(tmp_path_factory):
     from plant.model import build_model
 
     d = tmp_path_factory.mktemp("setup")
-    cfg = RunConfig(name="count", speed_offset_rpm=2.0, duration_s=0.6, gamma=-8e13, sample_rate_hz=2000.0,
-                    log_dir=d, plots=False)
+    cfg = RunConfig(name="count", speed_offset_rpm=2.0, duration_s=0.6, log_dir=d, plots=False,
+                    law=ControlLaw.uniform(-8e13, sample_rate_hz=2000.0))
     fmu_for(SUPER, cfg.operating_point(build_model(SUPER)), d / ".fmu-cache")  # built before counting
     orig_eq, orig_w = E.solve_equilibrium, L.instability_speed
     counts = {"omega_w": 0, "equilibrium": 0}
@@ -374,7 +375,8 @@ def test_uncontrolled_whip_is_whip_and_a_decaying_run_is_decay(tmp_path, offset_
     whips (growth ~ +0.04 1/s), below omega_w a start inside the unstable cycle decays, in 2 s."""
     from cosim.run.inprocess import run_inprocess
 
-    cfg = replace(RunConfig(), name=kind, duration_s=2.0, gamma=0.0, speed_offset_rpm=offset_rpm,
+    cfg = replace(RunConfig(), name=kind, duration_s=2.0, law=RunConfig().law.with_gamma(0.0),
+                  speed_offset_rpm=offset_rpm,
                   start_amplitude=start, log_dir=tmp_path, plots=False)
     s, _ = run_inprocess(load_scenario(), cfg)
     assert s["outcome_kind"] == kind, (s["outcome"], s["outcome_reason"])

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from controller.law import ControlLaw
 from plant.linear import instability_speed
 from plant.model import build_model
 from plant.rotor_cmr import RPM, reduce_rotor
@@ -88,8 +89,8 @@ def _lockstep(model, w, speed, fs, n, order, duration, tmp_path):
     stable = [c for c in red.cycles() if c.stable]
     cyc = min(stable, key=lambda c: c.a) if stable else None
     start = {"start_state": tuple(cyc.state_at(0, model, red))} if cyc else {"start_amplitude": 0.0335}
-    cfg = RunConfig(name="sampled", sample_rate_hz=fs, delay_samples=n, duration_s=duration, gamma=GAMMA,
-                    log_dir=Path(tmp_path), plots=False, **start)
+    cfg = RunConfig(name="sampled", duration_s=duration, log_dir=Path(tmp_path), plots=False, **start,
+                    law=ControlLaw.uniform(GAMMA, delay_samples=n, sample_rate_hz=fs))
     out, _ = run_inprocess(model.scenario, cfg, fmu_cache=str(Path(tmp_path) / "fmu"), omega_w_rad_s=w)
     return cyc, out
 
@@ -127,7 +128,7 @@ def test_run_reference_is_the_delayed_reduction_at_the_runs_rate(default_job):
 
     model, w, speed = default_job
     op = OperatingPoint.at(model, speed_offset_rad_s=5.0 / RPM, omega_w_rad_s=w)
-    cfg = RunConfig(sample_rate_hz=5000.0, delay_samples=0, gamma=GAMMA)
+    cfg = RunConfig(law=ControlLaw.uniform(GAMMA, delay_samples=0, sample_rate_hz=5000.0))
     ref = run_reference(op, cfg)
     assert ref.converged and ref.order >= 15 and ref.reduction.equilibrium is op.equilibrium
     assert ref.to_dict()["delay_in_reference"] and "0-sample delay at 5000 Hz" in ref.model_description
@@ -136,7 +137,7 @@ def test_run_reference_is_the_delayed_reduction_at_the_runs_rate(default_job):
     assert ref.cycle.amplitude_rms(0) == pytest.approx(cyc.amplitude_rms(0), rel=1e-7)
     assert ref.start_state(ref.cycle.amplitude_rms(0)) == pytest.approx(cyc.state_at(0, model, red), rel=1e-6,
                                                                         abs=1e-12)
-    cont = run_reference(op, RunConfig(sample_rate_hz=5000.0, gamma=GAMMA, reference_delay=False))
+    cont = run_reference(op, RunConfig(reference_delay=False, law=ControlLaw.uniform(GAMMA, sample_rate_hz=5000.0)))
     assert not cont.to_dict()["delay_in_reference"] and cont.actuator is None
     plain = [c for c in reduce_rotor(model, speed, order=cont.order, gamma=GAMMA).cycles() if c.stable]
     assert cont.cycle.amplitude_rms(0) == pytest.approx(min(c.amplitude_rms(0) for c in plain), rel=1e-7)
@@ -154,7 +155,8 @@ def test_default_job_stays_within_1_percent_of_the_runs_own_reference(tmp_path, 
     from cosim.run.setup import RunConfig
 
     sc = resolve_scenario(None, [])
-    cfg = RunConfig(name="controlled", sample_rate_hz=fs, log_dir=Path(tmp_path), plots=False)
+    cfg = RunConfig(name="controlled", log_dir=Path(tmp_path), plots=False, law=ControlLaw.uniform(-8e13,
+                    sample_rate_hz=fs))
     out, _ = run_inprocess(sc, cfg, fmu_cache=str(Path(tmp_path) / "fmu"))
     assert out["reference_includes_delay"] and out["reference_converged"]
     assert out["outcome_kind"] == "whirl"

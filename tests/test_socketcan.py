@@ -17,7 +17,7 @@ from buscontract.codec import Codec
 from buscontract.endpoint import PlantLink
 from buscontract.messages import Command, ControllerState, Measurement
 from controller.launch import ControllerOptions, ControllerProcess
-from controller.law import CubicLaw, LawParams
+from controller.law import ControlLaw, CubicLaw
 
 CODEC = Codec()
 GAMMA, FMAX = -8e13, 50.0
@@ -78,13 +78,13 @@ def test_controller_process_pairs_and_ignores_a_foreign_master_on_vcan0() -> Non
     with open_bus("socketcan", "vcan0") as bus, open_bus("socketcan", "vcan0") as other:
         link = PlantLink(bus, CODEC, sample_rate=5000.0)
         stranger = PlantLink(other, CODEC, session=link.session ^ 0x5A5A, sample_rate=5000.0)
-        opts = ControllerOptions(gamma=GAMMA, force_limit=FMAX, sample_rate=5000.0, delay_samples=2,
+        opts = ControllerOptions(ControlLaw.uniform(GAMMA, FMAX, 2, 5000.0),
                                  bus_interface="socketcan", bus_channel="vcan0", session=link.session,
                                  heartbeat_timeout=HEARTBEAT_TIMEOUT)
         with ControllerProcess(opts) as cp:
             status = link.wait_for_controller(START_TIMEOUT, alive=cp.alive)
             assert status.state is ControllerState.INIT and status.contract_version == CODEC.contract.version
-            law = CubicLaw(LawParams(GAMMA, FMAX, 2))
+            law = CubicLaw(ControlLaw.uniform(GAMMA, FMAX, 2, 5000.0))
             for k in range(n):
                 stranger.send_measurement(sample(1000 + k))
                 m = sample(k)
@@ -100,11 +100,11 @@ def test_free_controller_on_vcan0_pairs_on_request_and_ends_on_stop() -> None:
     (PairRequest), answers it bit for bit, and PlantStatus STOP ends it with exit code 0."""
     with open_bus("socketcan", "vcan0") as bus:
         link = PlantLink(bus, CODEC, sample_rate=5000.0)
-        opts = ControllerOptions(gamma=GAMMA, force_limit=FMAX, sample_rate=5000.0,
+        opts = ControllerOptions(ControlLaw.uniform(GAMMA, FMAX, 0, 5000.0),
                                  bus_interface="socketcan", bus_channel="vcan0", heartbeat_timeout=HEARTBEAT_TIMEOUT)
         with ControllerProcess(opts) as cp:
             link.wait_for_controller(START_TIMEOUT, pair=True, alive=cp.alive)
-            law = CubicLaw(LawParams(GAMMA, FMAX, 0))
+            law = CubicLaw(ControlLaw.uniform(GAMMA, FMAX, 0, 5000.0))
             for k in range(10):
                 m = sample(k)
                 assert link.exchange(m, timeout=REPLY_TIMEOUT) == expected(law, m, link.session)

@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from controller.law import ControlLaw
 from cosim.log.reader import read_messages
 from cosim.run.executor import run_cosim
 from cosim.run.inprocess import run_inprocess
@@ -72,8 +73,8 @@ def test_small_grid_runs_and_resumes_from_cache(tmp_path):
 def test_inprocess_controller_agrees_bit_for_bit_with_the_process(tmp_path):
     """Oracle: the separate controller process over the bus. Same code, same quantization: identical runs."""
     sc = apply_overrides(load_scenario(), ["bearing.length=0.0175"])
-    cfg = RunConfig(name="cmp", speed_offset_rpm=2.0, duration_s=0.3, gamma=-8e13, sample_rate_hz=2000.0,
-                    delay_samples=3, log_dir=tmp_path, plots=False)
+    cfg = RunConfig(name="cmp", speed_offset_rpm=2.0, duration_s=0.3, log_dir=tmp_path, plots=False,
+                    law=ControlLaw.uniform(-8e13, delay_samples=3, sample_rate_hz=2000.0))
     _, rec = run_inprocess(sc, cfg)
     b = run_cosim(sc, cfg)
     plant = [m.data for m in read_messages(b["log_path"], ["/plant"])]
@@ -113,9 +114,13 @@ def test_dask_scheduler_runs_the_same_points(tmp_path):
 
 
 def test_replace_keeps_config_valid():
-    """Oracle: the RunConfig validation contract for sweep-generated configs."""
-    with pytest.raises(ValueError, match="delay_samples"):
-        replace(RunConfig(), delay_samples=100).validate()
+    """Oracle: the validation contract -- a config or law that exists is valid; replace() checks again."""
+    from controller.law import LawError, SlotLaw
+
+    with pytest.raises(LawError, match="delay_samples"):
+        replace(RunConfig().law, slots=(SlotLaw(-1.0, 1.0, 1001), SlotLaw(-1.0)))
+    with pytest.raises(ValueError, match="duration_s"):
+        replace(RunConfig(), duration_s=-1.0)
 
 
 def test_a_known_instability_speed_gives_the_same_run(tmp_path):
@@ -124,8 +129,8 @@ def test_a_known_instability_speed_gives_the_same_run(tmp_path):
     from plant.model import build_model
 
     sc = apply_overrides(load_scenario(), ["bearing.length=0.0175"])
-    cfg = RunConfig(name="w", speed_offset_rpm=2.0, duration_s=0.2, gamma=-8e13, sample_rate_hz=2000.0,
-                    log_dir=tmp_path, plots=False)
+    cfg = RunConfig(name="w", speed_offset_rpm=2.0, duration_s=0.2, log_dir=tmp_path, plots=False,
+                    law=ControlLaw.uniform(-8e13, sample_rate_hz=2000.0))
     omega_w = instability_speed(build_model(sc)).speed_rad_s
     a, rec_a = run_inprocess(sc, cfg)
     b, rec_b = run_inprocess(sc, cfg, omega_w_rad_s=omega_w)

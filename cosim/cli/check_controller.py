@@ -89,8 +89,7 @@ def _start(args: argparse.Namespace, spec, interface: str | None, channel: str |
     if args.controller == "builtin":
         from controller.launch import ControllerOptions, ControllerProcess
 
-        opts = ControllerOptions(gamma=spec.gamma, force_limit=spec.force_limit, sample_rate=spec.sample_rate,
-                                 delay_samples=spec.delay_samples, watchdog_timeout=spec.watchdog_timeout,
+        opts = ControllerOptions(spec.law(), watchdog_timeout=spec.watchdog_timeout,
                                  status_period=spec.status_period, bus_interface=interface, bus_channel=channel)
         return _Builtin(ControllerProcess(opts).start())
     if args.controller_stdio:

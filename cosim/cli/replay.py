@@ -84,10 +84,12 @@ def format_info(d: dict) -> str:
              f"simulated    {d['simulated_s']:.3f} s, {d['messages']} messages"]
     lines += [f"  {topic:<12} {n}" for topic, n in sorted(d["channels"].items())]
     run = d["run"]
-    for k in ("name", "speed_rpm", "gamma", "force_limit_n", "sample_rate_hz", "delay_samples", "mode", "fmu_guid",
-              "git_revision"):
+    for k in ("name", "speed_rpm", "sample_rate_hz", "mode", "total_delay_samples", "fmu_guid", "git_revision"):
         if k in run:
             lines.append(f"run.{k:<18} {run[k]}")
+    if d.get("law"):
+        lines += [f"law.slot{i}              gamma {s['gamma']:g} N/m^3, F_max {s['force_limit_n']:g} N, delay "
+                  f"{s['delay_samples']} samples" for i, s in enumerate(d["law"]["slots"], 1)]
     if d.get("summary"):
         s = d["summary"]
         lines.append(f"summary      outcome {s.get('outcome')}, RMS {s.get('amplitude_rms_bearing1')}, "
@@ -96,8 +98,9 @@ def format_info(d: dict) -> str:
 
 
 def format_controller(d: dict) -> str:
-    lines = [f"replayed {d['commands_compared']} commands with gamma = {d['law']['gamma']:g} N/m^3, "
-             f"F_max = {d['law']['force_limit_n']:g} N, delay {d['law']['delay_samples']}: "
+    s1 = d["law"]["slots"][0]
+    lines = [f"replayed {d['commands_compared']} commands with gamma = {s1['gamma']:g} N/m^3, "
+             f"F_max = {s1['force_limit_n']:g} N, delay {s1['delay_samples']}: "
              f"{d['commands_matched']} identical"]
     if d["first_divergence"]:
         f = d["first_divergence"]

@@ -13,9 +13,10 @@ from pathlib import Path
 
 from cosim.cli import add_scenario_arguments, emit_json, progress_wanted, scenario_from_args
 from cosim.errors import UserError
-from cosim.run.setup import RunConfig
+from cosim.run.setup import LawRequest, RunConfig, law_for_scenario
 
 D = {f.name: f.default for f in fields(RunConfig)}
+LAW = D["law"].slots[0]
 
 # options that shape the run (a run with none of them is the rehearsal); output options are not among them
 SHAPING = ("speed_offset_rpm", "speed_rpm", "duration", "gamma", "force_limit", "sample_rate", "delay_samples",
@@ -34,11 +35,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     sp.add_argument("--speed-rpm", type=float, help="absolute speed, rpm")
     p.add_argument("--duration", type=float, help=f"simulated time per run, s (default {D['duration_s']:g})")
     p.add_argument("--gamma", type=float, help="controller's cubic coefficient, N/m^3, <= 0 (0 = uncontrolled); "
-                   f"same as --set control.gamma=...; default {D['gamma']:g}")
-    p.add_argument("--force-limit", type=float, help=f"actuator saturation, N (default {D['force_limit_n']:g})")
-    p.add_argument("--sample-rate", type=float, help=f"controller sample rate, Hz (default {D['sample_rate_hz']:g})")
+                   f"same as --set control.gamma=...; default {LAW.gamma:g}")
+    p.add_argument("--force-limit", type=float, help=f"actuator saturation, N (default {LAW.force_limit_n:g})")
+    p.add_argument("--sample-rate", type=float,
+                   help=f"controller sample rate, Hz (default {D['law'].sample_rate_hz:g})")
     p.add_argument("--delay-samples", type=int, help=f"controller sampling delay, samples (default "
-                   f"{D['delay_samples']})")
+                   f"{LAW.delay_samples})")
     p.add_argument("--no-delay-in-reference", action="store_true",
                    help="compare with the continuous-actuator CMR cycle instead of the default reference, which "
                    "includes the controller's zero-order hold and --delay-samples delay at --sample-rate")
@@ -82,66 +84,14 @@ def _gamma_set(args: argparse.Namespace) -> bool:
     return any(o.split("=", 1)[0].strip() == "control.gamma" for o in args.overrides)
 
 
-def actuator_slots(args: argparse.Namespace, scenario) -> dict:
-    """The controller's law on the bus's two actuator slots, as RunConfig fields.
-
-    Slot s carries the scenario's actuator s (``[[actuators]]`` in order; the paper's format has one on
-    each foundation). gamma: ``--gamma`` (or ``--set control.gamma``) for every actuator, else each
-    actuator's own when the scenario gives any non-zero one, else the run default. Force limit and delay:
-    the option for every actuator, else each actuator's ``force_limit`` / ``delay`` (s, a whole number of
-    samples), else the run default. An actuator's ``sample_rate`` is the run's (``--sample-rate`` must
-    agree). A slot without an actuator takes slot 1's law; it measures 0 and its command is ignored.
-    """
-    from cosim.run.loop import BUS_SLOTS
-
-    acts = scenario.layout.actuators
-    if len(acts) > BUS_SLOTS:
-        raise UserError(f"actuators: the scenario has {len(acts)} actuators; a run carries at most {BUS_SLOTS} "
-                        f"(the bus contract's actuator slots, buscontract/rotor.dbc)")
-    own = [a.gamma for a in acts]
-    if args.gamma is not None:
-        if _gamma_set(args) and any(g != args.gamma for g in own):
-            raise UserError(f"--gamma {args.gamma:g} and --set control.gamma={own[0]:g} disagree: "
-                            "give one (they mean the same)")
-        gammas = [args.gamma]
-    elif _gamma_set(args) or any(g != 0.0 for g in own):
-        gammas = own or [D["gamma"]]
-    else:
-        gammas = [D["gamma"]]
-    rates = {a.sample_rate_hz for a in acts if a.sample_rate_hz is not None}
-    if len(rates) > 1:
-        raise UserError(f"actuators: sample rates {sorted(rates)} Hz differ; the bus samples every actuator at "
-                        "one rate")
-    rate = args.sample_rate if args.sample_rate is not None else (rates.pop() if rates else D["sample_rate_hz"])
-    for i, a in enumerate(acts, 1):
-        if a.sample_rate_hz is not None and a.sample_rate_hz != rate:
-            raise UserError(f"actuators.{i}.sample_rate = {a.sample_rate_hz:g} Hz differs from --sample-rate "
-                            f"{rate:g} Hz: give one")
-    limits = [args.force_limit] if args.force_limit is not None else \
-        [D["force_limit_n"] if a.force_limit_n is None else a.force_limit_n for a in acts] or [D["force_limit_n"]]
-    if args.delay_samples is not None:
-        delays = [args.delay_samples]
-    else:
-        delays = []
-        for i, a in enumerate(acts, 1):
-            if a.delay_s is None:
-                delays.append(D["delay_samples"])
-                continue
-            n = a.delay_s * rate
-            if abs(n - round(n)) > 1e-6:
-                raise UserError(f"actuators.{i}.delay = {a.delay_s:g} s is not a whole number of samples at "
-                                f"{rate:g} Hz (the controller delays by whole samples)")
-            delays.append(int(round(n)))
-        delays = delays or [D["delay_samples"]]
-
-    def two(values):
-        return values[0], (values[1] if len(values) > 1 and values[1] != values[0] else None)
-
-    g1, g2 = two(gammas)
-    f1, f2 = two(limits)
-    d1, d2 = two(delays)
-    return {"gamma": g1, "gamma2": g2, "force_limit_n": f1, "force_limit2_n": f2, "delay_samples": d1,
-            "delay_samples2": d2, "sample_rate_hz": rate}
+def law_request(args: argparse.Namespace, scenario) -> LawRequest:
+    """What ``run``'s options say of the law (None where not given); --gamma and --set control.gamma agree."""
+    own = [a.gamma for a in scenario.layout.actuators]
+    if args.gamma is not None and _gamma_set(args) and any(g != args.gamma for g in own):
+        raise UserError(f"--gamma {args.gamma:g} and --set control.gamma={own[0]:g} disagree: "
+                        "give one (they mean the same)")
+    return LawRequest(gamma=args.gamma, force_limit_n=args.force_limit, delay_samples=args.delay_samples,
+                      sample_rate_hz=args.sample_rate, gamma_from_scenario=_gamma_set(args))
 
 
 def config_from_args(args: argparse.Namespace, scenario) -> RunConfig:
@@ -158,7 +108,7 @@ def config_from_args(args: argparse.Namespace, scenario) -> RunConfig:
                            given("fault_delay", 0.0), given("fault_delay_s", 0.002), given("fault_seed", 0))
         cfg = RunConfig(
             speed_offset_rpm=given("speed_offset_rpm", D["speed_offset_rpm"]), speed_rpm=args.speed_rpm,
-            duration_s=given("duration", D["duration_s"]), **actuator_slots(args, scenario),
+            duration_s=given("duration", D["duration_s"]), law=law_for_scenario(scenario, law_request(args, scenario)),
             mode=given("mode", D["mode"]),
             start_amplitude=args.start_amplitude, bus_interface=iface, bus_channel=chan,
             busy_poll_us=given("busy_poll_us", D["busy_poll_us"]),
@@ -170,7 +120,6 @@ def config_from_args(args: argparse.Namespace, scenario) -> RunConfig:
             plots=not args.no_plots, progress=progress_wanted(args),
             reference_delay=not args.no_delay_in_reference,
         )
-        cfg.validate()
     except ValueError as exc:
         raise UserError(str(exc)) from None
     return cfg
@@ -184,7 +133,8 @@ def run(args: argparse.Namespace) -> int:
     if wants_rehearsal(args):
         results = rehearsal(scenario, cfg, figures=run_figures)
     else:
-        results = [run_cosim(scenario, replace(cfg, name="uncontrolled" if cfg.gamma == 0 else "controlled"),
+        uncontrolled = all(g == 0 for g in cfg.law.gammas)
+        results = [run_cosim(scenario, replace(cfg, name="uncontrolled" if uncontrolled else "controlled"),
                              figures=run_figures)]
     if args.json:
         emit_json(results if len(results) > 1 else results[0])

@@ -53,7 +53,7 @@ from buscontract.messages import (
     PlantStatus,
 )
 from buscontract.spec import CONTROLLER_NODE, MEASUREMENT
-from controller.law import CubicLaw, LawParams
+from controller.law import ControlLaw, CubicLaw, LawError
 
 U_MAX = 1.3e-3  # largest displacement the checker sends [m] (the frame carries +-1.342 mm)
 BAD_INDEX = 0x7F000000  # sample indices of injected frames, far from the checker's own
@@ -80,9 +80,16 @@ class ControllerSpec:
     reply_timeout: float = 2.0
     shutdown: bool = True
 
+    def law(self) -> ControlLaw:
+        """The law the controller is told (both slots alike)."""
+        return ControlLaw.uniform(self.gamma, self.force_limit, self.delay_samples, self.sample_rate)
+
     def validate(self) -> None:
         """Raise ValueError naming the first parameter outside its allowed range."""
-        LawParams(self.gamma, self.force_limit, self.delay_samples)  # the law's own ranges
+        try:  # the law's own ranges
+            self.law()
+        except LawError as exc:
+            raise ValueError(str(exc)) from None
         checks = [
             ("sample_rate", 0 < self.sample_rate <= 4294967.295, "(0, 4294967.295] Hz"),
             ("watchdog_timeout", 0 < self.watchdog_timeout <= 60, "(0, 60] s"),
@@ -251,7 +258,7 @@ class Probe:
         self.spec = spec
         self.codec = codec if codec is not None else Codec()
         self.protocol = Protocol(self.codec, session)
-        self.law = CubicLaw(LawParams(spec.gamma, spec.force_limit, 0))
+        self.law = CubicLaw(ControlLaw.uniform(spec.gamma, spec.force_limit, 0, spec.sample_rate))
         self.delay = spec.delay_samples
         self.fresh = False
         self.next_index = 0

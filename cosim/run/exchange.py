@@ -73,12 +73,13 @@ class InProcessExchange:
 
     last_status = None
 
-    def __init__(self, law, sample_rate_hz: float, codec=None) -> None:
+    def __init__(self, law, codec=None) -> None:
+        """``law``: a :class:`controller.law.ControlLaw` (its sample rate included)."""
         from buscontract.codec import Codec
         from controller.core import ControllerCore, CoreConfig, Mode
 
         self.codec = codec or Codec()
-        self.core = ControllerCore(CoreConfig(law, Mode.LOCKSTEP, sample_rate_hz))
+        self.core = ControllerCore(CoreConfig(law, Mode.LOCKSTEP))
         self._answer: Command | None = None
 
     def command_for(self, meas: Measurement, t: float) -> Command | None:

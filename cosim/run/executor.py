@@ -78,7 +78,6 @@ def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None
     from controller.launch import ControllerOptions, ControllerProcess
     from cosim.run.plant_fmu import PlantFMU
 
-    cfg.validate()
     t_setup = time.perf_counter()
     plan = plan or prepare_run(scenario, cfg, omega_w_rad_s=omega_w_rad_s)
     op, ref, model = plan.op, plan.reference, plan.model
@@ -98,7 +97,10 @@ def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None
         raise
     r_e = plan.r_e
     metadata = {
-        "run": {**{k: str(v) for k, v in asdict(cfg).items() if k not in ("faults", "start_state", "speed_rpm")},
+        "run": {**{k: str(v) for k, v in asdict(cfg).items()
+                   if k not in ("faults", "start_state", "speed_rpm", "law")},
+                "law": json.dumps(cfg.law.to_dict()), "sample_rate_hz": repr(cfg.sample_rate_hz),
+                "total_delay_samples": str(cfg.total_delay_samples),
                 **{f"fault_{k}": str(v) for k, v in asdict(cfg.faults).items()},
                 "name": cfg.name, "speed_rad_s": repr(speed), "speed_rpm": repr(rad_s_to_rpm(speed)),
                 "instability_speed_rad_s": repr(op.omega_w_rad_s), "start": plan.start_description,
@@ -130,11 +132,9 @@ def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None
     if not bus_plan.private and (line := foreign_traffic_warning(link.listen(0.25))):
         print(f"rotor-cosim run: warning: {line}", file=sys.stderr)
         warnings.append(line)
-    ctrl_opts = ControllerOptions(gamma=cfg.gamma, force_limit=cfg.force_limit_n, sample_rate=cfg.sample_rate_hz,
-                                  delay_samples=cfg.delay_samples, gamma2=cfg.gamma2,
-                                  force_limit2=cfg.force_limit2_n, delay_samples2=cfg.delay_samples2, mode=cfg.mode,
-                                  watchdog_timeout=cfg.watchdog_timeout_s, bus_interface=bus_plan.interface,
-                                  bus_channel=bus_plan.channel, session=link.session)
+    ctrl_opts = ControllerOptions(cfg.law, mode=cfg.mode, watchdog_timeout=cfg.watchdog_timeout_s,
+                                  bus_interface=bus_plan.interface, bus_channel=bus_plan.channel,
+                                  session=link.session)
     controller = None if cfg.external_controller else ControllerProcess(ctrl_opts, env=ctrl_env)
     stats: dict = {}
     rec: RunRecord | None = None
@@ -264,14 +264,14 @@ def rehearsal(scenario: Scenario, base: RunConfig, figures: Figures | None = Non
     that without the actuator the orbit grows (whip) and with it the orbit stays on its reference (whirl).
     One operating point serves both runs (one omega_w, one equilibrium, one reduction per gamma).
     """
-    base.validate()
     op = base.operating_point(build_model(scenario))
     ref = run_reference(op, base)
     if ref.cycle is None:
-        raise RunError(f"no predicted cycle for gamma = {base.gamma:g} at this speed: choose another gamma or speed")
+        raise RunError(f"no predicted cycle for gamma = {base.law.slots[0].gamma:g} at this speed: choose another "
+                       "gamma or speed")
     w0 = ref.start_state(ref.cycle.amplitude_rms(0))
     runs = []
-    for name, cfg in (("uncontrolled", replace(base, gamma=0.0, gamma2=None)), ("controlled", base)):
+    for name, cfg in (("uncontrolled", replace(base, law=base.law.with_gamma(0.0))), ("controlled", base)):
         cfg = replace(cfg, name=name, start_state=tuple(w0))
         runs.append(run_cosim(scenario, cfg, plan=prepare_run(scenario, cfg, op=op), figures=figures))
     return runs

@@ -31,7 +31,7 @@ def run_inprocess(scenario: Scenario, cfg: RunConfig, *, fmu_cache: str | None =
 
     t_setup = time.perf_counter()
     plan = prepare_run(scenario, cfg, omega_w_rad_s=omega_w_rad_s, fmu_cache=Path(fmu_cache) if fmu_cache else None)
-    exchange = InProcessExchange(cfg.law_params(), cfg.sample_rate_hz)
+    exchange = InProcessExchange(cfg.law)
     n = plan.model.n_dof
     plant = PlantFMU(plan.fmu_path, instance_name="sweep")
     setup_s = time.perf_counter() - t_setup

@@ -72,7 +72,7 @@ def run_reference(op: OperatingPoint, cfg: RunConfig) -> Reference:
 
     Each actuator takes its bus slot's gamma (one value when they agree); the delay is slot 1's.
     """
-    return reference_cycle(op, cfg.actuator_gamma(op.model.n_actuators), order=cfg.reference_order,
+    return reference_cycle(op, cfg.cmr_gamma(op.model.n_actuators), order=cfg.reference_order,
                            actuator=cfg.reference_actuator)
 
 
@@ -81,7 +81,6 @@ def prepare_run(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | No
     """Model, operating point, reference cycle, start state and FMU of a run (cfg validated first)."""
     from plant.transient import start_state_at
 
-    cfg.validate()
     if op is None:
         model = build_model(scenario)
         op = cfg.operating_point(model, omega_w_rad_s)
@@ -97,7 +96,7 @@ def prepare_run(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | No
         if ref.cycle is not None and amp > 0.0:
             w0, desc = ref.start_state(amp), f"cycle at RMS {amp:.4g} c_r"
         else:
-            w0, _ = start_state_at(op, "perturbed", amp, gamma=cfg.actuator_gamma(model.n_actuators))
+            w0, _ = start_state_at(op, "perturbed", amp, gamma=cfg.cmr_gamma(model.n_actuators))
             desc = f"perturbed at RMS {amp:.4g} c_r"
     fmu_path = fmu_for(scenario, op, fmu_cache or cfg.log_dir / ".fmu-cache")
     return RunPlan(scenario, model, op, ref, w0, desc, fmu_path)

@@ -35,11 +35,11 @@ def summarize(plan: RunPlan, rec: RunRecord, cfg: RunConfig, stats: dict, tap: T
         "log_path": None if log_path is None else str(log_path),
         "speed_rad_s": op.speed_rad_s,
         "speed_offset_rpm": rad_s_to_rpm(op.speed_offset_rad_s),
-        "gamma": cfg.gamma,
+        "gamma": cfg.law.slots[0].gamma,
         "mode": cfg.mode,
         "sample_rate_hz": cfg.sample_rate_hz,
-        "delay_samples": cfg.delay_samples,
-        "force_limit_n": cfg.force_limit_n,
+        "delay_samples": cfg.law.slots[0].delay_samples,
+        "force_limit_n": cfg.law.slots[0].force_limit_n,
         "simulated_s": float(rec.t[-1]) if rec.n else 0.0,
         "end_reason": rec.end_reason,
         "end_detail": rec.end_detail,
@@ -50,9 +50,9 @@ def summarize(plan: RunPlan, rec: RunRecord, cfg: RunConfig, stats: dict, tap: T
     model = plan.model
     clearances = [b.radial_clearance for b in model.layout.bearings]
     out["bearings"] = bearing_summaries(rec.t, rec.relative, plan.op.relative_offset_m, clearances)
-    law = cfg.law_params()
-    out["actuators"] = [{"slot": s + 1, "bearing": b + 1, "gamma": law.slot_gamma[s],
-                         "force_limit_n": law.slot_force_limit[s], "delay_samples": law.slot_delay[s]}
+    out["actuators"] = [{"slot": s + 1, "bearing": b + 1, "gamma": cfg.law.slots[s].gamma,
+                         "force_limit_n": cfg.law.slots[s].force_limit_n,
+                         "delay_samples": cfg.law.slots[s].delay_samples}
                         for s, b in enumerate(model.actuator_bearings)]
     rc = ref.cycle
     out["reference_amplitude_rms_bearing1"] = rc.amplitude_rms(0) if rc else None

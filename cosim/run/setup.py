@@ -1,44 +1,68 @@
-"""The run set-up: every default of a co-simulation run, and its validation before any computation.
+"""The run set-up: every default of a co-simulation run, the law on each actuator slot, and the validation of
+both before any computation.
 
 One meaning of gamma: the coefficient of the controller's cubic law f_c = sat(gamma u_yf^3, F_max)
 (Eq. 10), N/m^3, <= 0 (hardening). The plant FMU's own gamma is always 0: the actuator is outside
-it, in the controller. For ``run``, ``--gamma X`` and ``--set control.gamma=X`` say the same; with
-neither, the run uses :data:`DEFAULT_GAMMA`.
+it, in the controller. The law of both bus slots and the sample rate are one record,
+:class:`controller.law.ControlLaw`, made for a scenario by :func:`law_for_scenario` from what the user
+gave (:class:`LawRequest`: ``run``'s options, a sweep point's axes) and each actuator's own settings.
 
-The CAN FD data phase runs at :data:`CAN_DATA_BITRATE` (5 Mbit/s, what ISO 11898-2:2016
-transceivers guarantee, and ``wiretime``'s default), the arbitration phase at 1 Mbit/s.
+A :class:`RunConfig` is checked when it is made (``__post_init__``): a config that exists is valid, so
+nothing downstream checks it again. The CAN FD data phase runs at :data:`CAN_DATA_BITRATE` (5 Mbit/s,
+what ISO 11898-2:2016 transceivers guarantee, and ``wiretime``'s default), the arbitration phase at 1 Mbit/s.
 """
 
 from __future__ import annotations
 
+import functools
+import math
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from controller.law import N_SLOTS, ControlLaw, LawError, SlotLaw
 from cosim.run.tapbus import FaultPlan
 
 DEFAULT_GAMMA = -8e13  # N/m^3, the rehearsal's controlled run
+DEFAULT_FORCE_LIMIT_N = 1.0
 DEFAULT_SAMPLE_RATE_HZ = 5000.0
+DEFAULT_LAW = ControlLaw.uniform(DEFAULT_GAMMA, DEFAULT_FORCE_LIMIT_N, 0, DEFAULT_SAMPLE_RATE_HZ)
+LATENCY_BUDGET_MAX = 64  # [samples]
 CAN_NOMINAL_BITRATE = 1e6  # bit/s
 CAN_DATA_BITRATE = 5e6  # bit/s
+MODES = ("lockstep", "realtime")
+
+
+@functools.lru_cache(maxsize=64)
+def _wire_check(sample_rate_hz: float) -> tuple[object, tuple[str, ...]]:
+    """The frame plan's load at this rate and the wire-time check's warnings (ValueError if it cannot fit)."""
+    from buscontract.wiretime import BusLoadWarning, BusTiming, check_contract
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", BusLoadWarning)
+        try:
+            load = check_contract(sample_rate_hz, BusTiming(CAN_NOMINAL_BITRATE, CAN_DATA_BITRATE))
+        except ValueError:
+            raise
+        except Exception as exc:  # BusOverloadError: the plan cannot run on the wire
+            raise ValueError(f"sample_rate_hz = {sample_rate_hz:g}: {exc}") from None
+    return load, tuple(str(c.message) for c in caught if issubclass(c.category, BusLoadWarning))
 
 
 @dataclass(frozen=True)
 class RunConfig:
-    """Everything a run needs besides the scenario (SI units; rpm only in the two speed fields, as typed)."""
+    """Everything a run needs besides the scenario (SI units; rpm only in the two speed fields, as typed).
+
+    Checked when made: :class:`ValueError` names the first parameter outside its range.
+    """
 
     name: str = "run"
     speed_offset_rpm: float = 5.0
     speed_rpm: float | None = None  # absolute speed, overrides the offset
     duration_s: float = 10.0
-    gamma: float = DEFAULT_GAMMA  # N/m^3, applied by the controller (see the module docstring)
-    force_limit_n: float = 1.0
-    sample_rate_hz: float = DEFAULT_SAMPLE_RATE_HZ
-    delay_samples: int = 0
-    # the bus's actuator slot 2 (the scenario's second actuator) when its law differs; None: as slot 1
-    gamma2: float | None = None
-    force_limit2_n: float | None = None
-    delay_samples2: int | None = None
+    law: ControlLaw = DEFAULT_LAW  # both slots' gamma, force limit, delay and the sample rate
     mode: str = "lockstep"
+    latency_budget_samples: int = 1  # real time: the command answering sample k takes effect at k + L
     start_amplitude: float | None = None  # RMS/c_r on the reference cycle; None: the reference's own
     start_state: tuple[float, ...] | None = None  # a full (x, v) state; overrides start_amplitude
     bus_interface: str | None = None  # None: python-can config, else the embedded rotorbus
@@ -53,22 +77,18 @@ class RunConfig:
     controller_start_timeout_s: float = 60.0  # a slow target or an emulated kernel takes tens of seconds
     external_controller: bool = False  # pair with a controller already on the bus instead of starting one
     reference_order: int | None = None  # None: adaptive, converged (cosim.run.reference.REFERENCE_CONTROL)
-    reference_delay: bool = True  # the reference includes the controller's ZOH + N-sample delay
+    reference_delay: bool = True  # the reference includes the controller's ZOH + total delay
     plots: bool = True
     progress: bool = False  # a progress line on stderr (the CLI sets it for a terminal)
 
-    def validate(self) -> None:
-        """Raise ValueError naming the first parameter outside its allowed range (cheap: no model is built)."""
-        import math
-
-        from controller.core import CoreConfig, Mode
-
+    def __post_init__(self) -> None:
+        if not isinstance(self.law, ControlLaw):
+            raise ValueError(f"law = {self.law!r} must be a controller.law.ControlLaw")
         checks = [
             ("duration_s", 0 < self.duration_s <= 3600, "(0, 3600] s"),
-            ("sample_rate_hz", 10 <= self.sample_rate_hz <= 20000, "[10, 20000] Hz"),
-            ("delay_samples", 0 <= self.delay_samples <= 64, "[0, 64]"),
-            ("force_limit_n", 0 < self.force_limit_n <= 134.0, "(0, 134] N (the DBC's command range)"),
-            ("mode", self.mode in ("lockstep", "realtime"), "lockstep or realtime"),
+            ("mode", self.mode in MODES, "lockstep or realtime"),
+            ("latency_budget_samples", isinstance(self.latency_budget_samples, int)
+             and 1 <= self.latency_budget_samples <= LATENCY_BUDGET_MAX, f"an integer in [1, {LATENCY_BUDGET_MAX}]"),
             ("on_controller_failure", self.on_controller_failure in ("stop", "open-loop"), "stop or open-loop"),
             ("command_timeout_s", 0 < self.command_timeout_s <= 10, "(0, 10] s"),
             ("controller_start_timeout_s", 0 < self.controller_start_timeout_s <= 3600, "(0, 3600] s"),
@@ -79,21 +99,16 @@ class RunConfig:
         for name, ok, allowed in checks:
             if not ok:
                 raise ValueError(f"{name} = {getattr(self, name)!r} is outside its allowed range {allowed}")
-        for name, lo, hi, allowed in (("force_limit2_n", 0, 134.0, "(0, 134] N (the DBC's command range)"),
-                                      ("delay_samples2", 0, 64, "[0, 64]")):
-            v = getattr(self, name)
-            if v is not None and not (lo < v <= hi if name == "force_limit2_n" else lo <= v <= hi):
-                raise ValueError(f"{name} = {v!r} is outside its allowed range {allowed}")
-        for name in ("speed_offset_rpm", "gamma"):
-            if not math.isfinite(getattr(self, name)):
-                raise ValueError(f"{name} = {getattr(self, name)!r} must be a finite number")
+        if not math.isfinite(self.speed_offset_rpm):
+            raise ValueError(f"speed_offset_rpm = {self.speed_offset_rpm!r} must be a finite number")
         if self.speed_rpm is not None and not (math.isfinite(self.speed_rpm) and self.speed_rpm > 0):
             raise ValueError(f"speed_rpm = {self.speed_rpm!r} must be a positive number")
         if self.start_amplitude is not None and not 0 <= self.start_amplitude < 0.9:
             raise ValueError(f"start_amplitude = {self.start_amplitude!r} must be in [0, 0.9) of c_r")
-        # the controller's own parameter checks, so a value the child would refuse never gets this far
-        try:
-            CoreConfig(self.law_params(), Mode(self.mode), self.sample_rate_hz, self.watchdog_timeout_s)
+        from controller.core import CoreConfig, Mode
+
+        try:  # the controller's own timing checks (the law checked itself when it was made)
+            CoreConfig(self.law, Mode(self.mode), self.watchdog_timeout_s)
         except ValueError as exc:
             raise ValueError(f"controller: {exc}") from None
         if self.log_path is not None:
@@ -102,53 +117,40 @@ class RunConfig:
                 raise ValueError(f"log path {str(self.log_path)!r}: folder {str(parent)!r} does not exist")
             if Path(self.log_path).suffix != ".mcap":
                 raise ValueError(f"log path {str(self.log_path)!r} must end in .mcap")
-        self.bus_load()
+        _wire_check(self.sample_rate_hz)
 
-    def law_params(self):
-        """The controller's law: slot 1 from gamma, force_limit_n, delay_samples; slot 2 its own where given."""
-        from controller.law import LawParams
+    @property
+    def sample_rate_hz(self) -> float:
+        """The controller's (and so the loop's) sample rate [Hz], the law's."""
+        return self.law.sample_rate_hz
 
-        return LawParams(self.gamma, self.force_limit_n, self.delay_samples, self.gamma2, self.force_limit2_n,
-                         self.delay_samples2)
+    @property
+    def total_delay_samples(self) -> int:
+        """Samples between a measurement and the force it causes: the controller's delay (slot 1) plus, in real
+        time, the latency budget (docs/timing.md)."""
+        return self.law.slots[0].delay_samples + (self.latency_budget_samples if self.mode == "realtime" else 0)
 
-    def actuator_gamma(self, n_actuators: int):
-        """The controller's gamma on each of the model's actuators (actuator s on slot s): one float when they
-        agree (every caller of the CMR takes that), else a tuple."""
-        g = self.law_params().slot_gamma[:max(n_actuators, 1)]
-        return g[0] if len(set(g)) == 1 else tuple(g)
+    def cmr_gamma(self, n_actuators: int) -> float | tuple[float, ...]:
+        """The controller's gamma on each of the model's actuators (actuator s on slot s), as the CMR takes it:
+        one float when they agree, else a tuple."""
+        g = self.law.actuator_gammas(n_actuators)
+        return g[0] if len(set(g)) == 1 else g
 
     def bus_load(self):
-        """The frame plan's load at this sample rate (raises ValueError if it cannot fit on the wire)."""
-        from buscontract.wiretime import BusTiming, check_contract
-
-        try:
-            import warnings
-
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                return check_contract(self.sample_rate_hz, BusTiming(CAN_NOMINAL_BITRATE, CAN_DATA_BITRATE))
-        except ValueError:
-            raise
-        except Exception as exc:  # BusOverloadError: the plan cannot run on the wire
-            raise ValueError(f"sample_rate_hz = {self.sample_rate_hz:g}: {exc}") from None
+        """The frame plan's load at this sample rate (buscontract.wiretime.BusLoad)."""
+        return _wire_check(self.sample_rate_hz)[0]
 
     def bus_load_warnings(self) -> list[str]:
         """The wire-time check's warnings (e.g. a load above 70 %) as text."""
-        import warnings
-
-        from buscontract.wiretime import BusLoadWarning, BusTiming, check_contract
-
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always", BusLoadWarning)
-            check_contract(self.sample_rate_hz, BusTiming(CAN_NOMINAL_BITRATE, CAN_DATA_BITRATE))
-        return [str(c.message) for c in caught]
+        return list(_wire_check(self.sample_rate_hz)[1])
 
     @property
     def reference_actuator(self):
-        """The sampled actuator the reference's reduction includes (None: the continuous reference)."""
+        """The sampled actuator the reference's reduction includes: the ZOH at the run's rate and its total
+        delay (None: the continuous reference)."""
         from plant.sampled_control import SampledActuator
 
-        return SampledActuator(float(self.sample_rate_hz), int(self.delay_samples)) if self.reference_delay else None
+        return SampledActuator(self.sample_rate_hz, self.total_delay_samples) if self.reference_delay else None
 
     @property
     def speed_offset_rad_s(self) -> float:
@@ -163,3 +165,75 @@ class RunConfig:
         if self.speed_rpm is not None:
             return OperatingPoint.at(model, speed_rad_s=rpm_to_rad_s(self.speed_rpm), omega_w_rad_s=omega_w_rad_s)
         return OperatingPoint.at(model, speed_offset_rad_s=self.speed_offset_rad_s, omega_w_rad_s=omega_w_rad_s)
+
+
+# --------------------------------------------------------------------------- the law on each actuator slot
+@dataclass(frozen=True)
+class LawRequest:
+    """What the user gave for the law (None: not given): ``run``'s options or a sweep point's axes.
+
+    ``gamma_from_scenario``: the user set the actuators' gamma in the scenario (``--set control.gamma``),
+    so each actuator's own gamma is meant even where it is 0.
+    """
+
+    gamma: float | None = None
+    force_limit_n: float | None = None
+    delay_samples: int | None = None
+    sample_rate_hz: float | None = None
+    gamma_from_scenario: bool = False
+
+
+class SlotError(ValueError):
+    """The scenario's actuators and the bus's slots cannot be reconciled (the message names the key)."""
+
+
+def law_for_scenario(scenario, request: LawRequest = LawRequest()) -> ControlLaw:
+    """The controller's law on the bus's slots for ``scenario``'s actuators (slot s carries actuator s).
+
+    gamma: the request's for every actuator, else each actuator's own when the scenario gives any non-zero one
+    (or the user set them), else :data:`DEFAULT_GAMMA`. Force limit and delay: the request's for every actuator,
+    else each actuator's ``force_limit`` / ``delay`` (s, a whole number of samples), else the defaults. The
+    sample rate: the request's, else the actuators' (they must agree), else :data:`DEFAULT_SAMPLE_RATE_HZ`. A
+    slot without an actuator takes slot 1's law; it measures 0 and its command is ignored.
+    """
+    acts = scenario.layout.actuators
+    if len(acts) > N_SLOTS:
+        raise SlotError(f"actuators: the scenario has {len(acts)} actuators; a run carries at most {N_SLOTS} "
+                        f"(the bus contract's actuator slots, buscontract/rotor.dbc)")
+    rates = {a.sample_rate_hz for a in acts if a.sample_rate_hz is not None}
+    if request.sample_rate_hz is None and len(rates) > 1:
+        raise SlotError(f"actuators: sample rates {sorted(rates)} Hz differ; the bus samples every actuator at one "
+                        "rate")
+    rate = request.sample_rate_hz if request.sample_rate_hz is not None else (
+        rates.pop() if rates else DEFAULT_SAMPLE_RATE_HZ)
+    for i, a in enumerate(acts, 1):
+        if a.sample_rate_hz is not None and a.sample_rate_hz != rate:
+            raise SlotError(f"actuators.{i}.sample_rate = {a.sample_rate_hz:g} Hz differs from the run's sample "
+                            f"rate {rate:g} Hz: give one")
+    own_gamma = request.gamma_from_scenario or any(a.gamma != 0.0 for a in acts)
+    slots = []
+    for i, a in enumerate(acts, 1):
+        gamma = request.gamma if request.gamma is not None else (a.gamma if own_gamma else DEFAULT_GAMMA)
+        limit = request.force_limit_n if request.force_limit_n is not None else (
+            DEFAULT_FORCE_LIMIT_N if a.force_limit_n is None else a.force_limit_n)
+        if request.delay_samples is not None:
+            delay = request.delay_samples
+        elif a.delay_s is None:
+            delay = 0
+        else:
+            n = a.delay_s * rate
+            if abs(n - round(n)) > 1e-6:
+                raise SlotError(f"actuators.{i}.delay = {a.delay_s:g} s is not a whole number of samples at "
+                                f"{rate:g} Hz (the controller delays by whole samples)")
+            delay = int(round(n))
+        slots.append(SlotLaw(gamma, limit, delay))
+    if not slots:  # no actuator: both slots carry the run's (unused) law
+        slots.append(SlotLaw(DEFAULT_GAMMA if request.gamma is None else request.gamma,
+                             DEFAULT_FORCE_LIMIT_N if request.force_limit_n is None else request.force_limit_n,
+                             request.delay_samples or 0))
+    while len(slots) < N_SLOTS:
+        slots.append(slots[0])
+    try:
+        return ControlLaw(tuple(slots), rate)
+    except LawError as exc:
+        raise SlotError(str(exc)) from None

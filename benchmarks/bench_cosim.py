@@ -22,8 +22,7 @@ import time
 from pathlib import Path
 
 from controller.law import ControlLaw
-from cosim.run.executor import run_cosim
-from cosim.run.inprocess import run_inprocess
+from cosim.run.executor import run_cosim, run_inprocess
 from cosim.run.setup import RunConfig
 from plant.scenario import apply_overrides, load_scenario
 

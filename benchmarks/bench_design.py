@@ -113,7 +113,7 @@ def bench_reference(args) -> None:
 
 
 def bench_lockstep(args) -> None:
-    from cosim.run.inprocess import run_inprocess
+    from cosim.run.executor import run_inprocess
     from cosim.run.setup import RunConfig
     from plant.linear import instability_speed
     from plant.model import build_model

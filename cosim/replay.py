@@ -247,15 +247,55 @@ def compare_logs(a: str | Path, b: str | Path) -> dict:
     return {"a": {"log_path": str(a), **sa}, "b": {"log_path": str(b), **sb}, "difference_b_minus_a": diff}
 
 
+class LogPlant:
+    """The recorded run as the loop's plant: sample k holds the foundation displacements that measurement k
+    carried on the wire (decoded from the log's /can frames), so the re-driven controller sees exactly the
+    measurements of the original run. The commanded force does not move it: the record is the plant."""
+
+    def __init__(self, measured: list[tuple[float, float]], n_bearings: int, actuator_bearings: tuple[int, ...]):
+        from cosim.run.loop import SlotMap
+        from cosim.run.plant_fmu import PlantSample
+        from fmu_export.variables import ValueReferences
+
+        self.n_bearings, self.actuator_bearings = n_bearings, actuator_bearings
+        layout = ValueReferences(n_bearings, len(actuator_bearings))
+        self._slices = layout.sample_slices()
+        self._width = len(layout.sample_outputs)
+        self._foundation_y = SlotMap(n_bearings, actuator_bearings).foundation_y
+        self._sample = PlantSample
+        self.measured = measured
+        self._k = 0
+
+    def _at(self, k: int):
+        raw = np.zeros(self._width)
+        u = self.measured[min(k, len(self.measured) - 1)]
+        f0 = self._slices["foundation"].start
+        for slot, i in enumerate(self._foundation_y):
+            raw[f0 + i] = u[slot]
+        return self._sample(raw, self._slices)
+
+    def read(self):
+        return self._at(self._k)
+
+    def step(self, t: float, dt: float, force):
+        self._k += 1
+        return self._at(self._k)
+
+    def contact(self) -> bool:
+        return False
+
+
 def replay_controller(path: str | Path) -> dict:
     """Re-drive today's controller code with the recorded measurements; compare its commands bit for bit.
 
-    The law parameters come from the log's metadata; the measurements go through the same in-process
-    exchange as a sweep's (codec + controller core). Each replayed command is encoded with the E2E
-    counter of the recorded frame it answers, so the comparison covers the law, the delay line, the
-    saturation flags and the encoding. Reports the first divergence.
+    The one loop (:func:`cosim.run.loop.run_lockstep`) drives the in-process exchange (codec + controller
+    core, as a sweep's) with the log as the plant (:class:`LogPlant`) and the law of the log's metadata.
+    Each replayed command is encoded with the E2E counter of the recorded frame it answers, so the
+    comparison covers the law, the delay line, the saturation flags and the encoding. Reports the first
+    divergence.
     """
     from cosim.run.exchange import InProcessExchange
+    from cosim.run.loop import LoopOptions, run_lockstep
 
     path = open_log_checked(path)
     meta = read_metadata(path).get("run", {})
@@ -264,36 +304,74 @@ def replay_controller(path: str | Path) -> dict:
         raise ReplayError(f"{path}: its metadata has no control law (not a rotor-cosim run log?)")
     if meta.get("mode", "lockstep") != "lockstep":
         raise ReplayError(f"{path}: only lock-step runs replay deterministically (this one is {meta.get('mode')})")
-    exchange = InProcessExchange(law)
-    codec = exchange.codec
+    codec = InProcessExchange(law).codec
     meas_spec, cmd_spec = codec.measurement, codec.command
-    pending: list = []  # replayed commands awaiting their recorded twin
-    compared = matched = 0
-    first = None
+    measured: list[tuple[float, float]] = []
+    sessions: list[int] = []
+    recorded: dict[int, tuple[bytes, float]] = {}  # sample index -> (command frame, log time)
     for m in read_messages(path, ["/can"]):
         d = m.data
         if not d["is_rx"] and d["id"] == meas_spec.frame_id:
             meas = codec.decode(meas_spec, d["data"])
-            cmd = exchange.command_for(meas, m.log_time_s)
-            if cmd is not None:
-                pending.append(dc_replace(cmd, session=meas.session))  # answered in its master's session
-        elif d["is_rx"] and d["id"] == cmd_spec.frame_id and pending:
-            recorded = bytes(d["data"])
-            cmd = pending.pop(0)
-            counter = cmd_spec.message.decode(recorded, decode_choices=False)[cmd_spec.counter_signal]
-            replayed = exchange.frame_of(cmd, int(counter))
-            compared += 1
-            if replayed == recorded:
-                matched += 1
-            elif first is None:
-                rec_cmd = codec.decode(cmd_spec, recorded)
-                first = {"index": compared - 1, "time_s": m.log_time_s, "recorded": _cmd_dict(rec_cmd),
-                         "replayed": _cmd_dict(cmd)}
-    if compared == 0:
+            if meas.sample_index == len(measured):
+                measured.append(tuple(meas.u_yf))
+                sessions.append(meas.session)
+        elif d["is_rx"] and d["id"] == cmd_spec.frame_id:
+            cmd = codec.decode(cmd_spec, d["data"])
+            if not cmd.failsafe and cmd.sample_index not in recorded:
+                recorded[cmd.sample_index] = (bytes(d["data"]), m.log_time_s)
+    if not measured or not recorded:
         raise ReplayError(f"{path}: no measurement/command frames to replay")
+    exchange = _ReplayExchange(law)
+    bearings = tuple(int(b) - 1 for b in meta.get("actuator_bearings", "1 2").split())
+    plant = LogPlant(measured, int(meta.get("n_bearings", 2)), bearings)
+    opts = LoopOptions(sample_rate_hz=law.sample_rate_hz, handle_signals=False)
+    run_lockstep(plant, exchange, None, speed_rad_s=float(meta.get("speed_rad_s", 0.0)),
+                 duration_s=len(measured) / law.sample_rate_hz, opts=opts)
+    compared = matched = 0
+    first = None
+    for k in sorted(recorded):
+        cmd = exchange.commands.get(k)
+        if cmd is None:
+            continue
+        frame, t = recorded[k]
+        counter = cmd_spec.message.decode(frame, decode_choices=False)[cmd_spec.counter_signal]
+        replayed = exchange.frame_of(dc_replace(cmd, session=sessions[k]), int(counter))
+        compared += 1
+        if replayed == frame:
+            matched += 1
+        elif first is None:
+            first = {"index": compared - 1, "sample_index": k, "time_s": t,
+                     "recorded": _cmd_dict(codec.decode(cmd_spec, frame)), "replayed": _cmd_dict(cmd)}
     return {"log_path": str(path), "commands_compared": compared, "commands_matched": matched,
-            "identical": matched == compared, "first_divergence": first,
-            "law": law.to_dict()}
+            "identical": matched == compared, "first_divergence": first, "law": law.to_dict()}
+
+
+class _ReplayExchange:
+    """The in-process exchange, keeping each command it computed (by sample index) for the comparison."""
+
+    def __init__(self, law) -> None:
+        from cosim.run.exchange import InProcessExchange
+
+        self._inner = InProcessExchange(law)
+        self.commands: dict[int, object] = {}
+        self.last_status = None
+        self._answer = None
+
+    def send(self, meas, t: float) -> None:
+        cmd = self._inner.command_for(meas, t)
+        if cmd is not None:
+            self.commands[meas.sample_index] = cmd
+        self._answer = cmd
+
+    def receive(self, meas):
+        return self._answer
+
+    def frame_of(self, cmd, counter: int) -> bytes:
+        return self._inner.frame_of(cmd, counter)
+
+    def alive(self) -> bool:
+        return True
 
 
 def log_law(run_meta: dict[str, str]):

@@ -170,7 +170,7 @@ def run_point(spec: SweepSpec, point: dict, out_dir: str, omega_w_rad_s: float |
         cfg = RunConfig(name="sweep", duration_s=spec.duration_s, law=law, plots=False,
                         log_dir=Path(out_dir) / "logs", **kw)
         if spec.controller == "inprocess":
-            from cosim.run.inprocess import run_inprocess
+            from cosim.run.executor import run_inprocess
 
             s, _ = run_inprocess(scenario, cfg, fmu_cache=str(Path(out_dir) / ".fmu-cache"),
                                  omega_w_rad_s=omega_w_rad_s)

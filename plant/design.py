@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import brentq
@@ -48,25 +48,41 @@ class DesignError(ValueError):
 
 
 # ---- the request ---------------------------------------------------------------------------------
-def numeric_keys() -> list[str]:
-    """Scenario keys that --vary accepts: every continuous (float) parameter except control.gamma."""
-    out = []
-    for section, part in Scenario().to_dict().items():
-        if isinstance(part, dict):
-            out += [f"{section}.{k}" for k, v in part.items() if isinstance(v, float) and not isinstance(v, bool)]
-    return [k for k in out if k != "control.gamma"]
+def numeric_keys(scenario: Scenario | None = None) -> list[str]:
+    """Scenario keys that --vary accepts: every continuous (float) parameter of ``scenario`` (default: the paper's),
+    in either format, list items numbered from 1 (``bearings.1.length``); gamma is the chart's other axis."""
+    out: list[str] = []
+
+    def walk(node, prefix: str) -> None:
+        if isinstance(node, dict):
+            for k, v in node.items():
+                walk(v, f"{prefix}{k}.")
+        elif isinstance(node, list):
+            for i, v in enumerate(node, 1):
+                walk(v, f"{prefix}{i}.")
+        elif isinstance(node, float) and not isinstance(node, bool):
+            out.append(prefix[:-1])
+
+    walk((scenario or Scenario()).to_dict(), "")
+    return [k for k in out if k != "control.gamma" and not (k.startswith("actuators.") and k.endswith(".gamma"))]
 
 
-def check_key(key: str) -> str:
-    if key == "control.gamma":
-        raise DesignError("--vary control.gamma: gamma is the chart's other axis; give its range with --gamma-range")
-    if key in numeric_keys():
+def check_key(key: str, scenario: Scenario | None = None) -> str:
+    """``key`` if --vary can vary it in ``scenario``, else DesignError listing the keys it can."""
+    keys = numeric_keys(scenario)
+    if key == "control.gamma" or (key.startswith("actuators.") and key.endswith(".gamma")):
+        raise DesignError(f"--vary {key}: gamma is the chart's other axis; give its range with --gamma-range")
+    if key in keys:
         return key
-    section, _, name = key.partition(".")
-    sections = {f.name for f in fields(Scenario)} - {"name"}
-    if key == "name" or (section in sections and name in Scenario().to_dict().get(section, {})):
-        raise DesignError(f"--vary {key}: not a continuous numeric scenario key; choose one of {numeric_keys()}")
-    raise DesignError(f"--vary {key}: unknown scenario key; choose one of {numeric_keys()}")
+    node = (scenario or Scenario()).to_dict()
+    for part in key.split("."):
+        if isinstance(node, list) and part.isdigit() and 1 <= int(part) <= len(node):
+            node = node[int(part) - 1]
+        elif isinstance(node, dict) and part in node:
+            node = node[part]
+        else:
+            raise DesignError(f"--vary {key}: unknown scenario key; choose one of {', '.join(keys)}")
+    raise DesignError(f"--vary {key}: not a continuous numeric scenario key; choose one of {', '.join(keys)}")
 
 
 def inclusive_range(start: float, stop: float, step: float, what: str) -> np.ndarray:
@@ -96,7 +112,6 @@ class DesignRequest:
     delays_max: int = 10  # the delay axis: 0 .. delays_max samples at the actuator's (or 1 kHz) rate
 
     def __post_init__(self) -> None:
-        check_key(self.key)
         try:
             check_order(self.order)
         except ValueError as exc:
@@ -605,6 +620,7 @@ def weakest_gamma(k: KeyAnalysis, gammas: np.ndarray, target: float, force_limit
 def design_map(base: Scenario, request: DesignRequest) -> DesignMap:
     """The design chart over (key, gamma): Hopf curve, type-change curve, folds, amplitudes, forces, Bautin point."""
     r = request
+    check_key(r.key, base)
     t0 = time.perf_counter()
     curve = hopf_curve(base, r.key, r.values)
     t1 = time.perf_counter()

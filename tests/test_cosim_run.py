@@ -187,7 +187,7 @@ def test_realtime_mode_paces_to_the_wall_clock_and_counts_misses(base):
 
 def test_busy_poll_applies_to_lockstep_on_the_embedded_bus_only(monkeypatch):
     """Both ends spin only where they wait for each other every sample; explicit settings win."""
-    from cosim.run.executor import _busy_poll
+    from cosim.run.bus_session import busy_poll as _busy_poll
 
     for var in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_CONFIG", "ROTORBUS_BUSY_POLL_US"):
         monkeypatch.delenv(var, raising=False)

@@ -102,6 +102,33 @@ def test_design_command_done_when(capsys):
         assert name in row
 
 
+def test_design_on_a_general_format_rotor(capsys):
+    """The overhung example (general format, two bearings on their own foundations), varying bearing 1's
+    length (a list item's key). Oracles as for the paper rotor: (1) the Hopf curve against a fresh scan with
+    Brent's method (plant.linear.instability_speed) of the scenario with that length set by --set; (2) the
+    type-change gamma against cmr's gamma_for_type_change (two reductions at that speed)."""
+    from pathlib import Path
+
+    example = Path(__file__).resolve().parent.parent / "examples" / "overhung_rotor.toml"
+    argv = ["design", "--scenario", str(example), "--vary", "bearings.1.length=0.015:0.0175:0.0025",
+            "--gamma-range=-2e14:1e13", "--gamma-points", "4", "--order", "5", "--json"]
+    assert main(argv) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert [r["bearings.1.length"] for r in d["hopf_curve"]] == pytest.approx([0.015, 0.0175])
+    for r in d["hopf_curve"]:
+        sc = resolve_scenario(example, [f"bearings.1.length={r['bearings.1.length']!r}"])
+        model = build_model(sc)
+        inst = instability_speed(model)
+        assert r["omega_w_rad_s"] == pytest.approx(inst.speed_rad_s, rel=1e-9)
+        assert r["c1_gamma0"] > 0  # whip without the actuator, at both lengths
+        tc = {round(x["bearings.1.length"], 6): x["gamma"] for x in d["type_change_points"]}
+        assert tc[round(r["bearings.1.length"], 6)] == pytest.approx(
+            gamma_for_type_change(model, inst.speed_rad_s), rel=1e-7)
+    assert main(["design", "--scenario", str(example), "--vary", "bearing.length=0.015:0.0175:0.0025"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown scenario key" in err and "bearings.1.length" in err
+
+
 @pytest.mark.slow
 def test_fold_offsets_against_continuation():
     """Oracle: numerical continuation of the cycles (plant.rotor_continuation), fold of cycles at 17.5 mm,
@@ -125,7 +152,7 @@ def test_map_point_against_lockstep_run(tmp_path):
     chart's amplitude is more than 3 % off, so the sampled chart is what agrees)."""
     from pathlib import Path
 
-    from cosim.run.inprocess import run_inprocess
+    from cosim.run.executor import run_inprocess
     from cosim.run.setup import RunConfig
 
     [pt] = hopf_curve(BASE, "bearing.length", np.array([0.01875]))

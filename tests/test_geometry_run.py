@@ -171,8 +171,7 @@ def test_three_bearing_run_matches_direct_integration_at_every_bearing(tmp_path)
     """
     from cosim import replay
     from cosim.replay import plant_columns
-    from cosim.run.executor import run_cosim
-    from cosim.run.inprocess import run_inprocess
+    from cosim.run.executor import run_cosim, run_inprocess
     from cosim.run.plan import prepare_run
     from cosim.run.setup import RunConfig
     from plant.scenario import load_scenario, resolve_scenario

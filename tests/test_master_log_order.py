@@ -8,8 +8,9 @@ import pytest
 
 from buscontract.messages import Command
 from cosim.log.frames import FrameLog
-from cosim.run.executor import drain, run_loop
-from cosim.run.loop import LoopOptions
+from cosim.run.bus_session import drain
+from cosim.run.exchange import BusExchange
+from cosim.run.loop import LoopOptions, run_lockstep
 from cosim.run.plant_fmu import PlantError, PlantSample
 
 
@@ -89,8 +90,9 @@ def test_log_time_never_decreases(fail_at: int, silent_from: int | None, end: st
     tap.on_frame = frames.on_frame
     opts = LoopOptions(sample_rate_hz=1000.0, command_timeout_s=0.001, max_missed=2)
     link = EchoLink(tap, silent_from)
-    rec = run_loop(FailingPlant(fail_at), link, tap, None, log, speed_rad_s=100.0,
-                     duration_s=0.01, opts=opts, frames=frames)
+    exchange = BusExchange(link, mode=opts.mode, command_timeout_s=opts.command_timeout_s)
+    rec = run_lockstep(FailingPlant(fail_at), exchange, log, speed_rad_s=100.0, duration_s=0.01, opts=opts,
+                       frames=frames)
     drain(type("Quiet", (), {"recv": lambda self, timeout: None})(), frames)
     assert rec.end_reason == end
     times = [t for _, t in log.rows]

@@ -187,7 +187,7 @@ class _ForeignSender:
 
 def test_final_drain_is_bounded_with_a_foreign_sender():
     """Oracle: the wall clock. Quiet time 0.2 s never comes; the drain still ends at its maximum."""
-    from cosim.run.executor import drain
+    from cosim.run.bus_session import drain
 
     t0 = time.monotonic()
     n = drain(_ForeignSender(), None, quiet_s=0.2, max_s=0.6)
@@ -197,7 +197,7 @@ def test_final_drain_is_bounded_with_a_foreign_sender():
 def test_controller_start_follows_the_child():
     """A controller child that exits at start-up is reported at once, with its last stderr line."""
     from cosim.errors import RunError
-    from cosim.run.executor import wait_for_controller
+    from cosim.run.bus_session import wait_for_controller
 
     class Link:
         def wait_for_controller(self, timeout, *, pair=False):
@@ -355,7 +355,7 @@ def test_controlled_default_job_is_not_whip_after_1_or_2_s(tmp_path):
     """Done-when of the outcome test: the controlled default job (20 mm, +5 rpm) on its stable reference is
     not whip after 2 s (whirl: its growth slows) nor after its first second (the same record cut at 1 s,
     whose growth cannot yet be told from convergence on the attracting cycle)."""
-    from cosim.run.inprocess import run_inprocess
+    from cosim.run.executor import run_inprocess
     from cosim.run.summary import motion_summary
 
     cfg = replace(RunConfig(), name="two", duration_s=2.0, log_dir=tmp_path, plots=False)
@@ -373,7 +373,7 @@ def test_controlled_default_job_is_not_whip_after_1_or_2_s(tmp_path):
 def test_uncontrolled_whip_is_whip_and_a_decaying_run_is_decay(tmp_path, offset_rpm, start, kind):
     """Oracle: linear stability of the 20 mm (sub-critical) rotor: past omega_w the uncontrolled rotor
     whips (growth ~ +0.04 1/s), below omega_w a start inside the unstable cycle decays, in 2 s."""
-    from cosim.run.inprocess import run_inprocess
+    from cosim.run.executor import run_inprocess
 
     cfg = replace(RunConfig(), name=kind, duration_s=2.0, law=RunConfig().law.with_gamma(0.0),
                   speed_offset_rpm=offset_rpm,

@@ -80,7 +80,7 @@ def test_fast_sampling_recovers_the_continuous_reduction(default_job):
 
 
 def _lockstep(model, w, speed, fs, n, order, duration, tmp_path):
-    from cosim.run.inprocess import run_inprocess
+    from cosim.run.executor import run_inprocess
     from cosim.run.setup import RunConfig
 
     act = SampledActuator(fs, n)
@@ -151,7 +151,7 @@ def test_default_job_stays_within_1_percent_of_the_runs_own_reference(tmp_path, 
     job's controlled run (20 mm, +5 rpm, gamma = -8e13, 10 s, started on the run's reference) at
     --sample-rate fs settles within 1 % of the run's own reference, which includes the ZOH and the
     delay; at 1 kHz the continuous reference is more than 15 % off, so the check can fail."""
-    from cosim.run.inprocess import run_inprocess
+    from cosim.run.executor import run_inprocess
     from cosim.run.setup import RunConfig
 
     sc = resolve_scenario(None, [])

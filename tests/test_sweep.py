@@ -8,8 +8,7 @@ import pytest
 
 from controller.law import ControlLaw
 from cosim.log.reader import read_messages
-from cosim.run.executor import run_cosim
-from cosim.run.inprocess import run_inprocess
+from cosim.run.executor import run_cosim, run_inprocess
 from cosim.run.setup import RunConfig
 from cosim.sweep import SweepError, SweepSpec, load_sweep, recommend, run_sweep
 from plant.scenario import apply_overrides, load_scenario
@@ -137,3 +136,32 @@ def test_a_known_instability_speed_gives_the_same_run(tmp_path):
     np.testing.assert_array_equal(rec_a.relative1, rec_b.relative1)
     assert a["speed_rad_s"] == b["speed_rad_s"] and a["speed_offset_rpm"] == b["speed_offset_rpm"]
     assert b["timing"]["setup_s"] < a["timing"]["setup_s"]  # the scan is most of the setup
+
+
+def test_a_sweep_honours_each_actuators_own_law_point_for_point(tmp_path):
+    """Oracle: the same points run one by one with the law written out by hand from the scenario's own
+    [[actuators]] (slot 1: gamma -8e13, F_max 0.5 mN, no delay; slot 2: gamma -3e13, 1 N, 0.4 ms = 2 samples
+    at 5 kHz): the sweep's rows equal those runs; a sweep that used one law for both slots would not."""
+    from controller.law import SlotLaw
+    from plant.scenario import resolve_scenario
+
+    example = Path(__file__).resolve().parent.parent / "examples" / "two_disk_three_bearings.toml"
+    own = ["actuators.1.gamma=-8e13", "actuators.1.force_limit=0.0005", "actuators.2.gamma=-3e13",
+           "actuators.2.delay=0.0004"]
+    spec = SweepSpec(axes={"speed_offset_rpm": [2.0, 3.0]}, duration_s=0.2, scenario=str(example),
+                     overrides=tuple(own))
+    res = run_sweep(spec, tmp_path / "out", workers=1)
+    sc = resolve_scenario(example, own)
+    law = ControlLaw((SlotLaw(-8e13, 0.0005, 0), SlotLaw(-3e13, 1.0, 2)), 5000.0)
+    keys = ("amplitude_rms_bearing1", "frequency_hz", "control_force_peak_n", "control_force_rms_n",
+            "saturation_duty", "outcome")
+    cache = str(tmp_path / "out" / ".fmu-cache")
+    for row, offset in zip(res.rows, (2.0, 3.0), strict=True):
+        cfg = RunConfig(name="one", speed_offset_rpm=offset, duration_s=0.2, law=law, log_dir=tmp_path, plots=False)
+        s, _ = run_inprocess(sc, cfg, fmu_cache=cache)
+        assert {k: row[k] for k in keys} == {k: (s["outcome_kind"] if k == "outcome" else s[k]) for k in keys}
+        assert row["saturation_duty"] > 0  # slot 1's 0.5 mN limit is reached: the per-slot limit is in effect
+    uniform = RunConfig(name="u", speed_offset_rpm=2.0, duration_s=0.2, log_dir=tmp_path, plots=False,
+                        law=ControlLaw.uniform(-8e13, 1.0, 0, 5000.0))
+    s, _ = run_inprocess(sc, uniform, fmu_cache=cache)
+    assert s["control_force_peak_n"] != res.rows[0]["control_force_peak_n"]

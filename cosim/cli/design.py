@@ -27,8 +27,8 @@ def _floats(text: str, n: int, option: str, example: str) -> list[float]:
     return vals
 
 
-def parse_vary(text: str) -> tuple[str, np.ndarray]:
-    """'bearing.length=0.0175:0.0200:0.00025' -> (key, inclusive grid)."""
+def parse_vary(text: str, scenario=None) -> tuple[str, np.ndarray]:
+    """'bearing.length=0.0175:0.0200:0.00025' -> (key, inclusive grid); the key must be one of ``scenario``'s."""
     from plant.design import DesignError, check_key, inclusive_range
 
     key, sep, rng = text.partition("=")
@@ -36,7 +36,7 @@ def parse_vary(text: str) -> tuple[str, np.ndarray]:
         raise UserError(f"--vary {text!r}: expected KEY=START:STOP:STEP, e.g. bearing.length=0.0175:0.0200:0.00025")
     key = key.strip()
     try:
-        check_key(key)
+        check_key(key, scenario)
         a, b, c = _floats(rng, 3, f"--vary {key}=", "START:STOP:STEP, e.g. 0.0175:0.0200:0.00025")
         return key, inclusive_range(a, b, c, f"--vary {key}")
     except DesignError as exc:
@@ -98,10 +98,10 @@ def actuator_from_args(args: argparse.Namespace):
 def run(args: argparse.Namespace) -> int:
     from plant.design import DesignError, DesignRequest, design_map
 
-    key, values = parse_vary(args.vary)
+    base = scenario_from_args(args)
+    key, values = parse_vary(args.vary, base)
     gammas = parse_gamma_range(args.gamma_range, args.gamma_points)
     actuator = actuator_from_args(args)
-    base = scenario_from_args(args)
     try:
         request = DesignRequest(key, values, gammas, speed_offset_rpm=args.speed_offset_rpm,
                                 target_rms=args.target_rms, force_limit_n=args.force_limit, actuator=actuator,

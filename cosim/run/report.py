@@ -10,7 +10,6 @@ from cosim.run.loop import RunRecord
 from cosim.run.plan import RunPlan
 from cosim.run.setup import RunConfig
 from cosim.run.summary import bearing_summaries, motion_summary
-from cosim.run.tapbus import TapBus
 from plant.operating_point import rad_s_to_rpm
 
 #: in real time, more deadline misses than this fraction of cycles make the result meaningless
@@ -25,7 +24,7 @@ def realtime_verdict(mode: str, misses: int, cycles: int, rate_hz: float) -> str
             "so this result is not meaningful (use --mode lockstep, or a lower rate)")
 
 
-def summarize(plan: RunPlan, rec: RunRecord, cfg: RunConfig, stats: dict, tap: TapBus | None,
+def summarize(plan: RunPlan, rec: RunRecord, cfg: RunConfig, stats: dict, bus: dict | None,
               log_path: Path | None, setup_s: float) -> dict:
     """The run summary (figures from :func:`cosim.run.summary.motion_summary`, as replay computes them)."""
     op, ref = plan.op, plan.reference
@@ -94,8 +93,7 @@ def summarize(plan: RunPlan, rec: RunRecord, cfg: RunConfig, stats: dict, tap: T
         out["result_meaningful"] = False
         out["warnings"].append(verdict)
         out["outcome"] = f"not meaningful ({out['outcome']})"
-    if tap is not None:
-        out["bus"] = {"frames_tx": tap.frames_tx, "frames_rx": tap.frames_rx,
-                      "missed_commands": rec.missed_commands, "injected": tap.counts.to_dict()}
+    if bus is not None:
+        out["bus"] = bus
     out["controller"] = stats
     return out

@@ -13,8 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
+from fmu_export.sample_layout import sample_slices
 from plant.fem import DOF_PER_NODE
 from plant.model import RotorModel
 
@@ -68,12 +67,8 @@ class ValueReferences:
         return (*self.outputs, *self.eps, *self.fb, *self.fctl)
 
     def sample_slices(self) -> dict[str, slice]:
-        """Where each group sits in ``sample_outputs`` (journal, foundation, their velocities, eps, ...)."""
-        nb, na = self.n_bearings, self.n_actuators
-        edges = np.cumsum([0, 2 * nb, 2 * nb, 2 * nb, 2 * nb, nb, 2 * nb, na])
-        names = ("journal", "foundation", "journal_velocity", "foundation_velocity", "eccentricity",
-                 "bearing_force", "control_force")
-        return {k: slice(int(a), int(b)) for k, a, b in zip(names, edges[:-1], edges[1:], strict=True)}
+        """Where each group sits in ``sample_outputs`` (fmu_export.sample_layout, the one per-sample layout)."""
+        return sample_slices(self.n_bearings, self.n_actuators)
 
     @classmethod
     def of_model_description(cls, md) -> ValueReferences:

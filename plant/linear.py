@@ -16,6 +16,7 @@ from scipy.optimize import brentq
 
 from plant.equilibrium import Equilibrium, EquilibriumError, solve_equilibrium
 from plant.model import RotorModel
+from plant.units import rad_s_to_rpm
 
 DENSE_EIG_LIMIT = 200  # states; above it, sparse shift-invert (dense eig of 272 states: ~0.3 s here)
 
@@ -58,7 +59,7 @@ class InstabilityResult:
 
     @property
     def speed_rpm(self) -> float:
-        return self.speed_rad_s * 30.0 / np.pi
+        return rad_s_to_rpm(self.speed_rad_s)
 
     @property
     def whirl_frequency_hz(self) -> float:

@@ -11,8 +11,6 @@ from plant.linear import InstabilityResult, instability_speed
 from plant.model import RotorModel, build_model
 from plant.scenario import Scenario
 
-RPM_PER_RAD_S = 30.0 / np.pi
-
 
 @dataclass(frozen=True)
 class StabilityReport:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-RPM_PER_RAD_S = 30.0 / math.pi
+from plant.units import RPM_PER_RAD_S
 
 
 def case_label(*, bearing_length_m: float | None = None, speed_rad_s: float | None = None,

@@ -8,6 +8,7 @@ import numpy as np
 
 from plant.design import DesignMap
 from plant.sampled_control import SampledActuator
+from plant.units import RPM_PER_RAD_S
 from reports._pyplot import pyplot as _pyplot
 
 # display unit and factor from SI for the keys a designer varies most; others are shown in SI
@@ -126,7 +127,7 @@ def plot_hopf_curve(chart: DesignMap, path: Path) -> Path:
     r = chart.request
     label, f = key_axis(r.key)
     x = np.array([k.hopf.value for k in chart.keys]) * f
-    rpm = np.array([k.hopf.omega_w_rad_s for k in chart.keys]) * 30.0 / np.pi
+    rpm = np.array([k.hopf.omega_w_rad_s for k in chart.keys]) * RPM_PER_RAD_S
     ratio = np.array([k.hopf.whirl_ratio for k in chart.keys])
     c1 = np.array([k.c1_gamma0 for k in chart.keys])
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.8, 6.2), sharex=True)

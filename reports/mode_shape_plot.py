@@ -11,6 +11,7 @@ from plant.equilibrium import Equilibrium
 from plant.fem import DOF_PER_NODE
 from plant.linear import critical_mode
 from plant.model import RotorModel
+from plant.units import rad_s_to_rpm
 from reports._pyplot import pyplot as _pyplot
 
 
@@ -61,7 +62,7 @@ def plot_mode_shape(model: RotorModel, eq: Equilibrium, path: Path, *, n_phases:
     ax1.set_ylim(bottom=0)
     ax1.legend(fontsize=8)
     f_hz = ms.eigenvalue.imag / (2 * np.pi)
-    ax1.set_title(f"critical mode at the instability speed {eq.speed_rad_s * 30 / np.pi:.1f} rpm "
+    ax1.set_title(f"critical mode at the instability speed {rad_s_to_rpm(eq.speed_rad_s):.1f} rpm "
                   f"(whirl {f_hz:.2f} Hz)")
     for k in range(n_phases):
         t = 2 * np.pi * k / n_phases

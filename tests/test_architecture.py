@@ -24,7 +24,7 @@ ALLOWED: dict[str, set[str]] = {
     "fmu_export": {"plant"},
     "reports": {"plant"},
     "cosim.errors": {"plant"},
-    "cosim.log": {"cosim.errors"},
+    "cosim.log": {"cosim.errors", "fmu_export.sample_layout"},  # the one per-sample layout
     "cosim.conformance": {"buscontract", "controller", "cosim.errors", "cosim.log"},
     "cosim.run": {"plant", "fmu_export", "buscontract", "controller", "cosim.errors", "cosim.log"},
     "cosim.sweep": {"plant", "fmu_export", "buscontract", "controller", "cosim.errors", "cosim.log", "cosim.run"},

@@ -4,5 +4,6 @@ Owns the one MCAP format of the project: the channels' ros2msg schemas (:mod:`.s
 encoding (:mod:`.cdr`) and the /can frame channel (:mod:`.frames`). Fields are written and read by
 name through each channel's schema.
 
-May import: nothing of the project but cosim.errors (it is the bottom room of cosim/).
+May import: nothing of the project but cosim.errors and fmu_export.sample_layout (the one per-sample layout,
+which /plant stores in the FMU's own order); it is the bottom room of cosim/.
 """

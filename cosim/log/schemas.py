@@ -3,27 +3,23 @@
 from __future__ import annotations
 
 from cosim.log.cdr import MessageType
+from fmu_export.sample_layout import SAMPLE_FIELDS
 
 
 def plant_type(n_bearings: int = 2, n_actuators: int = 2) -> MessageType:
     """/plant of a rotor with ``n_bearings`` bearings and ``n_actuators`` actuators: one float64 block.
 
-    The master fills it by field name (cosim.run.loop.SampleLog), replay reads it by name; the array
-    sizes are in the schema, and the run's metadata records ``n_bearings`` and ``n_actuators``.
+    t, the speed, then one plant sample in the layout of :mod:`fmu_export.sample_layout` (the FMU's own
+    output order), then the controller's command. The master fills it by field name
+    (cosim.run.loop.SampleLog), replay reads it by name; the array sizes are in the schema, and the run's
+    metadata records ``n_bearings`` and ``n_actuators``. Without actuators the two force fields keep one
+    entry, 0.
     """
     nb, na = int(n_bearings), int(n_actuators)
-    return MessageType("rotor_cosim/msg/PlantStep", (
-        ("float64", "t"),
-        ("float64", "speed_rad_s"),
-        (f"float64[{2 * nb}]", "journal_displacement"),  # y1, z1, y2, z2, ... per bearing (m)
-        (f"float64[{2 * nb}]", "foundation_displacement"),  # m (0 on rigid ground)
-        (f"float64[{2 * nb}]", "journal_velocity"),  # m/s
-        (f"float64[{2 * nb}]", "foundation_velocity"),  # m/s
-        (f"float64[{nb}]", "eccentricity_ratio"),
-        (f"float64[{2 * nb}]", "bearing_force"),  # fy1, fz1, fy2, fz2, ... on the journals (N)
-        (f"float64[{max(na, 1)}]", "fmu_control_force"),  # control force the FMU applied, per actuator (N)
-        (f"float64[{max(na, 1)}]", "command_force"),  # actuator command from the controller, per actuator (N)
-    ))
+    fields = [("float64", "t"), ("float64", "speed_rad_s")]
+    fields += [(f"float64[{max(f.size(nb, na), 1)}]", f.plant_field) for f in SAMPLE_FIELDS]
+    fields.append((f"float64[{max(na, 1)}]", "command_force"))  # actuator command from the controller (N)
+    return MessageType("rotor_cosim/msg/PlantStep", tuple(fields))
 
 
 PLANT = plant_type(2, 2)  # the paper's rotor (and every log written before the general geometry)

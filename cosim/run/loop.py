@@ -202,12 +202,16 @@ class SampleLog:
         self.fields = plant_type(self.slots.n_bearings, self.slots.n_actuators).float_slices()
         self.row = np.zeros(max(s.stop for s in self.fields.values()))
         self._na = self.slots.n_actuators
+        # the sample's own layout sits in /plant in the same order (fmu_export.sample_layout): one copy per row
+        first, last = self.fields["journal_displacement"], self.fields["fmu_control_force"]
+        self._sample_block = slice(first.start, last.stop if self._na else last.start)
         self.pending: tuple | None = None
         self.newest_event = 0.0
 
-    def hold(self, t1: float, sample: PlantSample, act: _Actuation, status, clocks: tuple, late: float,
-             misses: int) -> None:
-        self.pending = (t1, sample, act.force, act.saturated, act.failsafe, status, clocks, late, misses)
+    def hold(self, t1: float, sample: PlantSample, u_yf: tuple[float, float], act: _Actuation, status,
+             clocks: tuple, late: float, misses: int) -> None:
+        """Keep sample ``t1`` (and the slots' ``u_yf`` it gives, computed once by the loop) until :meth:`flush`."""
+        self.pending = (t1, sample, u_yf, act.force, act.saturated, act.failsafe, status, clocks, late, misses)
 
     def flush(self) -> None:
         l0 = time.perf_counter()
@@ -215,9 +219,9 @@ class SampleLog:
             self.frames.flush()
         if self.pending is None:
             return
-        t1, sample, f, sat, fs, st, (c0, b0, f0, f1), late, misses = self.pending
+        t1, sample, u_yf, f, sat, fs, st, (c0, b0, f0, f1), late, misses = self.pending
         self.pending = None
-        self._record(t1, sample, f, sat, fs, c0, b0, f0, f1)
+        self._record(t1, sample, u_yf, f, sat, fs, c0, b0, f0, f1)
         log = self.log
         if log is None:
             self.rec.log_wall_s[self.rec.n - 1] = time.perf_counter() - l0
@@ -225,14 +229,8 @@ class SampleLog:
         row, S = self.row, self.fields
         row[S["t"]] = t1
         row[S["speed_rad_s"]] = self.speed
-        row[S["journal_displacement"]] = sample.journal
-        row[S["foundation_displacement"]] = sample.foundation
-        row[S["journal_velocity"]] = sample.journal_velocity
-        row[S["foundation_velocity"]] = sample.foundation_velocity
-        row[S["eccentricity_ratio"]] = sample.eccentricity
-        row[S["bearing_force"]] = sample.bearing_force
-        if self._na:  # without actuators both fields keep one entry, 0
-            row[S["fmu_control_force"]] = sample.control_force
+        row[self._sample_block] = sample.raw
+        if self._na:  # without actuators both force fields keep one entry, 0
             row[S["command_force"]] = f[: self._na]
         log.write_raw("/plant", t1, encode_f64_block(row))
         rejected = 0 if st is None else (st.rejected_dlc + st.rejected_id + st.rejected_crc + st.rejected_counter
@@ -243,12 +241,12 @@ class SampleLog:
         wall = f1 - self.t_start
         log.write("/timing", t1, t1, f1 - f0, f0 - b0, f1 - c0, t1 / wall if wall > 0 else 0.0, late, misses)
 
-    def _record(self, t1, sample, f, sat, fs, c0, b0, f0, f1) -> None:
+    def _record(self, t1, sample, u_yf, f, sat, fs, c0, b0, f0, f1) -> None:
         rec = self.rec
         i = rec.n
         rec.t[i] = t1
         rec.relative[:, :, i] = (sample.journal - sample.foundation).reshape(-1, 2)
-        rec.u_yf[:, i] = self.slots.measured(sample.foundation)
+        rec.u_yf[:, i] = u_yf
         rec.force[:, i] = f
         rec.saturated[:, i] = sat
         if self._na < BUS_SLOTS:  # a slot without an actuator: its command is ignored
@@ -317,6 +315,7 @@ def run_lockstep(plant, exchange: Exchange, log, *, speed_rad_s: float, duration
     slots = SlotMap.of_plant(plant)
     rec = RunRecord.allocate(n_steps, slots.n_bearings)
     sample = plant.read()
+    u_yf = slots.measured(sample.foundation)  # measured once per sample: sent at k, recorded with sample k
     na = slots.n_actuators
     act = _Actuation()
     consecutive_missed = 0
@@ -335,7 +334,7 @@ def run_lockstep(plant, exchange: Exchange, log, *, speed_rad_s: float, duration
                 c0 = pacer.wait()
                 b0 = time.perf_counter()
                 if not open_loop:
-                    meas = Measurement(k % (1 << 32), slots.measured(sample.foundation), speed_rad_s)
+                    meas = Measurement(k % (1 << 32), u_yf, speed_rad_s)
                     try:
                         exchange.send(meas, t)
                         slog.flush()  # log the previous sample while the controller computes this one
@@ -376,7 +375,8 @@ def run_lockstep(plant, exchange: Exchange, log, *, speed_rad_s: float, duration
                     rec.end_reason, rec.end_detail = kind, str(exc)
                     break
                 f1 = time.perf_counter()
-                slog.hold(t + dt, sample, act, exchange.last_status, (c0, b0, f0, f1), pacer.lateness(c0),
+                u_yf = slots.measured(sample.foundation)
+                slog.hold(t + dt, sample, u_yf, act, exchange.last_status, (c0, b0, f0, f1), pacer.lateness(c0),
                           pacer.misses)
                 if progress is not None and (k & 255) == 0 and f1 > next_progress:
                     progress(k, n_steps)

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from plant.stability import RPM_PER_RAD_S, CampbellData
+from plant.stability import CampbellData
+from plant.units import RPM_PER_RAD_S
 from reports._pyplot import pyplot, save_png
 from reports.case import case_label, titled
 

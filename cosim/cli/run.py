@@ -11,15 +11,18 @@ import argparse
 from dataclasses import fields, replace
 from pathlib import Path
 
+from controller.law import LAW_OPTIONS
 from cosim.cli import add_scenario_arguments, emit_json, progress_wanted, scenario_from_args
 from cosim.errors import UserError
 from cosim.run.setup import LawRequest, RunConfig, law_for_scenario
 
 D = {f.name: f.default for f in fields(RunConfig)}
 LAW = D["law"].slots[0]
+#: run's law options: the law's own (controller.law.LAW_OPTIONS) that apply to every actuator at once
+RUN_LAW_OPTIONS = tuple(o for o in LAW_OPTIONS if o.slot != 1)
 
 # options that shape the run (a run with none of them is the rehearsal); output options are not among them
-SHAPING = ("speed_offset_rpm", "speed_rpm", "duration", "gamma", "force_limit", "sample_rate", "delay_samples",
+SHAPING = ("speed_offset_rpm", "speed_rpm", "duration", *(o.dest for o in RUN_LAW_OPTIONS),
            "mode", "bus", "busy_poll_us", "log", "start_amplitude", "on_controller_failure", "fault_drop",
            "fault_duplicate", "fault_corrupt", "fault_delay", "fault_delay_s", "fault_seed",
            "controller_start_timeout", "command_timeout", "external_controller", "scenario")
@@ -34,13 +37,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                     f"{D['speed_offset_rpm']:g})")
     sp.add_argument("--speed-rpm", type=float, help="absolute speed, rpm")
     p.add_argument("--duration", type=float, help=f"simulated time per run, s (default {D['duration_s']:g})")
-    p.add_argument("--gamma", type=float, help="controller's cubic coefficient, N/m^3, <= 0 (0 = uncontrolled); "
-                   f"same as --set control.gamma=...; default {LAW.gamma:g}")
-    p.add_argument("--force-limit", type=float, help=f"actuator saturation, N (default {LAW.force_limit_n:g})")
-    p.add_argument("--sample-rate", type=float,
-                   help=f"controller sample rate, Hz (default {D['law'].sample_rate_hz:g})")
-    p.add_argument("--delay-samples", type=int, help=f"controller sampling delay, samples (default "
-                   f"{LAW.delay_samples})")
+    for opt in RUN_LAW_OPTIONS:  # the law's own option table (controller.law), for every actuator at once
+        default = D["law"].sample_rate_hz if opt.slot is None else getattr(LAW, opt.field)
+        extra = "; same as --set control.gamma=..., 0 = uncontrolled" if opt.field == "gamma" else ""
+        kind = int if opt.field == "delay_samples" else float
+        p.add_argument(opt.flag, dest=opt.dest, metavar=opt.metavar, type=kind,
+                       help=f"{opt.help} (every actuator; default: each actuator's own, else {default:g}){extra}")
     p.add_argument("--no-delay-in-reference", action="store_true",
                    help="compare with the continuous-actuator CMR cycle instead of the default reference, which "
                    "includes the controller's zero-order hold and --delay-samples delay at --sample-rate")
@@ -90,8 +92,8 @@ def law_request(args: argparse.Namespace, scenario) -> LawRequest:
     if args.gamma is not None and _gamma_set(args) and any(g != args.gamma for g in own):
         raise UserError(f"--gamma {args.gamma:g} and --set control.gamma={own[0]:g} disagree: "
                         "give one (they mean the same)")
-    return LawRequest(gamma=args.gamma, force_limit_n=args.force_limit, delay_samples=args.delay_samples,
-                      sample_rate_hz=args.sample_rate, gamma_from_scenario=_gamma_set(args))
+    return LawRequest(**{o.field: getattr(args, o.dest) for o in RUN_LAW_OPTIONS},
+                      gamma_from_scenario=_gamma_set(args))
 
 
 def config_from_args(args: argparse.Namespace, scenario) -> RunConfig:

@@ -6,9 +6,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from controller.law import ControlLaw
 from cosim.log.reader import read_messages
-from cosim.run.executor import run_cosim
-from cosim.run.inprocess import run_inprocess
+from cosim.run.executor import run_cosim, run_inprocess
 from cosim.run.setup import RunConfig
 from cosim.sweep import SweepError, SweepSpec, load_sweep, recommend, run_sweep
 from plant.scenario import apply_overrides, load_scenario
@@ -72,8 +72,8 @@ def test_small_grid_runs_and_resumes_from_cache(tmp_path):
 def test_inprocess_controller_agrees_bit_for_bit_with_the_process(tmp_path):
     """Oracle: the separate controller process over the bus. Same code, same quantization: identical runs."""
     sc = apply_overrides(load_scenario(), ["bearing.length=0.0175"])
-    cfg = RunConfig(name="cmp", speed_offset_rpm=2.0, duration_s=0.3, gamma=-8e13, sample_rate_hz=2000.0,
-                    delay_samples=3, log_dir=tmp_path, plots=False)
+    cfg = RunConfig(name="cmp", speed_offset_rpm=2.0, duration_s=0.3, log_dir=tmp_path, plots=False,
+                    law=ControlLaw.uniform(-8e13, delay_samples=3, sample_rate_hz=2000.0))
     _, rec = run_inprocess(sc, cfg)
     b = run_cosim(sc, cfg)
     plant = [m.data for m in read_messages(b["log_path"], ["/plant"])]
@@ -113,9 +113,13 @@ def test_dask_scheduler_runs_the_same_points(tmp_path):
 
 
 def test_replace_keeps_config_valid():
-    """Oracle: the RunConfig validation contract for sweep-generated configs."""
-    with pytest.raises(ValueError, match="delay_samples"):
-        replace(RunConfig(), delay_samples=100).validate()
+    """Oracle: the validation contract -- a config or law that exists is valid; replace() checks again."""
+    from controller.law import LawError, SlotLaw
+
+    with pytest.raises(LawError, match="delay_samples"):
+        replace(RunConfig().law, slots=(SlotLaw(-1.0, 1.0, 1001), SlotLaw(-1.0)))
+    with pytest.raises(ValueError, match="duration_s"):
+        replace(RunConfig(), duration_s=-1.0)
 
 
 def test_a_known_instability_speed_gives_the_same_run(tmp_path):
@@ -124,11 +128,40 @@ def test_a_known_instability_speed_gives_the_same_run(tmp_path):
     from plant.model import build_model
 
     sc = apply_overrides(load_scenario(), ["bearing.length=0.0175"])
-    cfg = RunConfig(name="w", speed_offset_rpm=2.0, duration_s=0.2, gamma=-8e13, sample_rate_hz=2000.0,
-                    log_dir=tmp_path, plots=False)
+    cfg = RunConfig(name="w", speed_offset_rpm=2.0, duration_s=0.2, log_dir=tmp_path, plots=False,
+                    law=ControlLaw.uniform(-8e13, sample_rate_hz=2000.0))
     omega_w = instability_speed(build_model(sc)).speed_rad_s
     a, rec_a = run_inprocess(sc, cfg)
     b, rec_b = run_inprocess(sc, cfg, omega_w_rad_s=omega_w)
     np.testing.assert_array_equal(rec_a.relative1, rec_b.relative1)
     assert a["speed_rad_s"] == b["speed_rad_s"] and a["speed_offset_rpm"] == b["speed_offset_rpm"]
     assert b["timing"]["setup_s"] < a["timing"]["setup_s"]  # the scan is most of the setup
+
+
+def test_a_sweep_honours_each_actuators_own_law_point_for_point(tmp_path):
+    """Oracle: the same points run one by one with the law written out by hand from the scenario's own
+    [[actuators]] (slot 1: gamma -8e13, F_max 0.5 mN, no delay; slot 2: gamma -3e13, 1 N, 0.4 ms = 2 samples
+    at 5 kHz): the sweep's rows equal those runs; a sweep that used one law for both slots would not."""
+    from controller.law import SlotLaw
+    from plant.scenario import resolve_scenario
+
+    example = Path(__file__).resolve().parent.parent / "examples" / "two_disk_three_bearings.toml"
+    own = ["actuators.1.gamma=-8e13", "actuators.1.force_limit=0.0005", "actuators.2.gamma=-3e13",
+           "actuators.2.delay=0.0004"]
+    spec = SweepSpec(axes={"speed_offset_rpm": [2.0, 3.0]}, duration_s=0.2, scenario=str(example),
+                     overrides=tuple(own))
+    res = run_sweep(spec, tmp_path / "out", workers=1)
+    sc = resolve_scenario(example, own)
+    law = ControlLaw((SlotLaw(-8e13, 0.0005, 0), SlotLaw(-3e13, 1.0, 2)), 5000.0)
+    keys = ("amplitude_rms_bearing1", "frequency_hz", "control_force_peak_n", "control_force_rms_n",
+            "saturation_duty", "outcome")
+    cache = str(tmp_path / "out" / ".fmu-cache")
+    for row, offset in zip(res.rows, (2.0, 3.0), strict=True):
+        cfg = RunConfig(name="one", speed_offset_rpm=offset, duration_s=0.2, law=law, log_dir=tmp_path, plots=False)
+        s, _ = run_inprocess(sc, cfg, fmu_cache=cache)
+        assert {k: row[k] for k in keys} == {k: (s["outcome_kind"] if k == "outcome" else s[k]) for k in keys}
+        assert row["saturation_duty"] > 0  # slot 1's 0.5 mN limit is reached: the per-slot limit is in effect
+    uniform = RunConfig(name="u", speed_offset_rpm=2.0, duration_s=0.2, log_dir=tmp_path, plots=False,
+                        law=ControlLaw.uniform(-8e13, 1.0, 0, 5000.0))
+    s, _ = run_inprocess(sc, uniform, fmu_cache=cache)
+    assert s["control_force_peak_n"] != res.rows[0]["control_force_peak_n"]

@@ -10,7 +10,6 @@ from cosim.run.loop import RunRecord
 from cosim.run.plan import RunPlan
 from cosim.run.setup import RunConfig
 from cosim.run.summary import bearing_summaries, motion_summary
-from cosim.run.tapbus import TapBus
 from plant.operating_point import rad_s_to_rpm
 
 #: in real time, more deadline misses than this fraction of cycles make the result meaningless
@@ -25,7 +24,7 @@ def realtime_verdict(mode: str, misses: int, cycles: int, rate_hz: float) -> str
             "so this result is not meaningful (use --mode lockstep, or a lower rate)")
 
 
-def summarize(plan: RunPlan, rec: RunRecord, cfg: RunConfig, stats: dict, tap: TapBus | None,
+def summarize(plan: RunPlan, rec: RunRecord, cfg: RunConfig, stats: dict, bus: dict | None,
               log_path: Path | None, setup_s: float) -> dict:
     """The run summary (figures from :func:`cosim.run.summary.motion_summary`, as replay computes them)."""
     op, ref = plan.op, plan.reference
@@ -35,11 +34,11 @@ def summarize(plan: RunPlan, rec: RunRecord, cfg: RunConfig, stats: dict, tap: T
         "log_path": None if log_path is None else str(log_path),
         "speed_rad_s": op.speed_rad_s,
         "speed_offset_rpm": rad_s_to_rpm(op.speed_offset_rad_s),
-        "gamma": cfg.gamma,
+        "gamma": cfg.law.slots[0].gamma,
         "mode": cfg.mode,
         "sample_rate_hz": cfg.sample_rate_hz,
-        "delay_samples": cfg.delay_samples,
-        "force_limit_n": cfg.force_limit_n,
+        "delay_samples": cfg.law.slots[0].delay_samples,
+        "force_limit_n": cfg.law.slots[0].force_limit_n,
         "simulated_s": float(rec.t[-1]) if rec.n else 0.0,
         "end_reason": rec.end_reason,
         "end_detail": rec.end_detail,
@@ -50,9 +49,9 @@ def summarize(plan: RunPlan, rec: RunRecord, cfg: RunConfig, stats: dict, tap: T
     model = plan.model
     clearances = [b.radial_clearance for b in model.layout.bearings]
     out["bearings"] = bearing_summaries(rec.t, rec.relative, plan.op.relative_offset_m, clearances)
-    law = cfg.law_params()
-    out["actuators"] = [{"slot": s + 1, "bearing": b + 1, "gamma": law.slot_gamma[s],
-                         "force_limit_n": law.slot_force_limit[s], "delay_samples": law.slot_delay[s]}
+    out["actuators"] = [{"slot": s + 1, "bearing": b + 1, "gamma": cfg.law.slots[s].gamma,
+                         "force_limit_n": cfg.law.slots[s].force_limit_n,
+                         "delay_samples": cfg.law.slots[s].delay_samples}
                         for s, b in enumerate(model.actuator_bearings)]
     rc = ref.cycle
     out["reference_amplitude_rms_bearing1"] = rc.amplitude_rms(0) if rc else None
@@ -94,8 +93,7 @@ def summarize(plan: RunPlan, rec: RunRecord, cfg: RunConfig, stats: dict, tap: T
         out["result_meaningful"] = False
         out["warnings"].append(verdict)
         out["outcome"] = f"not meaningful ({out['outcome']})"
-    if tap is not None:
-        out["bus"] = {"frames_tx": tap.frames_tx, "frames_rx": tap.frames_rx,
-                      "missed_commands": rec.missed_commands, "injected": tap.counts.to_dict()}
+    if bus is not None:
+        out["bus"] = bus
     out["controller"] = stats
     return out

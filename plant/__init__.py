@@ -5,8 +5,8 @@ A module may import modules of its own layer or of a lower one, never of a highe
 or inside a function -- and no imports form a circle (tests/test_plant_layers.py checks both). Lowest
 first:
 
-- 0 jets: ``jets`` (truncated Taylor series); the ``continuation`` package (generic pseudo-arclength,
-  collocation and Floquet numerics) imports nothing of plant either.
+- 0 jets: ``jets`` (truncated Taylor series), ``units`` (rad/s and rpm, defined once); the ``continuation``
+  package (generic pseudo-arclength, collocation and Floquet numerics) imports nothing of plant either.
 - 1 reduction core: ``cmr`` (the invariance equation and the Hopf normal form, Eqs. 11-24, for any
   pencil and nonlinearity; series error estimates), ``lyapunov`` (an independent oracle for c1).
 - 2 actuator: ``sampled_control`` (the zero-order hold and N-sample delay of the cubic force, Eq. 10,

@@ -19,17 +19,10 @@ from plant.linear import instability_speed
 from plant.model import RotorModel
 from plant.rotor_cmr import RotorReduction, reduce_rotor
 from plant.sampled_control import SampledActuator
+from plant.units import RAD_S_PER_RPM, rad_s_to_rpm, rpm_to_rad_s
 
-#: rad/s per rpm; rpm exists only at the user interface (CLI, JSON, sweep files)
-RAD_S_PER_RPM = np.pi / 30.0
-
-
-def rpm_to_rad_s(rpm: float) -> float:
-    return float(rpm) * RAD_S_PER_RPM
-
-
-def rad_s_to_rpm(rad_s: float) -> float:
-    return float(rad_s) / RAD_S_PER_RPM
+# rpm exists only at the user interface (CLI, JSON, sweep files); the conversions are plant.units' (re-exported)
+__all__ = ["RAD_S_PER_RPM", "OperatingPoint", "rad_s_to_rpm", "rpm_to_rad_s"]
 
 
 @dataclass(frozen=True, eq=False)

@@ -36,8 +36,9 @@ from plant.jets import Jet, JetSpace
 from plant.linear import critical_eigenvalue, eigenvalues, first_order_pencil, normalize_mode
 from plant.model import RotorModel
 from plant.sampled_control import SampledActuator, monomial_transfer
+from plant.units import RPM_PER_RAD_S
 
-RPM = 30.0 / np.pi
+RPM = RPM_PER_RAD_S  # rpm per rad/s (plant.units)
 N_THETA = 256
 FREQUENCY_TOLERANCE = 0.25  # |f / f_whirl - 1| beyond this: a series artefact, not the whirl cycle
 UNCONVERGED_FRACTION = 0.1  # an estimated truncation error beyond this fraction of the RMS: not a prediction

@@ -1,6 +1,6 @@
 """Speed units, defined once: SI (rad/s) inside the code, rpm only at the interface (CLI, JSON, sweep files).
 
-Layer: the bottom of plant/ (imports nothing).
+Layer 0 (jets): imports nothing.
 """
 
 from __future__ import annotations

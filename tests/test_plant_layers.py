@@ -25,6 +25,7 @@ LAYER_NAMES = ("jets", "reduction core", "actuator", "model", "rotor reduction",
 #: module -> layer (index into LAYER_NAMES)
 LAYERS: dict[str, int] = {
     "plant.jets": 0,
+    "plant.units": 0,  # rad/s and rpm, defined once
     "plant.continuation": 0,  # generic continuation numerics: imports nothing of plant
     "plant.cmr": 1,
     "plant.lyapunov": 1,

@@ -66,17 +66,16 @@ class CoreConfig:
 
 
 class ControllerCore:
-    """step(measurement) -> command, plus the watchdog state machine.
+    """step(measurement) -> command, plus the watchdog state machine (docs/controller-contract.md, section 6).
 
-    Lock-step: :meth:`on_measurement` returns the command for that sample (computed from
-    sample k - N). When the watchdog trips, :meth:`poll_watchdog` returns one zero-force
-    failsafe command echoing the last answered sample; the delay line is kept, so the
-    answers stay bit-for-bit reproducible; the next measurement recovers.
+    Both modes answer every accepted measurement at once with one command echoing its sample index,
+    computed from sample k - N through the delay line; the master decides when it takes effect (lock-step:
+    at once, it waits for it; real time: at sample k + L, its latency budget). No clock enters the numbers,
+    so a real-time run without a missed deadline is the lock-step run with N + L samples of delay.
 
-    Real time: :meth:`on_measurement` only latches the latest sample (zero-order hold);
-    :meth:`on_tick` runs the law on it at the controller's own rate. While the watchdog is
-    tripped (or before the first sample) ticks send zero force with the failsafe flag, and
-    the delay line is emptied on the trip so stale forces never reappear.
+    On a watchdog trip (no measurement for the timeout) :meth:`poll_watchdog` returns one zero-force failsafe
+    command echoing the last answered sample. Lock-step keeps the delay line, so the answers stay bit-for-bit
+    reproducible; real time empties it, so stale forces never reappear. The next measurement recovers.
     """
 
     def __init__(self, config: CoreConfig, stats: ControllerStats | None = None) -> None:
@@ -109,31 +108,27 @@ class ControllerCore:
         self.stats.record_command((False, False), True)
         return Command(idx, (0.0, 0.0), (False, False), True)
 
-    def on_measurement(self, m: Measurement, now: float) -> Command | None:
-        """A valid measurement arrived at ``now``; lock-step returns its command."""
+    def on_measurement(self, m: Measurement, now: float) -> Command:
+        """A valid measurement arrived at ``now``: its command (from sample k - N)."""
         if self.watchdog.feed(now):
             self.stats.watchdog_recoveries += 1
         self.latest = m
         self.stats.last_sample_index = m.sample_index
-        if self._lockstep:
-            return self._law_command(m)
-        return None
+        return self._law_command(m)
+
+    def answered_late(self, arrived: float, sent: float) -> None:
+        """Real time: count a deadline miss when the answer left more than one sample period after the
+        measurement arrived (the controller's own share of the master's latency budget overran)."""
+        if not self._lockstep and sent - arrived > 1.0 / self.config.sample_rate:
+            self.stats.deadline_misses += 1
 
     def poll_watchdog(self, now: float) -> Command | None:
-        """Check the timeout; on a trip return the failsafe command to send (lock-step)."""
+        """Check the timeout; on a trip return the failsafe command to send (real time also empties the line)."""
         if not self.watchdog.poll(now):
             return None
         self.stats.watchdog_trips += 1
-        if self._lockstep:
-            return self._failsafe_command()
-        self.law.reset()
-        return None
-
-    def on_tick(self, now: float) -> Command:
-        """Real-time sample at ``now``: law on the latest measurement, or failsafe."""
-        self.poll_watchdog(now)
-        if self.watchdog.healthy and self.latest is not None:
-            return self._law_command(self.latest)
+        if not self._lockstep:
+            self.law.reset()
         return self._failsafe_command()
 
     def status(self, state: ControllerState | None = None,

@@ -24,10 +24,9 @@ from buscontract.codec import Codec
 from buscontract.endpoint import SESSION_MAX, Endpoint
 from buscontract.messages import ControllerState, Measurement, Payload, PlantState, PlantStatus
 from buscontract.spec import CONTROLLER_NODE
-from controller.core import ControllerCore, CoreConfig, Mode
+from controller.core import ControllerCore, CoreConfig
 from controller.options import HEARTBEAT_TIMEOUT
 from controller.stats import ControllerStats
-from controller.watchdog import TickScheduler
 
 MAX_WAIT = 0.05  # longest blocking receive, bounds the reaction time to signals [s]
 
@@ -156,9 +155,8 @@ class ControllerLoop:
         if payload is None:
             return
         if isinstance(payload, Measurement):
-            cmd = self.core.on_measurement(payload, now)
-            if cmd is not None:
-                self.endpoint.send(cmd)
+            self.endpoint.send(self.core.on_measurement(payload, now))
+            self.core.answered_late(now, self.clock())
         elif isinstance(payload, PlantStatus):
             self._heartbeat_expires = now + self.config.heartbeat_timeout
             if payload.contract_version != self.version:
@@ -187,7 +185,8 @@ class ControllerLoop:
             self._send_status(now)
 
     # ------------------------------------------------------------------ loops
-    def _run_lockstep(self) -> None:
+    def _serve(self) -> None:
+        """Answer each measurement as it arrives (both modes); between frames, heartbeat, watchdog, status."""
         bus, clock, stop, core = self.bus, self.clock, self.stop, self.core
         while not stop.requested:
             now = clock()
@@ -201,33 +200,6 @@ class ControllerLoop:
                 msg = bus.recv(0.0)
             self._housekeeping(clock())
 
-    def _run_realtime(self) -> None:
-        bus, clock, stop, core = self.bus, self.clock, self.stop, self.core
-        sched = TickScheduler(1.0 / self.config.core.sample_rate, clock())
-        while not stop.requested:
-            now = clock()
-            release = sched.next_release
-            if now < release:
-                wake = min(release, self._next_status, now + MAX_WAIT)
-                msg = bus.recv(max(wake - now, 0.0))
-                now = clock()
-                if msg is not None:
-                    self._handle(msg, now)
-                if now >= self._next_status:
-                    self._send_status(now)
-                self._check_heartbeat(now)
-                continue
-            while (msg := bus.recv(0.0)) is not None:  # use the freshest sample
-                self._handle(msg, clock())
-            now = clock()
-            if sched.on_wake(now) < 0:
-                continue
-            self.endpoint.send(core.on_tick(now))
-            sched.complete(clock())
-            self.stats.deadline_misses = sched.misses
-            if now >= self._next_status:
-                self._send_status(now)
-
     def run(self) -> ControllerStats:
         """Announce (status frame), loop until stopped, send a final SHUTDOWN status."""
         now = self.clock()
@@ -235,10 +207,7 @@ class ControllerLoop:
             self._heartbeat_expires = now + self.config.heartbeat_timeout
         self._send_status(now)
         try:
-            if self.config.core.mode is Mode.LOCKSTEP:
-                self._run_lockstep()
-            else:
-                self._run_realtime()
+            self._serve()
         finally:
             self._send_status(self.clock(), ControllerState.SHUTDOWN)
         return self.stats

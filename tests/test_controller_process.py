@@ -135,8 +135,8 @@ def test_live_bad_frames_counted_and_plant_stop_ends_the_process(bus_dir: Path) 
 
 
 def test_realtime_mode_watchdog_trips_and_recovers(bus_dir: Path) -> None:
-    """Oracle: real-time contract, generous tolerances — commands at the controller's own
-    rate; failsafe about 0.2 s after measurements stop; normal forces when they return."""
+    """Oracle: real-time contract, generous tolerances — every measurement answered at once; one
+    failsafe command about 0.2 s after measurements stop; normal forces when they return."""
     rate, timeout = 500.0, 0.2
     with RotorBus("rt") as bus:
         link = PlantLink(bus, CODEC)

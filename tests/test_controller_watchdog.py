@@ -7,7 +7,7 @@ import pytest
 from buscontract.messages import ControllerState, Measurement
 from controller.core import ControllerCore, CoreConfig, Mode
 from controller.law import ControlLaw, CubicLaw
-from controller.watchdog import TickScheduler, Watchdog, WatchdogState
+from controller.watchdog import Watchdog, WatchdogState
 
 PARAMS = ControlLaw.uniform(-8e13, 50.0, 1, 1000.0)
 
@@ -26,16 +26,6 @@ def test_watchdog_trips_after_timeout_and_recovers() -> None:
     assert wd.poll(0.1001) and wd.state is WatchdogState.TRIPPED
     assert not wd.poll(0.5)
     assert wd.feed(0.6) and wd.healthy and (wd.trips, wd.recoveries) == (1, 1)
-
-
-def test_tick_scheduler_counts_skipped_and_late_ticks() -> None:
-    """Oracle: tick k due at k*T, deadline (k+1)*T; skipped and late ticks are misses."""
-    s = TickScheduler(0.001, 0.0)
-    assert s.on_wake(0.0) == 0 and not s.complete(0.0005)
-    assert s.on_wake(0.0009) == -1
-    assert s.on_wake(0.0035) == 3 and s.misses == 2  # ticks 1 and 2 skipped
-    assert s.complete(0.0041) and s.misses == 3  # deadline of tick 3 was 0.004
-    assert s.next_release == pytest.approx(0.004)
 
 
 def test_lockstep_failsafe_frame_keeps_the_answers_reproducible() -> None:
@@ -58,38 +48,27 @@ def test_lockstep_failsafe_frame_keeps_the_answers_reproducible() -> None:
     assert s.commands_sent == 5 and s.control_samples == 4
 
 
-def test_realtime_ticks_hold_latest_sample_and_fail_safe() -> None:
-    """Oracle: real-time contract — zero-order hold of the latest sample, failsafe before the
-    first sample and after the timeout, delay line emptied on a trip."""
-    core = ControllerCore(CoreConfig(ControlLaw.uniform(-8e13, 50.0, 0, 1000.0), Mode.REALTIME,
-                                     watchdog_timeout=0.01))
-    first = core.on_tick(0.000)
-    assert first.failsafe and first.force == (0.0, 0.0)
-    assert core.state is ControllerState.INIT
-    assert core.on_measurement(meas(7, 5e-5), 0.0005) is None
-    a, b = core.on_tick(0.001), core.on_tick(0.002)
-    assert not a.failsafe and a.force == b.force == pytest.approx((-10.0, 10.0))
-    assert a.sample_index == b.sample_index == 7
-    tripped = core.on_tick(0.0106)
-    assert tripped.failsafe and tripped.force == (0.0, 0.0) and tripped.sample_index == 7
+def test_realtime_answers_each_measurement_and_fails_safe() -> None:
+    """Oracle: the real-time contract (docs/controller-contract.md, section 6) -- every measurement is
+    answered at once with the law of sample k - N, exactly as in lock-step (the master applies it at
+    k + L); a trip sends one zero-force failsafe command echoing the last sample and empties the line."""
+    law = ControlLaw.uniform(-8e13, 50.0, 2, 1000.0)
+    core = ControllerCore(CoreConfig(law, Mode.REALTIME, watchdog_timeout=0.01))
+    lock = ControllerCore(CoreConfig(law, Mode.LOCKSTEP, watchdog_timeout=0.01))
+    us = [5e-5, 1e-4, -3e-5, 2e-5]
+    rt = [core.on_measurement(meas(k, u), 0.001 * k) for k, u in enumerate(us)]
+    assert rt == [lock.on_measurement(meas(k, u), 0.001 * k) for k, u in enumerate(us)]
+    assert [c.force[0] for c in rt] == [0.0, 0.0, -10.0, -50.0] and rt[3].saturated == (True, True)
+    assert core.state is ControllerState.RUNNING and core.poll_watchdog(0.012) is None
+    tripped = core.poll_watchdog(0.0131)
+    assert tripped.failsafe and tripped.force == (0.0, 0.0) and tripped.sample_index == 3
     assert core.state is ControllerState.FAILSAFE and core.stats.watchdog_trips == 1
-    core.on_measurement(meas(8, 1e-4), 0.02)
-    back = core.on_tick(0.021)
-    assert not back.failsafe and back.force == (-50.0, 50.0) and back.saturated == (True, True)
-
-
-def test_realtime_trip_clears_delayed_forces() -> None:
-    """Oracle: after a trip with N = 2, the first two ticks after recovery send zero force."""
-    core = ControllerCore(CoreConfig(ControlLaw.uniform(-8e13, 50.0, 2, 1000.0), Mode.REALTIME,
-                                     watchdog_timeout=0.01))
-    core.on_measurement(meas(1, 1e-4), 0.0)
-    for t in (0.001, 0.002, 0.003):
-        core.on_tick(t)
-    assert core.on_tick(0.004).force == (-50.0, 50.0)
-    assert core.on_tick(0.02).failsafe
-    core.on_measurement(meas(2, 1e-4), 0.03)
-    assert [core.on_tick(t).force for t in (0.031, 0.032, 0.033)] == [
-        (0.0, 0.0), (0.0, 0.0), (-50.0, 50.0)]
+    assert core.poll_watchdog(0.5) is None  # one failsafe command per trip
+    back = [core.on_measurement(meas(10 + k, 1e-4), 0.02 + 0.001 * k).force for k in range(3)]
+    assert back == [(0.0, 0.0), (0.0, 0.0), (-50.0, 50.0)]  # the line was emptied: no stale force returns
+    core.answered_late(1.0, 1.0 + 0.0011)  # answered more than one period after it arrived
+    core.answered_late(2.0, 2.0 + 0.0009)
+    assert core.stats.deadline_misses == 1
 
 
 def test_core_config_validation() -> None:

@@ -336,13 +336,17 @@ def test_stability_without_instability_is_an_answer():
     assert d["instability"] is None and d["searched_rpm"][0] < d["searched_rpm"][1]
 
 
-def test_realtime_with_most_deadlines_missed_is_not_meaningful():
-    """Oracle: the stated rule (more than 10 % of deadlines missed)."""
+def test_realtime_with_deadlines_missed_says_so_and_more_than_1_percent_is_not_meaningful():
+    """Oracle: the stated rule (docs/timing.md): any miss is a warning, more than 1 % makes the result not
+    meaningful; lock-step has no deadlines."""
     from cosim.run.report import realtime_verdict
 
-    assert realtime_verdict("realtime", 4999, 5000, 5000.0) is not None
-    assert realtime_verdict("realtime", 10, 5000, 5000.0) is None
-    assert realtime_verdict("lockstep", 5000, 5000, 5000.0) is None
+    ok, text = realtime_verdict("realtime", 51, 5000, 5000.0, 1)
+    assert not ok and "not meaningful" in text and "51 of 5000" in text
+    ok, text = realtime_verdict("realtime", 10, 5000, 5000.0, 2)
+    assert ok and "10 of 5000" in text and "k - 2" in text and "not meaningful" not in text
+    assert realtime_verdict("realtime", 0, 5000, 5000.0, 1) == (True, None)
+    assert realtime_verdict("lockstep", 5000, 5000, 5000.0, 1) == (True, None)
 
 
 def _relative_offset(cfg: RunConfig) -> np.ndarray:

@@ -22,10 +22,10 @@ LAW = D["law"].slots[0]
 RUN_LAW_OPTIONS = tuple(o for o in LAW_OPTIONS if o.slot != 1)
 
 # options that shape the run (a run with none of them is the rehearsal); output options are not among them
-SHAPING = ("speed_offset_rpm", "speed_rpm", "duration", *(o.dest for o in RUN_LAW_OPTIONS),
-           "mode", "bus", "busy_poll_us", "log", "start_amplitude", "on_controller_failure", "fault_drop",
-           "fault_duplicate", "fault_corrupt", "fault_delay", "fault_delay_s", "fault_seed",
-           "controller_start_timeout", "command_timeout", "external_controller", "scenario")
+SHAPING = ("speed_offset_rpm", "speed_rpm", "duration", *(o.dest for o in RUN_LAW_OPTIONS), "mode", "latency_budget",
+           "bus", "busy_poll_us", "log", "start_amplitude", "on_controller_failure", "fault_drop", "fault_duplicate",
+           "fault_corrupt", "fault_delay", "fault_delay_s", "fault_seed", "controller_start_timeout",
+           "command_timeout", "external_controller", "scenario")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -47,6 +47,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="compare with the continuous-actuator CMR cycle instead of the default reference, which "
                    "includes the controller's zero-order hold and --delay-samples delay at --sample-rate")
     p.add_argument("--mode", choices=["lockstep", "realtime"], help=f"default {D['mode']}")
+    p.add_argument("--latency-budget", type=int, metavar="L",
+                   help="real time: the command answering sample k takes effect at sample k + L, a later one is a "
+                        f"deadline miss (whole samples, default {D['latency_budget_samples']}; docs/timing.md)")
     p.add_argument("--bus", metavar="INTERFACE[:CHANNEL]",
                    help="python-can bus, e.g. socketcan:vcan0 (default: python-can config, else rotorbus)")
     p.add_argument("--busy-poll-us", type=float,
@@ -112,6 +115,7 @@ def config_from_args(args: argparse.Namespace, scenario) -> RunConfig:
             speed_offset_rpm=given("speed_offset_rpm", D["speed_offset_rpm"]), speed_rpm=args.speed_rpm,
             duration_s=given("duration", D["duration_s"]), law=law_for_scenario(scenario, law_request(args, scenario)),
             mode=given("mode", D["mode"]),
+            latency_budget_samples=given("latency_budget", D["latency_budget_samples"]),
             start_amplitude=args.start_amplitude, bus_interface=iface, bus_channel=chan,
             busy_poll_us=given("busy_poll_us", D["busy_poll_us"]),
             controller_start_timeout_s=given("controller_start_timeout", D["controller_start_timeout_s"]),
@@ -166,6 +170,25 @@ def run_figures(summary: dict, rec, plan, log_path: Path) -> list[str]:
                     clearances=[b.radial_clearance for b in model.layout.bearings])
 
 
+def _delay_text(r: dict) -> str:
+    """The total delay between a measurement and the force it causes, and what it is made of."""
+    total, d = r.get("total_delay_samples", r["delay_samples"]), r["delay_samples"]
+    if r["mode"] != "realtime":
+        return f"total delay {total} sample{'s' if total != 1 else ''} (controller)"
+    return (f"total delay {total} sample{'s' if total != 1 else ''} (controller {d} + latency budget "
+            f"{r['latency_budget_samples']})")
+
+
+def _latency_text(r: dict) -> str | None:
+    lat = r.get("latency")
+    if not lat or not lat["commands"]:
+        return None
+    counts = ", ".join(f"{k}: {v}" for k, v in lat["counts_by_samples"].items())
+    budget = "answered at once (lock-step)" if lat["budget_samples"] is None else \
+        f"budget {lat['budget_samples']}, {lat['deadline_misses']} deadline misses, {lat['late_commands']} late"
+    return f"latency            {budget}; realized (samples: commands) {counts}"
+
+
 def _reference_how(r: dict) -> str:
     """How the reference was computed: its actuator model, order and whether it is converged."""
     if "reference_model" not in r:
@@ -190,7 +213,7 @@ def format_summary(r: dict) -> str:
     lines = [
         f"== {r['name']}: {rad_s_to_rpm(r['speed_rad_s']):.2f} rpm ({r['speed_offset_rpm']:+.2f} rpm from "
         f"omega_w), gamma = {r['gamma']:g} N/m^3, {r['mode']} at {r['sample_rate_hz']:g} Hz, "
-        f"delay {r['delay_samples']} samples",
+        + _delay_text(r),
         f"outcome            {r['outcome']}  (run {r['end_reason']}"
         f"{': ' + r['end_detail'] if r['end_detail'] else ''})",
         f"  because          {r.get('outcome_reason', '')}",
@@ -214,6 +237,8 @@ def format_summary(r: dict) -> str:
         lines.append("actuator slots     " + (", ".join(
             f"{a['slot']} on bearing {a['bearing']} (gamma {a['gamma']:g} N/m^3, F_max {a['force_limit_n']:g} N, "
             f"delay {a['delay_samples']})" for a in r.get("actuators", [])) or "none (no actuator: both send 0)"))
+    if (lat := _latency_text(r)) is not None and r["mode"] == "realtime":
+        lines.append(lat)
     lines += [
         f"actuator           peak {r['control_force_peak_n']:.4g} N, RMS {r['control_force_rms_n']:.4g} N, "
         f"saturation duty {r['saturation_duty'] * 100:.1f} %",
@@ -222,7 +247,8 @@ def format_summary(r: dict) -> str:
         f"timing             {t['cycles']} cycles in {t['wall_s']:.2f} s = {t['cycles_per_s']:.0f} cycles/s, "
         f"real-time factor {t['realtime_factor']:.2f}, cycle median {t['cycle_median_us']:.0f} us "
         f"(FMU {t['fmu_median_us']:.0f}, bus {t['bus_median_us']:.0f}), p99 {t['cycle_p99_us']:.0f} us, "
-        f"{'deadline misses' if r['mode'] == 'realtime' else 'cycles slower than real time'} {t['deadline_misses']}",
+        + (f"deadline misses {t['deadline_misses']}, master overruns {t.get('master_overruns', 0)}"
+           if r["mode"] == "realtime" else "lock-step (no deadlines)"),
     ]
     lines += [f"warning            {w}" for w in r.get("warnings", []) if "above 70 %" not in w]
     return "\n".join(lines)

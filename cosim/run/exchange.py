@@ -24,7 +24,10 @@ class Exchange(Protocol):
         """
 
     def receive(self, meas: Measurement) -> Command | None:
-        """The command answering ``meas`` (lock-step; TimeoutError when late) or the newest one (real time)."""
+        """Lock-step: the command answering ``meas`` (TimeoutError when it is later than the command timeout)."""
+
+    def poll(self) -> list[Command]:
+        """Real time: every command that arrived since the last poll, without waiting (failsafe ones aside)."""
 
     def alive(self) -> bool:
         """False once the controller is known to be gone."""
@@ -47,25 +50,25 @@ class BusExchange:
         self.link.send_measurement(meas)
 
     def receive(self, meas: Measurement) -> Command | None:
-        if self.mode == "lockstep":
-            return self.link.wait_command(meas.sample_index, timeout=self.timeout)
-        return _latest_command(self.link)
+        return self.link.wait_command(meas.sample_index, timeout=self.timeout)
+
+    def poll(self) -> list[Command]:
+        link, out = self.link, []
+        while True:
+            payload = link.endpoint.receive(0.0)
+            if payload is None:
+                return out
+            if isinstance(payload, Command):
+                if payload.failsafe:
+                    link.unsolicited += 1  # the controller's watchdog: not a sample's answer
+                    link.last_unsolicited = payload
+                else:
+                    out.append(payload)
+            elif isinstance(payload, ControllerStatus):
+                link.last_status = payload
 
     def alive(self) -> bool:
         return self._alive is None or bool(self._alive())
-
-
-def _latest_command(link) -> Command | None:
-    """Real-time mode: drain what has arrived and keep the newest command (None if nothing new)."""
-    latest = None
-    while True:
-        payload = link.endpoint.receive(0.0)
-        if payload is None:
-            return latest
-        if isinstance(payload, Command):
-            latest = payload
-        elif isinstance(payload, ControllerStatus):
-            link.last_status = payload
 
 
 class InProcessExchange:
@@ -98,6 +101,9 @@ class InProcessExchange:
 
     def receive(self, meas: Measurement) -> Command | None:
         return self._answer
+
+    def poll(self) -> list[Command]:
+        raise NotImplementedError("the in-process controller runs in lock-step only")
 
     def alive(self) -> bool:
         return True

@@ -97,7 +97,7 @@ def execute(scenario: Scenario, cfg: RunConfig, *, controller: str | None = None
     plant = PlantFMU(plan.fmu_path, instance_name="plant" if controller != "inprocess" else "sweep")
     opts = LoopOptions(sample_rate_hz=cfg.sample_rate_hz, mode=cfg.mode, command_timeout_s=cfg.command_timeout_s,
                        on_controller_failure=cfg.on_controller_failure, faults=cfg.faults,
-                       handle_signals=controller != "inprocess")
+                       handle_signals=controller != "inprocess", latency_budget_samples=cfg.latency_budget_samples)
     session: BusSession | None = None
     with contextlib.ExitStack() as stack:
         stack.callback(plant.close)

@@ -3,8 +3,9 @@
 One controller sample is one communication step:
 1. The plant's horizontal foundation displacements go out as a Measurement (``Exchange.send``).
 2. The previous sample is logged while the controller computes (``SampleLog.flush``).
-3. The command comes back (``Exchange.receive``). In lock-step the master waits for exactly this
-   answer; in real-time mode it takes the latest one it has (zero-order hold).
+3. The command comes back. In lock-step the master waits for exactly this answer (``Exchange.receive``)
+   and applies it at once; in real time it takes what has arrived (``Exchange.poll``) and applies the
+   command answering sample k - L, L being the latency budget (docs/timing.md).
 4. The forces go into the FMU's inputs, and the FMU advances by 1/sample_rate.
 
 Two exchanges implement it: :class:`BusExchange` (the controller process over CAN) and
@@ -26,6 +27,7 @@ from buscontract.messages import Command, Measurement
 from cosim.log.cdr import encode_f64_block
 from cosim.log.schemas import plant_type
 from cosim.run.exchange import Exchange
+from cosim.run.latency import LatencyBudget
 from cosim.run.plant_fmu import PlantError, PlantSample
 from cosim.run.tapbus import FaultPlan
 
@@ -41,6 +43,7 @@ class LoopOptions:
     on_controller_failure: str = "stop"  # or "open-loop": go on with zero actuator force
     faults: FaultPlan = field(default_factory=FaultPlan)
     handle_signals: bool = True  # Ctrl-C / SIGTERM end the loop between samples (main thread only)
+    latency_budget_samples: int = 1  # real time: the command answering sample k takes effect at k + L
 
 
 @dataclass
@@ -68,6 +71,9 @@ class RunRecord:
     missed_commands: int = 0
     deadline_misses: int = 0
     wall_s: float = 0.0
+    latency: LatencyBudget = field(default_factory=LatencyBudget)
+    master_overruns: int = 0  # real time: cycles the master itself started more than half a sample late
+    worst_lateness_s: float = 0.0
 
     @property
     def relative1(self) -> np.ndarray:
@@ -89,7 +95,8 @@ class RunRecord:
         return RunRecord(self.t[:n], self.relative[:, :, :n], self.u_yf[:, :n], self.force[:, :n],
                          self.saturated[:, :n], self.failsafe[:n], self.eccentricity[:, :n], self.cycle_wall_s[:n],
                          self.fmu_wall_s[:n], self.bus_wall_s[:n], self.log_wall_s[:n], n, self.end_reason,
-                         self.end_detail, self.missed_commands, self.deadline_misses, self.wall_s)
+                         self.end_detail, self.missed_commands, self.deadline_misses, self.wall_s, self.latency,
+                         self.master_overruns, self.worst_lateness_s)
 
 
 #: the bus contract's actuator slots (UyfBearing1/2, ForceActuator1/2 in buscontract/rotor.dbc)
@@ -276,35 +283,44 @@ class SampleLog:
 
 
 class _Pacer:
-    """Real-time mode: sleep to each sample's deadline, count the misses (lateness over half a sample)."""
+    """Real time: wait for each sample's deadline t_start + k/f_s (sleep, then spin its last ``spin_s``), and
+    count the master's own overruns: a cycle that starts more than half a sample late re-anchors the schedule
+    at that moment (the wall clock slips; the samples keep their cadence rather than coming in a burst)."""
 
-    def __init__(self, mode: str, dt: float, t_start: float) -> None:
-        self.realtime = mode == "realtime"
+    def __init__(self, realtime: bool, dt: float, t_start: float, spin_s: float = 60e-6) -> None:
+        self.realtime = realtime
         self.dt = dt
-        self.next_deadline = t_start
-        self.misses = 0
+        self.t_start = t_start
+        self.spin_s = min(spin_s, dt / 2)
+        self.overruns = 0
+        self.worst_lateness_s = 0.0
 
-    def wait(self) -> float:
-        c0 = time.perf_counter()
+    def wait(self, k: int) -> tuple[float, float]:
+        """(cycle start, its lateness [s]) for sample ``k``."""
+        now = time.perf_counter()
         if not self.realtime:
-            return c0
-        lateness = c0 - self.next_deadline
-        if lateness > 0.5 * self.dt:
-            self.misses += 1
-        elif lateness < 0:
-            time.sleep(-lateness)
-            c0 = time.perf_counter()
-        self.next_deadline += self.dt
-        return c0
-
-    def lateness(self, c0: float) -> float:
-        return max(0.0, c0 - (self.next_deadline - self.dt)) if self.realtime else 0.0
+            return now, 0.0
+        deadline = self.t_start + k * self.dt
+        if now < deadline - self.spin_s:
+            time.sleep(deadline - self.spin_s - now)
+        while (now := time.perf_counter()) < deadline:
+            pass
+        late = now - deadline
+        if late > 0.5 * self.dt:
+            self.overruns += 1
+            self.t_start += late  # the following deadlines count from here
+        if late > self.worst_lateness_s:
+            self.worst_lateness_s = late
+        return now, late
 
 
 def run_lockstep(plant, exchange: Exchange, log, *, speed_rad_s: float, duration_s: float, opts: LoopOptions,
                  frames=None, progress=None) -> RunRecord:
     """Step plant and controller for ``duration_s``; returns the in-memory record, writing the log as it goes.
 
+    Lock-step (``opts.mode``): the command answering sample k is awaited and takes effect at once. Real time:
+    each sample starts at its wall-clock deadline; the command answering k takes effect at sample
+    k + ``opts.latency_budget_samples`` and a later one is a deadline miss (:mod:`cosim.run.latency`).
     ``log``: a RunLog (or None: record only); ``frames``: the FrameLog that stamps CAN frames with
     the simulated time; ``progress(k, n)``: called about twice a second of wall time.
     """
@@ -312,16 +328,24 @@ def run_lockstep(plant, exchange: Exchange, log, *, speed_rad_s: float, duration
 
     dt = 1.0 / opts.sample_rate_hz
     n_steps = int(round(duration_s * opts.sample_rate_hz))
+    realtime = opts.mode == "realtime"
+    L = opts.latency_budget_samples
+    latency = LatencyBudget(L if realtime else None)
+    # consecutive samples without a command before the controller counts as dead or hung: in real time the
+    # command timeout's worth of samples, so a scheduler hiccup of a few samples is a miss, not a failure
+    max_missed = max(opts.max_missed, int(opts.command_timeout_s * opts.sample_rate_hz)) if realtime \
+        else opts.max_missed
     slots = SlotMap.of_plant(plant)
     rec = RunRecord.allocate(n_steps, slots.n_bearings)
+    rec.latency = latency
     sample = plant.read()
     u_yf = slots.measured(sample.foundation)  # measured once per sample: sent at k, recorded with sample k
     na = slots.n_actuators
     act = _Actuation()
     consecutive_missed = 0
     open_loop = False
-    t_start = time.perf_counter()
-    pacer = _Pacer(opts.mode, dt, t_start)
+    t_start = time.perf_counter() + (2 * dt if realtime else 0.0)
+    pacer = _Pacer(realtime, dt, t_start)
     slog = SampleLog(log, frames, rec, speed_rad_s, t_start, slots)
     next_progress = t_start + 0.5
     with _StopOnSignals(opts.handle_signals) as stop:
@@ -331,14 +355,32 @@ def run_lockstep(plant, exchange: Exchange, log, *, speed_rad_s: float, duration
                 t = k * dt
                 if frames is not None:
                     frames.t = t
-                c0 = pacer.wait()
+                c0, late = pacer.wait(k)
+                if late > 0.5 * dt:
+                    slog.event(t, "master_overrun", f"sample {k} started {late * 1e6:.0f} us after its deadline; "
+                               "the schedule restarts from here")
                 b0 = time.perf_counter()
                 if not open_loop:
                     meas = Measurement(k % (1 << 32), u_yf, speed_rad_s)
                     try:
                         exchange.send(meas, t)
                         slog.flush()  # log the previous sample while the controller computes this one
-                        cmd = exchange.receive(meas)
+                        if realtime:
+                            for answer in exchange.poll():
+                                if latency.arrive(answer, k) > L:
+                                    slog.event(t, "late_command", f"the command answering sample "
+                                               f"{answer.sample_index} arrived at sample {k}, "
+                                               f"{k - answer.sample_index - L} sample(s) after its deadline; "
+                                               "not applied")
+                            cmd = latency.due(k)
+                            if cmd is None and k >= L:
+                                rec.missed_commands += 1
+                                consecutive_missed += 1
+                                slog.event(t, "deadline_miss", f"sample {k}: no command answering sample {k - L} "
+                                           f"(latency budget {L}); holding the last force")
+                        else:
+                            cmd = exchange.receive(meas)
+                            latency.arrive(cmd, k)
                         if cmd is not None:
                             act.take(cmd)
                             consecutive_missed = 0
@@ -352,7 +394,7 @@ def run_lockstep(plant, exchange: Exchange, log, *, speed_rad_s: float, duration
                         slog.event(t, "missed_command", f"sample {k}: no command within {opts.command_timeout_s} s; "
                                    "holding the last force")
                     dead = not exchange.alive()
-                    if consecutive_missed >= opts.max_missed or dead:
+                    if consecutive_missed >= max_missed or dead:
                         why = ("controller process exited" if dead
                                else f"controller silent for {consecutive_missed} samples")
                         slog.event(t, "controller_failure", why)
@@ -376,8 +418,7 @@ def run_lockstep(plant, exchange: Exchange, log, *, speed_rad_s: float, duration
                     break
                 f1 = time.perf_counter()
                 u_yf = slots.measured(sample.foundation)
-                slog.hold(t + dt, sample, u_yf, act, exchange.last_status, (c0, b0, f0, f1), pacer.lateness(c0),
-                          pacer.misses)
+                slog.hold(t + dt, sample, u_yf, act, exchange.last_status, (c0, b0, f0, f1), late, latency.misses)
                 if progress is not None and (k & 255) == 0 and f1 > next_progress:
                     progress(k, n_steps)
                     next_progress = f1 + 0.5
@@ -387,8 +428,10 @@ def run_lockstep(plant, exchange: Exchange, log, *, speed_rad_s: float, duration
         finally:
             slog.flush()
     rec.wall_s = time.perf_counter() - t_start
-    rec.deadline_misses = pacer.misses
-    if opts.mode == "lockstep":
+    rec.deadline_misses = latency.misses
+    rec.master_overruns = pacer.overruns
+    rec.worst_lateness_s = pacer.worst_lateness_s
+    if not realtime:
         rec.deadline_misses = int(np.sum(rec.cycle_wall_s[: rec.n] > dt))  # cycles slower than real time
     end = slog.last_time()
     if frames is not None:

@@ -12,16 +12,42 @@ from cosim.run.setup import RunConfig
 from cosim.run.summary import bearing_summaries, motion_summary
 from plant.operating_point import rad_s_to_rpm
 
-#: in real time, more deadline misses than this fraction of cycles make the result meaningless
-REALTIME_MISS_LIMIT = 0.1
+#: in real time, more deadline misses than this fraction of cycles make the result not meaningful: the plant
+#: then saw a jittering delay, not the total delay its reference was computed for
+REALTIME_MISS_LIMIT = 0.01
 
 
-def realtime_verdict(mode: str, misses: int, cycles: int, rate_hz: float) -> str | None:
-    """The warning when a real-time run missed more than REALTIME_MISS_LIMIT of its deadlines (else None)."""
-    if mode != "realtime" or not cycles or misses <= REALTIME_MISS_LIMIT * cycles:
+def realtime_verdict(mode: str, misses: int, cycles: int, rate_hz: float, budget: int) -> tuple[bool, str | None]:
+    """(result meaningful, the warning) for a real-time run's deadline misses (lock-step: (True, None))."""
+    if mode != "realtime" or not cycles or misses == 0:
+        return True, None
+    share = misses / cycles
+    text = (f"{misses} of {cycles} real-time deadlines missed ({100 * share:.2g} %): at those samples the command "
+            f"answering sample k - {budget} had not arrived and the previous force was held, so the plant saw "
+            "more delay than the total its reference assumes")
+    if share > REALTIME_MISS_LIMIT:
+        return False, (f"{text}; this result is not meaningful (raise --latency-budget, lower the rate, or use "
+                       "--mode lockstep)")
+    return True, text
+
+
+def latency_line(mode: str, latency: dict) -> str | None:
+    """The one line that says the realized latency differs from the declared budget (None when it matches)."""
+    if not latency["commands"]:
         return None
-    return (f"{misses} of {cycles} real-time deadlines missed: the controller did not run at {rate_hz:g} Hz, "
-            "so this result is not meaningful (use --mode lockstep, or a lower rate)")
+    budget, worst, typical = latency["budget_samples"], latency["max_samples"], latency["typical_samples"]
+    if mode != "realtime":
+        if worst:
+            return f"lock-step commands answered up to {worst} samples after their measurement"
+        return None
+    if worst > budget:
+        late = sum(v for k, v in latency["counts_by_samples"].items() if int(k) > budget)
+        return (f"realized latency up to {worst} samples (typically {typical}) exceeds the budget of {budget}: "
+                f"{late} commands came too late")
+    if worst < budget:
+        return (f"realized latency at most {worst} samples (typically {typical}), below the budget of {budget}: "
+                f"every command waited to sample k + {budget}; a budget of {max(worst, 1)} would also have held")
+    return None
 
 
 def summarize(plan: RunPlan, rec: RunRecord, cfg: RunConfig, stats: dict, bus: dict | None,
@@ -38,6 +64,8 @@ def summarize(plan: RunPlan, rec: RunRecord, cfg: RunConfig, stats: dict, bus: d
         "mode": cfg.mode,
         "sample_rate_hz": cfg.sample_rate_hz,
         "delay_samples": cfg.law.slots[0].delay_samples,
+        "latency_budget_samples": cfg.latency_budget_samples if cfg.mode == "realtime" else 0,
+        "total_delay_samples": cfg.total_delay_samples,
         "force_limit_n": cfg.law.slots[0].force_limit_n,
         "simulated_s": float(rec.t[-1]) if rec.n else 0.0,
         "end_reason": rec.end_reason,
@@ -85,14 +113,24 @@ def summarize(plan: RunPlan, rec: RunRecord, cfg: RunConfig, stats: dict, bus: d
         "bus_median_us": float(np.median(rec.bus_wall_s) * 1e6) if rec.n else 0.0,
         "log_median_us": float(np.median(rec.log_wall_s) * 1e6) if rec.n else 0.0,
         "deadline_misses": rec.deadline_misses,
+        "master_overruns": rec.master_overruns,
+        "worst_start_lateness_us": rec.worst_lateness_s * 1e6,
     }
-    out["result_meaningful"] = True
+    out["latency"] = rec.latency.summary()
     out["warnings"] = []
-    verdict = realtime_verdict(cfg.mode, rec.deadline_misses, rec.n, cfg.sample_rate_hz)
+    meaningful, verdict = realtime_verdict(cfg.mode, rec.deadline_misses, rec.n, cfg.sample_rate_hz,
+                                           cfg.latency_budget_samples)
+    out["result_meaningful"] = meaningful
     if verdict is not None:
-        out["result_meaningful"] = False
         out["warnings"].append(verdict)
+    if not meaningful:
         out["outcome"] = f"not meaningful ({out['outcome']})"
+    if (line := latency_line(cfg.mode, out["latency"])) is not None:
+        out["warnings"].append(line)
+    if cfg.mode == "realtime" and rec.master_overruns:
+        out["warnings"].append(f"the master itself started {rec.master_overruns} samples more than half a sample "
+                               f"late (worst {rec.worst_lateness_s * 1e6:.0f} us): this machine did not keep "
+                               f"{cfg.sample_rate_hz:g} Hz")
     if bus is not None:
         out["bus"] = bus
     out["controller"] = stats

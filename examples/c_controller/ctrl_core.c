@@ -7,8 +7,9 @@
 
 #define GAMMA_MIN (-1e16)
 #define FORCE_LIMIT_MAX (134.217727) /* the ActuatorCommand force range */
-#define DELAY_MAX (100000u)
-#define SAMPLE_RATE_MAX (1e5)
+#define DELAY_MAX (1000u) /* controller.law.DELAY_MAX */
+#define SAMPLE_RATE_MIN (10.0) /* controller.law */
+#define SAMPLE_RATE_MAX (20000.0)
 #define TIMEOUT_MAX (3600.0)
 
 int ctrl_init(struct ctrl_core *core, const struct ctrl_config *config, ctrl_send_fn send, void *context,
@@ -22,9 +23,9 @@ int ctrl_init(struct ctrl_core *core, const struct ctrl_config *config, ctrl_sen
     } else if (!(c->force_limit > 0.0 && c->force_limit <= FORCE_LIMIT_MAX)) {
         bad = "force limit must be in (0, 134.217727] N";
     } else if (c->delay_samples > DELAY_MAX) {
-        bad = "delay must be in [0, 100000] samples";
-    } else if (!(c->sample_rate > 0.0 && c->sample_rate <= SAMPLE_RATE_MAX)) {
-        bad = "sample rate must be in (0, 1e5] Hz";
+        bad = "delay must be in [0, 1000] samples";
+    } else if (!(c->sample_rate >= SAMPLE_RATE_MIN && c->sample_rate <= SAMPLE_RATE_MAX)) {
+        bad = "sample rate must be in [10, 20000] Hz";
     } else if (!(c->watchdog_timeout > 0.0 && c->watchdog_timeout <= TIMEOUT_MAX)) {
         bad = "watchdog timeout must be in (0, 3600] s";
     } else if (!(c->status_period >= 0.0 && c->status_period <= TIMEOUT_MAX)) {
@@ -47,7 +48,6 @@ int ctrl_init(struct ctrl_core *core, const struct ctrl_config *config, ctrl_sen
     core->watchdog = CTRL_WD_WAITING;
     core->last_feed = -INFINITY;
     core->next_status = INFINITY;
-    core->served_tick = -1;
     core->session = c->session;
     core->bind_to = -1;
     core->heartbeat_expires = INFINITY;
@@ -257,11 +257,10 @@ static bool watchdog_poll(struct ctrl_core *core, double now)
     if (core->watchdog == CTRL_WD_OK && now - core->last_feed > core->config.watchdog_timeout) {
         core->watchdog = CTRL_WD_TRIPPED;
         core->stats.watchdog_trips++;
-        if (core->config.mode == CTRL_LOCKSTEP) {
-            failsafe_command(core); /* the delay line is kept: answers stay reproducible */
-        } else {
+        if (core->config.mode == CTRL_REALTIME) {
             law_reset(core); /* stale forces never return */
-        }
+        } /* lock-step keeps the delay line: answers stay reproducible */
+        failsafe_command(core);
         return true;
     }
     return false;
@@ -275,9 +274,7 @@ static void on_measurement(struct ctrl_core *core, const struct rotor_measuremen
     core->latest = *m;
     core->has_latest = true;
     core->stats.last_sample_index = m->sample_index;
-    if (core->config.mode == CTRL_LOCKSTEP) {
-        law_command(core, m);
-    }
+    law_command(core, m); /* both modes answer every measurement at once; the master applies it (at k + L) */
 }
 
 static void on_plant_status(struct ctrl_core *core, const struct rotor_plant_status *s, double now)
@@ -444,7 +441,6 @@ void ctrl_on_frame(struct ctrl_core *core, const struct rotor_can_frame *rx, dou
 
 void ctrl_start(struct ctrl_core *core, double now)
 {
-    core->tick_start = now;
     if (core->session != 0) {
         core->heartbeat_expires = now + core->config.heartbeat_timeout;
     }
@@ -474,39 +470,10 @@ double ctrl_next_deadline(const struct ctrl_core *core)
     return expires < core->next_status ? expires : core->next_status;
 }
 
-double ctrl_next_release(const struct ctrl_core *core)
+void ctrl_answered(struct ctrl_core *core, double read_at, double sent_at)
 {
-    return core->tick_start + (double)core->next_tick * (1.0 / core->config.sample_rate);
-}
-
-bool ctrl_tick_due(struct ctrl_core *core, double now)
-{
-    double period = 1.0 / core->config.sample_rate;
-    double latest = floor((now - core->tick_start) / period);
-    if (latest < (double)core->next_tick) {
-        return false;
-    }
-    core->stats.deadline_misses += (uint64_t)latest - core->next_tick;
-    core->served_tick = (int64_t)latest;
-    core->next_tick = (uint64_t)latest + 1;
-    return true;
-}
-
-void ctrl_tick(struct ctrl_core *core, double now)
-{
-    watchdog_poll(core, now);
-    if (core->watchdog == CTRL_WD_OK && core->has_latest) {
-        law_command(core, &core->latest); /* zero-order hold of the latest measurement */
-    } else {
-        failsafe_command(core);
-    }
-}
-
-void ctrl_tick_done(struct ctrl_core *core, double now)
-{
-    double period = 1.0 / core->config.sample_rate;
-    if (now > core->tick_start + (double)(core->served_tick + 1) * period) {
-        core->stats.deadline_misses++;
+    if (core->config.mode == CTRL_REALTIME && sent_at - read_at > 1.0 / core->config.sample_rate) {
+        core->stats.deadline_misses++; /* its own share of the master's latency budget overran */
     }
 }
 

@@ -72,10 +72,6 @@ struct ctrl_core {
     uint8_t foreign_logged[65536 / 8];
     uint8_t length_logged[2][ROTOR_MAX_PAYLOAD + 1]; /* status frames of another length, logged once */
     uint64_t send_failures;
-    /* real-time sampler: tick k released at tick_start + k / sample_rate */
-    double tick_start;
-    uint64_t next_tick;
-    int64_t served_tick;
     ctrl_send_fn send;
     void *send_context;
     FILE *log; /* warnings (stderr), may be NULL */
@@ -93,17 +89,12 @@ struct ctrl_law_out ctrl_law(const struct ctrl_config *config, double u1, double
 void ctrl_start(struct ctrl_core *core, double now);
 /* One received frame (any frame on the bus): validate, count, act. */
 void ctrl_on_frame(struct ctrl_core *core, const struct rotor_can_frame *frame, double now);
-/* Lock-step: watchdog check (failsafe command on a trip) and the periodic status. */
+/* Between frames (both modes): heartbeat, watchdog check (failsafe command on a trip), periodic status. */
 void ctrl_housekeeping(struct ctrl_core *core, double now);
-/* Lock-step: when housekeeping is next due (may be +inf). */
+/* When housekeeping is next due (may be +inf). */
 double ctrl_next_deadline(const struct ctrl_core *core);
-/* Real time: release time of the next tick; ctrl_tick_due serves the latest released tick (false if
- * none is due, skipped ticks count as deadline misses), ctrl_tick sends its command, ctrl_tick_done
- * counts it late if it left after its period. */
-double ctrl_next_release(const struct ctrl_core *core);
-bool ctrl_tick_due(struct ctrl_core *core, double now);
-void ctrl_tick(struct ctrl_core *core, double now);
-void ctrl_tick_done(struct ctrl_core *core, double now);
+/* Real time: count a deadline miss when a measurement read at read_at was answered after one period. */
+void ctrl_answered(struct ctrl_core *core, double read_at, double sent_at);
 /* The periodic status if due. */
 void ctrl_status_if_due(struct ctrl_core *core, double now);
 /* Final ControllerStatus with state SHUTDOWN. */

@@ -104,10 +104,10 @@ static int parse_args(int argc, char **argv, struct options *o)
             rc = parse_number(opt, val, 0.0, 134.217727, 1, 0, "N", &o->config.force_limit);
             o->have_force = 1;
         } else if (strcmp(opt, "--sample-rate") == 0) {
-            rc = parse_number(opt, val, 0.0, 1e5, 1, 0, "Hz", &o->config.sample_rate);
+            rc = parse_number(opt, val, 10.0, 20000.0, 0, 0, "Hz", &o->config.sample_rate); /* controller.law */
             o->have_rate = 1;
         } else if (strcmp(opt, "--delay-samples") == 0) {
-            rc = parse_number(opt, val, 0.0, 100000.0, 0, 1, "", &v);
+            rc = parse_number(opt, val, 0.0, 1000.0, 0, 1, "", &v); /* controller.law.DELAY_MAX */
             o->config.delay_samples = (uint32_t)v;
         } else if (strcmp(opt, "--watchdog-timeout") == 0) {
             rc = parse_number(opt, val, 0.0, 3600.0, 1, 0, "s", &o->config.watchdog_timeout);
@@ -156,18 +156,8 @@ static int send_frame(void *context, const struct rotor_can_frame *frame)
     return can_io_write((struct can_io *)context, frame);
 }
 
-/* Reads and handles every frame available now; -1 when the bus went away. */
-static int drain(struct can_io *io, struct ctrl_core *core)
-{
-    struct rotor_can_frame rx;
-    int rc;
-    while ((rc = can_io_read(io, &rx)) == 1) {
-        ctrl_on_frame(core, &rx, monotonic_s());
-    }
-    return rc;
-}
-
-static int run_lockstep(struct can_io *io, struct ctrl_core *core)
+/* Both modes: answer each measurement as it arrives; between frames, heartbeat, watchdog and status. */
+static int serve(struct can_io *io, struct ctrl_core *core)
 {
     while (!core->stop_requested && !stop_signal) {
         double now = monotonic_s();
@@ -181,50 +171,17 @@ static int run_lockstep(struct can_io *io, struct ctrl_core *core)
         }
         if (ready > 0) {
             struct rotor_can_frame rx;
-            int rc = can_io_read(io, &rx);
+            int rc;
+            while ((rc = can_io_read(io, &rx)) == 1) { /* drain: the heartbeat is judged after the frames */
+                double read_at = monotonic_s();
+                ctrl_on_frame(core, &rx, read_at);
+                ctrl_answered(core, read_at, monotonic_s());
+            }
             if (rc < 0) {
                 return -1;
             }
-            if (rc > 0) {
-                ctrl_on_frame(core, &rx, monotonic_s());
-            }
         }
         ctrl_housekeeping(core, monotonic_s());
-    }
-    return 0;
-}
-
-static int run_realtime(struct can_io *io, struct ctrl_core *core)
-{
-    while (!core->stop_requested && !stop_signal) {
-        double now = monotonic_s();
-        double release = ctrl_next_release(core);
-        if (now < release) {
-            double wake = release < core->next_status ? release : core->next_status;
-            if (wake > now + MAX_WAIT_S) {
-                wake = now + MAX_WAIT_S;
-            }
-            int ready = can_io_wait(io, wake - now);
-            if (ready < 0) {
-                return -1;
-            }
-            if (ready > 0 && drain(io, core) < 0) {
-                return -1;
-            }
-            ctrl_status_if_due(core, monotonic_s());
-            ctrl_check_heartbeat(core, monotonic_s());
-            continue;
-        }
-        if (drain(io, core) < 0) { /* the freshest sample */
-            return -1;
-        }
-        now = monotonic_s();
-        if (!ctrl_tick_due(core, now)) {
-            continue;
-        }
-        ctrl_tick(core, now);
-        ctrl_tick_done(core, monotonic_s());
-        ctrl_status_if_due(core, now);
     }
     return 0;
 }
@@ -271,7 +228,7 @@ int main(int argc, char **argv)
             o.config.force_limit, (unsigned)o.config.delay_samples, o.config.sample_rate, o.config.watchdog_timeout,
             pairing, ROTOR_CONTRACT_VERSION);
     ctrl_start(&core, monotonic_s());
-    int failed = (o.config.mode == CTRL_LOCKSTEP ? run_lockstep(&io, &core) : run_realtime(&io, &core)) != 0;
+    int failed = serve(&io, &core) != 0;
     if (stop_signal) {
         ctrl_request_stop(&core, stop_signal == SIGINT ? "SIGINT" : "SIGTERM");
     }

@@ -10,6 +10,7 @@ from test_continuation_systems import FlipSystem, TorusSystem, circle_seed
 from plant.continuation import (
     CycleSeed,
     PeriodicOptions,
+    Status,
     classify_crossings,
     continue_periodic_orbits,
     crossing_counts,
@@ -52,7 +53,7 @@ def test_period_doubling_with_closed_form_multipliers():
     seed = circle_seed(1.0, 2 * np.pi / sysm.omega(-0.5), -0.5, n_extra=2)
     br = continue_periodic_orbits(sysm.f, sysm.jac, seed, options=PeriodicOptions(
         ntst=20, step=0.2, step_max=0.3, p_max=0.5, max_steps=40))
-    assert br.status == "reached p=p_max"
+    assert br.status is Status.UPPER_BOUND
     for q in br.points:
         T = 2 * np.pi / sysm.omega(q.p)
         assert q.period == pytest.approx(T, rel=1e-10)
@@ -106,7 +107,7 @@ def test_rossler_period_doubling_and_chaosbook_cycle():
     seed = CycleSeed(t, sol2.sol(t), te[-1] - te[-2], c0)
     br = continue_periodic_orbits(f, jac, seed, options=PeriodicOptions(
         ntst=60, step=0.1, step_max=1.0, p_max=5.7, max_steps=100))
-    assert br.status == "reached p=p_max"
+    assert br.status is Status.UPPER_BOUND
     last = br.points[-1]
     assert last.period == pytest.approx(5.88108845586, abs=1e-8)
     assert last.multipliers[0].real == pytest.approx(-2.403953527, abs=1e-7)

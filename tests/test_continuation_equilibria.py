@@ -7,7 +7,7 @@ import pytest
 import scipy.sparse as sp
 from test_continuation_systems import HiddenNormalForm, NormalForm
 
-from plant.continuation import EquilibriumOptions, continue_equilibria
+from plant.continuation import EquilibriumOptions, Status, continue_equilibria
 
 
 def brusselator(A: float):
@@ -27,7 +27,7 @@ def test_brusselator_hopf_point(A):
     f, jac = brusselator(A)
     br = continue_equilibria(f, jac, [A, 1.0 / A], 1.0, 2.0 + A**2,
                              options=EquilibriumOptions(step=0.1, step_max=0.3))
-    assert br.status == "reached p_end"
+    assert br.status is Status.UPPER_BOUND
     assert br.p[-1] == pytest.approx(2.0 + A**2, abs=1e-12)
     hopf = br.hopf_points
     assert len(hopf) == 1
@@ -86,7 +86,7 @@ def test_no_false_hopf_when_real_pair_turns_complex():
 
     br = continue_equilibria(f, None, [0.0, 0.0], -0.5, 0.5,
                              options=EquilibriumOptions(step=0.05, step_max=0.1))
-    assert br.status == "reached p_end"
+    assert br.status is Status.UPPER_BOUND
     assert not br.hopf_points
     assert np.all(br.n_unstable == 2)
 

@@ -11,6 +11,7 @@ from plant.continuation import (
     CycleSeed,
     HopfPoint,
     PeriodicOptions,
+    Status,
     continue_equilibria,
     continue_periodic_orbits,
     refine_periodic_orbit,
@@ -44,7 +45,7 @@ def test_supercritical_branch_from_hopf_switch():
     H = _hopf(nf, 2)
     br = continue_periodic_orbits(nf.f, nf.jac, H, options=PeriodicOptions(
         ntst=20, step=0.05, step_max=0.2, p_max=1.0, max_steps=80))
-    assert br.status == "reached p=p_max"
+    assert br.status is Status.UPPER_BOUND
     assert br.p[-1] == pytest.approx(1.0, abs=1e-12)
     T = np.pi
     np.testing.assert_allclose(br.amplitude, np.sqrt(br.p), rtol=1e-8, atol=1e-10)
@@ -63,7 +64,7 @@ def test_subcritical_branch_fold_of_cycles():
     H = _hopf(nf, 2)
     br = continue_periodic_orbits(nf.f, nf.jac, H, options=PeriodicOptions(
         ntst=20, step=0.02, step_max=0.2, p_max=0.5, max_steps=100))
-    assert br.status == "reached p=p_max"
+    assert br.status is Status.UPPER_BOUND
     r = br.amplitude
     np.testing.assert_allclose(br.p, nf.p_of_r(r), atol=1e-8)
     np.testing.assert_allclose(br.max_multiplier, nf.multiplier(r), rtol=1e-6, atol=1e-9)
@@ -88,7 +89,7 @@ def test_normal_form_hidden_in_n_dimensions(n, solver):
         sysm.f, sysm.jac, H, f_batch=sysm.f_batch, jac_batch=sysm.jac_batch,
         options=PeriodicOptions(ntst=24, step=0.1, step_max=0.3, p_max=0.6, max_steps=60,
                                 linear_solver=solver))
-    assert br.status == "reached p=p_max"
+    assert br.status is Status.UPPER_BOUND
     np.testing.assert_allclose(br.amplitude, np.sqrt(br.p), rtol=1e-7, atol=1e-9)
     np.testing.assert_allclose(br.period, np.pi, rtol=1e-9)
     for q in br.points[1::4]:
@@ -149,7 +150,7 @@ def test_van_der_pol_continued_to_mu5_matches_solve_ivp():
     seed = CycleSeed(seed.t, np.array([seed.x[0], -seed.x[1]]), seed.period, seed.p)
     br = continue_periodic_orbits(f, jac, seed, options=PeriodicOptions(
         ntst=60, step=0.2, step_max=1.0, p_max=5.0, max_steps=100, adapt_every=2))
-    assert br.status == "reached p=p_max"
+    assert br.status is Status.UPPER_BOUND
     last = br.points[-1]
     assert last.p == pytest.approx(5.0, abs=1e-12)
     t5 = _vdp_period_ivp(5.0)
@@ -212,7 +213,7 @@ def test_stopping_rules_callback_amplitude_and_storage():
     H = _hopf(nf, 2)
     br = continue_periodic_orbits(nf.f, nf.jac, H, options=PeriodicOptions(
         ntst=12, step=0.05, max_amplitude=0.5, max_steps=200))
-    assert br.status == "max_amplitude exceeded"
+    assert br.status is Status.LIMIT and br.end.label == "max_amplitude"
     assert br.amplitude[-1] > 0.5 and np.all(br.amplitude[:-1] <= 0.5)
     seen = []
 
@@ -223,7 +224,7 @@ def test_stopping_rules_callback_amplitude_and_storage():
 
     br = continue_periodic_orbits(nf.f, nf.jac, H, callback=stop_at_third,
                                   options=PeriodicOptions(ntst=12, store_orbits=False))
-    assert br.status == "stopped by callback"
+    assert br.status is Status.CALLBACK
     assert len(br.points) == 3
     assert br.points[0].orbit is not None and br.points[-1].orbit is not None
     assert br.points[1].orbit is None
@@ -288,7 +289,7 @@ def test_explicit_seed_direction_and_p_min_landing():
     seed = CycleSeed(seed.t, np.array([seed.x[0], -seed.x[1]]), seed.period, seed.p)
     br = continue_periodic_orbits(f, jac, seed, options=PeriodicOptions(
         ntst=30, step=0.1, direction=-1, p_min=0.5, max_steps=50))
-    assert br.status == "reached p=p_min"
+    assert br.status is Status.LOWER_BOUND
     assert br.period[0] == pytest.approx(VDP_T1, abs=1e-7)
     assert np.all(np.diff(br.p) < 0)
     assert br.p[-1] == pytest.approx(0.5, abs=1e-12)

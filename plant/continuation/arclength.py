@@ -16,15 +16,15 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
+from .problem import ContinuationProblem, Linearization
+
 __all__ = [
     "BorderedFactor",
-    "ContinuationProblem",
     "Corrected",
-    "Linearization",
     "NewtonSettings",
     "correct",
     "illinois",
@@ -33,28 +33,6 @@ __all__ = [
     "rounding_floor",
     "tangent",
 ]
-
-
-class Linearization(Protocol):
-    """``J(u)`` of a continuation problem, factorised; solves bordered systems."""
-
-    def solve(self, rhs: np.ndarray, row: np.ndarray, rhs_row: float) -> np.ndarray:
-        """Solve ``[J; row^T] z = [rhs; rhs_row]`` (``J`` is ``N x (N+1)``)."""
-        ...
-
-
-class ContinuationProblem(Protocol):
-    """What the predictor--corrector needs from a problem ``F(u) = 0``."""
-
-    def residual(self, u: np.ndarray) -> np.ndarray: ...
-
-    def linearize(self, u: np.ndarray) -> Linearization: ...
-
-    def metric(self) -> np.ndarray:
-        """Diagonal of ``W`` (the inner product ``<a, b>_W = sum W a b``)."""
-        ...
-
-    def converged(self, u: np.ndarray, du: np.ndarray) -> bool: ...
 
 
 class BorderedFactor:
@@ -145,6 +123,7 @@ def correct(
     first = 0.0
     W = problem.metric()
     floored = None
+    floor = 0.0  # corrections below this are rounding noise (from the problem's row_scale)
     for it in range(1, settings.max_iter + 1):
         F = problem.residual(u)
         if not np.all(np.isfinite(F)):
@@ -152,9 +131,9 @@ def correct(
         if lin is None or (settings.mode == "full" and it > 1):
             lin = problem.linearize(u)
             n_lin += 1
-        scale = getattr(problem, "row_scale", None)
+        scale = problem.row_scale
         if scale is not None and lin is not floored:
-            problem.floor = rounding_floor(lin, scale, row, u)
+            floor = rounding_floor(lin, scale, row, u)
             floored = lin
         du = lin.solve(-F, row, float(c - row @ u))
         if not np.all(np.isfinite(du)):
@@ -162,14 +141,14 @@ def correct(
         lam = 1.0
         # a correction already inside the tolerance is taken whole: near the solution the residual is
         # rounding noise, and backtracking on it would damp the step and skip the convergence test
-        if settings.damped and not problem.converged(u + du, du):
+        if settings.damped and not problem.converged(u + du, du, floor):
             lam = _backtrack(problem, u, du, float(np.linalg.norm(F)))
             du = lam * du
         u = u + du
         nrm = float(np.sqrt(np.sum(W * du * du)))
         if it == 1:
             first = nrm
-        if lam == 1.0 and problem.converged(u, du):
+        if lam == 1.0 and problem.converged(u, du, floor):
             return Corrected(u, it, n_lin, first)
         if it > 1 and nrm > settings.max_contraction * prev:
             if nrm > 2.0 * prev and settings.mode == "full":

@@ -1,12 +1,10 @@
-"""Pseudo-arclength continuation of equilibria with fold and Hopf detection.
+"""Equilibria of ``dx/dt = f(x, p)`` as a continuation problem, with fold and Hopf detection.
 
-Test functions (Kuznetsov, *Elements of Applied Bifurcation Theory*, sec. 10.2):
-a fold (LP) is a sign change of the ``p``-component of the tangent; a Hopf point
-(H) is a change of the number of *complex* eigenvalues of ``f_x`` in the open
-right half plane together with a change of the total count (so a neutral saddle
-or a real pair turning complex is not reported).  Both are located by the
-Illinois method on the arclength of the step, the Hopf point on the real part of
-the critical complex eigenvalue.
+:class:`EquilibriumProblem` is ``F(x, p) = f(x, p) = 0`` (``u = (x, p)``, the Euclidean metric
+with weight ``weight_parameter`` on ``p``) for the driver of :mod:`.driver`; its point record
+holds the eigenvalues of ``f_x``.  Folds (LP, a sign change of ``dp/ds``) and Hopf points (H,
+:mod:`.hopf`) are found by the detectors of :mod:`.detectors` and located by Illinois on the
+arclength of the step (Kuznetsov, *Elements of Applied Bifurcation Theory*, sec. 10.2).
 """
 
 from __future__ import annotations
@@ -20,20 +18,20 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .arclength import (
-    BorderedFactor,
-    NewtonSettings,
-    correct,
-    illinois,
-    next_step,
-    predict_correct,
-    tangent,
-)
+from .arclength import BorderedFactor, NewtonSettings
+from .detectors import FoldDetector, HopfDetector, ParameterBound
+from .driver import DriverSettings, follow
+from .events import Detector, Event
+from .hopf import is_complex, sorted_eigenvalues
 from .options import check_choice, check_int, check_positive
+from .problem import ContinuationProblem, Start
+from .status import EventKind, Status
 
 __all__ = [
     "EquilibriumBranch",
     "EquilibriumOptions",
+    "EquilibriumPoint",
+    "EquilibriumProblem",
     "FoldPoint",
     "HopfPoint",
     "continue_equilibria",
@@ -86,6 +84,16 @@ class EquilibriumOptions:
 
 
 @dataclass
+class EquilibriumPoint:
+    """The record of one equilibrium: ``x``, ``p`` and the eigenvalues of ``f_x`` by decreasing
+    real part."""
+
+    x: Vector
+    p: float
+    eigenvalues: np.ndarray
+
+
+@dataclass
 class HopfPoint:
     """A located Hopf point: ``f_x(x, p) q = i omega q``.
 
@@ -125,7 +133,9 @@ class EquilibriumBranch:
 
     ``x[k]``, ``p[k]``: the points; ``eigenvalues[k]``: the eigenvalues of
     ``f_x`` sorted by decreasing real part; ``stable[k]``: all real parts < 0;
-    ``special``: located :class:`HopfPoint` / :class:`FoldPoint` in branch order.
+    ``special``: located :class:`HopfPoint` / :class:`FoldPoint` in branch order;
+    ``status``: why it ended (at ``p_end``: :attr:`Status.UPPER_BOUND` or
+    :attr:`Status.LOWER_BOUND`); ``message``: that in words.
     """
 
     x: np.ndarray
@@ -134,7 +144,8 @@ class EquilibriumBranch:
     stable: np.ndarray
     n_unstable: np.ndarray
     special: list[HopfPoint | FoldPoint] = field(default_factory=list)
-    status: str = ""
+    status: Status = Status.MAX_STEPS
+    message: str = ""
 
     @property
     def hopf_points(self) -> list[HopfPoint]:
@@ -175,14 +186,24 @@ class _EqLinearization:
         return self.A.toarray() if sp.issparse(self.A) else np.asarray(self.A, dtype=float)
 
 
-class _EqProblem:
-    def __init__(self, f: RHS, jac: Jacobian | None, f_p: RHS | None, n: int,
-                 opts: EquilibriumOptions):
-        self.f, self.jac, self.f_p, self.n, self.opts = f, jac, f_p, n, opts
-        self._W = np.ones(n + 1)
+class EquilibriumProblem(ContinuationProblem[EquilibriumPoint]):
+    """``f(x, p) = 0`` in ``u = (x, p)``; the first point is ``x0`` corrected at ``p = p0``.
+
+    Jacobian structure: ``[f_x, f_p]`` dense (LU) or scipy.sparse (SuperLU), ``f_x`` from ``jac``
+    or forward differences, ``f_p`` from ``f_p`` or central differences.  Metric: 1 on ``x``,
+    ``weight_parameter`` on ``p``.  Point record: :class:`EquilibriumPoint` with the eigenvalues of
+    ``f_x``.
+    """
+
+    def __init__(self, f: RHS, jac: Jacobian | None, x0: np.ndarray, p0: float, direction: float,
+                 *, f_p: RHS | None = None, options: EquilibriumOptions | None = None):
+        super().__init__()
+        self.opts = opts = options or EquilibriumOptions()
+        self.f, self.jac, self.f_p = f, jac, f_p
+        self.x0, self.p0, self.direction = np.asarray(x0, dtype=float).ravel(), float(p0), direction
+        self.n = self.x0.size
+        self._W = np.ones(self.n + 1)
         self._W[-1] = opts.weight_parameter
-        self.floor = 0.0  # Newton corrections below this are rounding noise (set by arclength.correct)
-        self.row_scale: np.ndarray | None = None  # sum_j |J_ij| max(|u_j|, 1) per residual row
 
     def residual(self, u: np.ndarray) -> np.ndarray:
         return np.asarray(self.f(u[:-1], float(u[-1])), dtype=float)
@@ -197,7 +218,7 @@ class _EqProblem:
             A[:, i] = (np.asarray(self.f(xp, p)) - f0) / d
         return A
 
-    def linearize(self, u: np.ndarray) -> _EqLinearization:
+    def _linearize(self, u: np.ndarray) -> _EqLinearization:
         x, p = u[:-1], float(u[-1])
         A = self.jac(x, p) if self.jac is not None else self._fd_jac(x, p)
         if self.f_p is not None:
@@ -211,57 +232,26 @@ class _EqProblem:
     def metric(self) -> np.ndarray:
         return self._W
 
-    def converged(self, u: np.ndarray, du: np.ndarray) -> bool:
+    def converged(self, u: np.ndarray, du: np.ndarray, floor: float) -> bool:
         o = self.opts
-        x_tol = o.atol + o.rtol * np.linalg.norm(u[:-1], np.inf) + self.floor
+        x_tol = o.atol + o.rtol * np.linalg.norm(u[:-1], np.inf) + floor
         x_ok = np.linalg.norm(du[:-1], np.inf) <= x_tol
-        return bool(x_ok and abs(du[-1]) <= o.atol + o.rtol * abs(u[-1]) + self.floor)
+        return bool(x_ok and abs(du[-1]) <= o.atol + o.rtol * abs(u[-1]) + floor)
 
+    def start(self) -> Start:
+        e_p = np.zeros(self.n + 1)
+        e_p[-1] = 1.0
+        return Start(np.append(self.x0, self.p0), e_p, self.p0, self.direction * e_p,
+                     f"Newton did not converge to an equilibrium at p0={self.p0}")
 
-def _is_complex(lam: np.ndarray) -> np.ndarray:
-    return np.abs(lam.imag) > 1e-9 * np.maximum(1.0, np.abs(lam))
-
-
-def _eig_sorted(A: np.ndarray) -> np.ndarray:
-    lam = np.linalg.eigvals(A)
-    return lam[np.lexsort((-lam.imag, -lam.real))]
-
-
-def _hopf_pair(lam_a: np.ndarray, lam_b: np.ndarray) -> tuple[complex, complex] | None:
-    """The complex eigenvalue (``Im > 0``) crossing the imaginary axis between a and b."""
-    ca = lam_a[_is_complex(lam_a) & (lam_a.imag > 0)]
-    cb = lam_b[_is_complex(lam_b) & (lam_b.imag > 0)]
-    if ca.size == 0 or cb.size == 0:
-        return None
-    ua, ub = ca[ca.real > 0], cb[cb.real > 0]
-    if ub.size > ua.size:
-        b = ub[np.argmin(ub.real)]
-        a = ca[np.argmin(np.abs(ca - b))]
-    elif ua.size > ub.size:
-        a = ua[np.argmin(ua.real)]
-        b = cb[np.argmin(np.abs(cb - a))]
-    else:
-        return None
-    if a.real * b.real > 0:
-        return None
-    return complex(a), complex(b)
-
-
-def _tracked(lam: np.ndarray, target: complex) -> complex | None:
-    c = lam[_is_complex(lam) & (lam.imag > 0)]
-    if c.size == 0:
-        return None
-    return complex(c[np.argmin(np.abs(c - target))])
-
-
-def _hopf_counts(lam: np.ndarray) -> tuple[int, int]:
-    return int(np.sum(lam.real > 0)), int(np.sum((lam.real > 0) & _is_complex(lam)))
+    def point(self, u: np.ndarray, lin: _EqLinearization) -> EquilibriumPoint:
+        return EquilibriumPoint(u[:-1].copy(), float(u[-1]), sorted_eigenvalues(lin.dense_jac()))
 
 
 def _hopf_point(x: np.ndarray, p: float, A: np.ndarray, index: int,
                 target: complex) -> HopfPoint:
     lam, V = np.linalg.eig(A)
-    cand = np.flatnonzero(_is_complex(lam) & (lam.imag > 0))
+    cand = np.flatnonzero(is_complex(lam) & (lam.imag > 0))
     i = cand[np.argmin(np.abs(lam[cand] - target))]
     q = V[:, i] / np.linalg.norm(V[:, i])
     s = np.sum(q * q)
@@ -270,6 +260,15 @@ def _hopf_point(x: np.ndarray, p: float, A: np.ndarray, index: int,
     order = np.lexsort((-lam.imag, -lam.real))
     return HopfPoint(x=x.copy(), p=p, omega=float(lam[i].imag), q=q,
                      eigenvalues=lam[order], index=index)
+
+
+def _special(ev: Event[EquilibriumPoint]) -> HopfPoint | FoldPoint:
+    pt = ev.point
+    if ev.kind is EventKind.H:
+        lin = ev.sample.lin
+        assert isinstance(lin, _EqLinearization)
+        return _hopf_point(pt.x, pt.p, lin.dense_jac(), ev.index, ev.critical)
+    return FoldPoint(pt.x.copy(), pt.p, pt.eigenvalues, ev.index)
 
 
 def continue_equilibria(
@@ -291,106 +290,25 @@ def continue_equilibria(
     folds found on the way are located and returned in ``special``.
     """
     opts = options or EquilibriumOptions()
-    x0 = np.asarray(x0, dtype=float).ravel()
-    n = x0.size
     if p_end == p0:
         raise ValueError("p_end must differ from p0")
-    prob = _EqProblem(f, jac, f_p, n, opts)
-    newton = NewtonSettings(opts.max_newton, opts.newton)
-    full = NewtonSettings(opts.max_newton, "full")
-    e_p = np.zeros(n + 1)
-    e_p[-1] = 1.0
     direction = float(np.sign(p_end - p0))
-
-    res = correct(prob, np.append(x0, p0), e_p, p0, None, full)
-    if res is None:
-        raise RuntimeError(f"Newton did not converge to an equilibrium at p0={p0}")
-    u = res.u
-    lin = prob.linearize(u)
-    t = tangent(prob, lin, direction * e_p)
-    lam = _eig_sorted(lin.dense_jac())
-
-    xs, ps, eigs = [u[:-1].copy()], [u[-1]], [lam]
-    special: list[HopfPoint | FoldPoint] = []
-    h = opts.step
-    status = "max_steps reached"
-    W = prob.metric()
-
-    for _ in range(opts.max_steps):
-        out = predict_correct(prob, u, t, lin, h, opts.step_min, newton)
-        if out is None:
-            status = "step size fell below step_min"
-            break
-        res, h_used = out
-        u_new = res.u
-        done = (u_new[-1] - p_end) * direction >= 0
-        if done:
-            theta = (p_end - u[-1]) / (u_new[-1] - u[-1])
-            pred = u + theta * (u_new - u)
-            land = correct(prob, pred, e_p, p_end, None, full)
-            if land is not None:
-                u_new = land.u
-        lin_new = prob.linearize(u_new)
-        t_new = tangent(prob, lin_new, t)
-        lam_new = _eig_sorted(lin_new.dense_jac())
-        k = len(ps) - 1
-        s_new = float(np.sum(W * t * (u_new - u)))
-        row, base = W * t, float(np.sum(W * t * u))
-
-        def point_at(s: float, u=u, row=row, base=base, lin=lin, t=t) -> np.ndarray | None:
-            r = correct(prob, u + s * t, row, base + s, lin, newton)
-            return None if r is None else r.u
-
-        found: list[tuple[float, HopfPoint | FoldPoint]] = []
-        if opts.detect_fold and t[-1] * t_new[-1] < 0:
-
-            def g_fold(s: float, t=t) -> tuple[float, Any] | None:
-                us = point_at(s)
-                if us is None:
-                    return None
-                return float(tangent(prob, prob.linearize(us), t)[-1]), us
-
-            loc = illinois(g_fold, 0.0, t[-1], s_new, t_new[-1], tol=opts.locate_tol,
-                           max_iter=opts.max_locate_iter)
-            if loc is not None:
-                us = loc[2]
-                A = prob.linearize(us).dense_jac()
-                found.append((loc[0], FoldPoint(us[:-1].copy(), float(us[-1]),
-                                                _eig_sorted(A), k)))
-        ca, cb = _hopf_counts(lam), _hopf_counts(lam_new)
-        pair = _hopf_pair(lam, lam_new)
-        if opts.detect_hopf and ca[0] != cb[0] and ca[1] != cb[1] and pair is not None:
-            la, lb = pair
-
-            def g_hopf(s: float, la=la, lb=lb, s_new=s_new) -> tuple[float, Any] | None:
-                us = point_at(s)
-                if us is None:
-                    return None
-                lam_s = np.linalg.eigvals(prob.linearize(us).dense_jac())
-                val = _tracked(lam_s, la + (lb - la) * s / s_new)
-                return None if val is None else (val.real, (us, val))
-
-            loc = illinois(g_hopf, 0.0, la.real, s_new, lb.real, tol=opts.locate_tol,
-                           max_iter=opts.max_locate_iter)
-            if loc is not None:
-                us, lam_s = loc[2]
-                A = prob.linearize(us).dense_jac()
-                found.append((loc[0], _hopf_point(us[:-1], float(us[-1]), A, k, lam_s)))
-        special.extend(sp_ for _, sp_ in sorted(found, key=lambda item: item[0]))
-
-        xs.append(u_new[:-1].copy())
-        ps.append(float(u_new[-1]))
-        eigs.append(lam_new)
-        u, t, lin, lam = u_new, t_new, lin_new, lam_new
-        if done:
-            status = "reached p_end"
-            break
-        h = next_step(h_used, res, theta=opts.step_theta, max_iter=opts.max_newton,
-                      h_min=opts.step_min, h_max=opts.step_max)
-
-    E = np.array(eigs)
+    prob = EquilibriumProblem(f, jac, x0, p0, direction, f_p=f_p, options=opts)
+    settings = DriverSettings(
+        step=opts.step, step_min=opts.step_min, step_max=opts.step_max, max_steps=opts.max_steps,
+        step_theta=opts.step_theta, newton=NewtonSettings(opts.max_newton, opts.newton),
+        anchored=NewtonSettings(opts.max_newton, "full"), locate_tol=opts.locate_tol,
+        max_locate_iter=opts.max_locate_iter)
+    detectors: list[Detector] = [ParameterBound(p_end, int(direction), label="p_end")]
+    if opts.detect_fold:
+        detectors.append(FoldDetector())
+    if opts.detect_hopf:
+        detectors.append(HopfDetector())
+    br = follow(prob, settings, detectors=detectors)
+    E = np.array([q.eigenvalues for q in br.points])
     return EquilibriumBranch(
-        x=np.array(xs), p=np.array(ps), eigenvalues=E,
+        x=np.array([q.x for q in br.points]), p=np.array(br.p), eigenvalues=E,
         stable=np.all(E.real < 0, axis=1), n_unstable=np.sum(E.real > 0, axis=1),
-        special=special, status=status,
+        special=[_special(ev) for ev in br.events if ev.located], status=br.status,
+        message=br.message,
     )

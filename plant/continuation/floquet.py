@@ -31,6 +31,7 @@ __all__ = [
     "multipliers_dense",
     "split_trivial",
     "crossing_value",
+    "tracked_multiplier",
 ]
 
 IMAG_TOL = 1e-9
@@ -161,19 +162,24 @@ def critical_pair(kind: str, nontrivial_a: np.ndarray, nontrivial_b: np.ndarray
     return complex(ma), complex(mb)
 
 
-def crossing_value(kind: str, nontrivial: np.ndarray, target: complex | None = None
-               ) -> float | None:
-    """Signed ``|mu| - 1`` of the multiplier of type ``kind`` tracked near ``target``.
+def tracked_multiplier(kind: str, nontrivial: np.ndarray, target: complex | None = None
+                       ) -> np.complexfloating | None:
+    """The multiplier of type ``kind`` closest to ``target`` (default: nearest the unit circle).
 
-    ``kind`` is ``'PD'`` (real negative multipliers), ``'NS'`` (complex pairs,
-    ``Im > 0``) or ``'BP'`` (real positive).  The multiplier used is the one of
-    that type closest to ``target`` (default: nearest the unit circle); ``None``
-    if there is no multiplier of that type.
+    ``kind`` is ``'PD'`` (real negative multipliers), ``'NS'`` (complex pairs, ``Im > 0``) or
+    ``'BP'`` (real positive); ``None`` if there is no multiplier of that type.
     """
     sel = _select(kind, np.asarray(nontrivial, dtype=complex))
     if sel.size == 0:
         return None
     if target is None:
-        d = np.abs(sel) - 1.0
-        return float(d[np.argmin(np.abs(d))])
-    return float(abs(sel[np.argmin(np.abs(sel - target))]) - 1.0)
+        return sel[np.argmin(np.abs(np.abs(sel) - 1.0))]
+    return sel[np.argmin(np.abs(sel - target))]
+
+
+def crossing_value(kind: str, nontrivial: np.ndarray, target: complex | None = None
+                   ) -> float | None:
+    """Signed ``|mu| - 1`` of the multiplier of type ``kind`` tracked near ``target``
+    (:func:`tracked_multiplier`); ``None`` if there is no multiplier of that type."""
+    mu = tracked_multiplier(kind, nontrivial, target)
+    return None if mu is None else float(abs(mu) - 1.0)

@@ -50,7 +50,8 @@ def run(args: argparse.Namespace) -> int:
     except (ValueError, RuntimeError) as exc:  # ContinuationError, CMRError, bad options
         raise UserError(str(exc)) from None
     d = {"instability_speed_rad_s": w, **br.to_dict()}
-    d["equilibrium_branch"] = {k: eqc[k] for k in ("points", "status", "range_rpm", "hopf_points", "folds")}
+    d["equilibrium_branch"] = {k: eqc[k] for k in ("points", "status", "status_message", "range_rpm", "hopf_points",
+                                                   "folds")}
     if eqc["hopf_points"]:
         hopf = [{"type": "hopf", "speed_offset_rpm": h["speed_offset_rpm"], "amplitude_rms_bearing1": 0.0}
                 for h in eqc["hopf_points"]]
@@ -64,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         emit_json(d)
         return 0
-    print(f"{len(br.points)} cycles ({br.status}); instability speed {w * 30 / 3.141592653589793:.3f} rpm; "
+    print(f"{len(br.points)} cycles; instability speed {w * 30 / 3.141592653589793:.3f} rpm; "
           f"seeded at {br.seed_offset_rpm:+g} rpm, NTST {br.ntst}"
           + (f" after {len(br.attempts)} failed attempt(s)" if br.attempts else ""))
     print("  dOmega(rpm)  RMS/c_r   eps_max   period(s)   stable  max|mu|")
@@ -79,6 +80,7 @@ def run(args: argparse.Namespace) -> int:
               f"RMS {sp['amplitude_rms_bearing1']:.5f} c_r ({where}{located})")
     if not any(sp["type"] == "hopf" for sp in d["special_points"]):
         print(f"no Hopf point on the equilibrium branch over [{lo:g}, {hi:g}] rpm")
+    print(f"end: {br.message}")
     for p in d.get("plots", []):
         print(f"wrote {p}")
     return 0

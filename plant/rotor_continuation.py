@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from plant.continuation import CycleSeed, PeriodicOptions, continue_periodic_orbits
+from plant.continuation import CycleSeed, Limit, PeriodicBranch, PeriodicOptions, Status, continue_periodic_orbits
 from plant.continuation import floquet as fl
 from plant.equilibrium import solve_equilibrium
 from plant.linear import critical_eigenvalue, eigenvalues, instability_speed
@@ -89,21 +89,56 @@ def _cmr_seeds(model: RotorModel, omega_w: float, sr: ScaledRotor, offsets_rpm: 
     return seeds
 
 
+def end_message(status: Status, p: float, omega_w: float, *, max_steps: int | None = None,
+                wall: float | None = None) -> str:
+    """Why a continuation in speed ended, for a person: ``p`` is the speed offset (rpm) where it ended."""
+    rpm = omega_w * RPM + p
+    where = f"{rpm:.1f} rpm ({p:+.4g} rpm from omega_w)"
+    if status is Status.UPPER_BOUND:
+        return f"stopped at the upper speed bound {where}"
+    if status is Status.LOWER_BOUND:
+        return f"stopped at the lower speed bound {where}"
+    if status is Status.LIMIT and wall is not None:
+        return f"stopped where a journal's eccentricity reached the wall {wall:g} c_r, at {where}"
+    if status is Status.MAX_STEPS:
+        steps = f"maximum of {max_steps} steps" if max_steps is not None else "maximum number of steps"
+        return f"stopped after the {steps}, at {where}"
+    if status is Status.STEP_MIN:
+        return f"stopped at {where}: the corrector did not converge even at the smallest step"
+    return f"{status.message}, at {where}"
+
+
+def wall_contact(model: RotorModel, sr: ScaledRotor, wall: float) -> Limit:
+    """Terminal detector: a journal's eccentricity (max over the cycle) reaches ``wall`` (eps -> 1 is contact)."""
+    n = model.n_dof
+
+    def margin(point) -> float:
+        X = sr.unscale(point.orbit.sample(64)[1])
+        return wall - float(np.max(model.eccentricity(X[:n])))
+
+    return Limit("contact", margin)
+
+
 @dataclass
 class ContinuedBranch:
-    """The continued branch in the CMR's terms, plus the special points found along it."""
+    """The continued branch in the CMR's terms, plus the special points found along it.
+
+    ``status``: why it ended (a :class:`plant.continuation.Status`, its JSON value an identifier such as
+    ``"lower_bound"``); ``message``: that for a person, with the speed in rpm."""
 
     points: list[dict]
     special_points: list[dict]
-    status: str
-    raw: object  # the PeriodicBranch
+    status: Status
+    raw: PeriodicBranch
     ntst: int | None = None  # the mesh the seed converged on (twice the request after a retry)
     seed_offset_rpm: float | None = None
     attempts: list[str] | None = None  # the seeds that failed before this one
+    message: str = ""
 
     def to_dict(self) -> dict:
-        return {"branch": self.points, "special_points": self.special_points, "status": self.status,
-                "ntst": self.ntst, "seed_offset_rpm": self.seed_offset_rpm, "failed_attempts": self.attempts or []}
+        return {"branch": self.points, "special_points": self.special_points, "status": self.status.value,
+                "status_message": self.message, "ntst": self.ntst, "seed_offset_rpm": self.seed_offset_rpm,
+                "failed_attempts": self.attempts or []}
 
 
 def continue_rotor_cycles(model: RotorModel, *, gamma: float | None = None, omega_w: float | None = None,
@@ -116,10 +151,11 @@ def continue_rotor_cycles(model: RotorModel, *, gamma: float | None = None, omeg
     The seed defaults to +/-1 rpm on the side where the CMR predicts cycles. ``direction`` (default:
     the sign of the seed offset) is the way the speed moves first, away from the Hopf point. The
     branch stops at ``max_steps``, at the ends of ``p_range_rpm``, or when a journal's eccentricity
-    reaches ``wall``. A seed Newton cannot correct is retried on a mesh twice as fine, then from the
-    next seed closer to omega_w (0.5 and 0.25 of the offset); :class:`ContinuationError` names every
-    attempt when all fail. ``eliminate_positions`` condenses the exact rows q' = v out of the
-    collocation blocks before their LUs (``PeriodicOptions.n_kinematic``; False: the general solver).
+    reaches ``wall`` (:func:`wall_contact`, located on the branch); ``status`` and ``message`` say which.
+    A seed Newton cannot correct is retried on a mesh twice as fine, then from the next seed closer to
+    omega_w (0.5 and 0.25 of the offset); :class:`ContinuationError` names every attempt when all fail.
+    ``eliminate_positions`` condenses the exact rows q' = v out of the collocation blocks before their LUs
+    (``PeriodicOptions.n_kinematic``; False: the general solver).
     """
     gamma = model.gamma if gamma is None else float(gamma)
     if omega_w is None:
@@ -136,13 +172,7 @@ def continue_rotor_cycles(model: RotorModel, *, gamma: float | None = None, omeg
         raise ContinuationError(f"the CMR predicts no valid cycle at {candidates} rpm to seed the continuation from")
     n = model.n_dof
     c = model.bearing.clearance
-
-    def eps_max(orbit_states: np.ndarray) -> float:
-        return float(np.max(model.eccentricity(orbit_states[:n])))
-
-    def near_wall(point) -> bool:
-        X = sr.unscale(point.orbit.sample(64)[1])
-        return eps_max(X) >= wall
+    contact = wall_contact(model, sr, wall)
 
     # a seed that Newton cannot correct is retried on a finer mesh, then from closer to the Hopf point
     attempts = [(seed, m) for seed in seeds for m in (ntst, min(2 * ntst, MAX_NTST))]
@@ -157,7 +187,7 @@ def continue_rotor_cycles(model: RotorModel, *, gamma: float | None = None, omeg
                                n_kinematic=n if eliminate_positions else 0)
         try:
             branch = continue_periodic_orbits(sr.f, sr.jac, seed, f_batch=sr.f_batch, jac_batch=sr.jac_batch,
-                                              callback=near_wall, options=opts)
+                                              detectors=[contact], options=opts)
             break
         except RuntimeError as exc:
             failures.append(f"seed at {seed.p:+g} rpm, NTST {mesh}: {exc}")
@@ -197,7 +227,9 @@ def continue_rotor_cycles(model: RotorModel, *, gamma: float | None = None, omeg
                         "amplitude_rms_bearing1": float(np.sqrt(np.mean(np.sum(d * d, axis=0))) / c),
                         "period_s": float(sp.period), "located": bool(sp.located),
                         "critical_multiplier": [crit.real, crit.imag]})
-    return ContinuedBranch(points, special, str(branch.status), branch, mesh, float(seed.p), failures)
+    p_end = branch.end.p if branch.end is not None else float(branch.p[-1])
+    message = end_message(branch.status, p_end, omega_w, max_steps=max_steps, wall=wall)
+    return ContinuedBranch(points, special, branch.status, branch, mesh, float(seed.p), failures, message)
 
 
 def continue_rotor_equilibria(model: RotorModel, *, omega_w: float | None = None, gamma: float | None = None,
@@ -224,7 +256,8 @@ def continue_rotor_equilibria(model: RotorModel, *, omega_w: float | None = None
     hopf = [sp for sp in br.special if isinstance(sp, HopfPoint)]
     return {
         "points": len(br.p),
-        "status": br.status,
+        "status": br.status.value,
+        "status_message": end_message(br.status, float(br.p[-1]), omega_w, max_steps=opts.max_steps),
         "range_rpm": [float(p0), float(p1)],
         "hopf_points": [{"speed_offset_rpm": float(h.p), "speed_rad_s": sr.speed(float(h.p)),
                          "whirl_frequency_hz": float(h.omega / (2 * np.pi))} for h in hopf],

@@ -95,7 +95,7 @@ def test_equilibrium_continuation_from_far_below_finds_the_hopf_point(model_for)
     m = model_for("bearing.length=0.0175")
     r = instability_speed(m)
     d = continue_rotor_equilibria(m, omega_w=r.speed_rad_s, range_rpm=(-300.0, 300.0))
-    assert d["status"] == "reached p_end"
+    assert d["status"] == "upper_bound" and d["status_message"].startswith("stopped at the upper speed bound")
     assert len(d["hopf_points"]) == 1
     assert d["hopf_points"][0]["speed_rad_s"] == pytest.approx(r.speed_rad_s, rel=1e-8)
 

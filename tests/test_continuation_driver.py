@@ -217,3 +217,15 @@ def test_statuses_are_identifiers_with_messages_and_crossings_are_checked():
         Crossing(EventKind.BOUND, 1.0, -1.0, test=lambda s, f: (0.0, 0.0), form=(np.ones(2), 0.0))
     with pytest.raises(ValueError, match="side"):
         ParameterBound(1.0, 0)
+
+
+def test_the_package_imports_nothing_of_plant_above_it():
+    """Oracle: the layering stated in plant/continuation/__init__.py: importing the package in a fresh
+    interpreter loads no plant module outside plant.continuation (pure numerics)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, plant.continuation; print(sorted(m for m in sys.modules if m.startswith('plant')"
+            " and m != 'plant' and not m.startswith('plant.continuation')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.strip() == "[]"

@@ -11,7 +11,7 @@ is one SuperLU factorisation of the whole matrix (sparse ``f_x``, large ``n``).
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 import scipy.linalg as sla
@@ -20,11 +20,9 @@ import scipy.sparse.linalg as spla
 
 from . import floquet as fl
 from .arclength import BorderedFactor
+from .collocation import Collocation
 from .cyclic import CyclicReduction
 from .kinematic import KinematicIntervals, kinematic_coupling
-
-if TYPE_CHECKING:
-    from .periodic_problem import PeriodicProblem
 
 __all__ = [
     "CondensedLinearization",
@@ -37,6 +35,22 @@ __all__ = [
 
 _getrf = sla.get_lapack_funcs("getrf", dtype=np.float64)
 _getrs = sla.get_lapack_funcs("getrs", dtype=np.float64)
+
+
+class _Kinematic(Protocol):
+    n_kinematic: int
+
+
+class Layout(Protocol):
+    """What the linearisations read from the problem: the discretisation and the current phase row
+    (read at solve time: it moves with every accepted point)."""
+
+    coll: Collocation
+    n: int  # state dimension
+    G: int  # number of nodes
+    mesh_nodes: np.ndarray  # node index of each mesh point
+    phase_row: np.ndarray  # the phase condition's border row
+    opts: _Kinematic
 
 
 def as_blockdiag(A: Any, M: int, n: int) -> sp.coo_matrix:
@@ -64,7 +78,7 @@ class CondensedLinearization:
     The remaining system in the mesh values is solved by :class:`CyclicReduction`.
     """
 
-    def __init__(self, prob: PeriodicProblem, local_solve: Callable[[np.ndarray], np.ndarray],
+    def __init__(self, prob: Layout, local_solve: Callable[[np.ndarray], np.ndarray],
                  S: np.ndarray, e: np.ndarray):
         self.prob, self._local_solve, self.S, self.e = prob, local_solve, S, e
         self._bf = BorderedFactor(self._factor)
@@ -123,7 +137,7 @@ class CondensedLinearization:
 class SparseLinearization:
     """Collocation Jacobian factorised as one sparse matrix (scipy ``splu``)."""
 
-    def __init__(self, prob: PeriodicProblem, J: sp.csr_matrix):
+    def __init__(self, prob: Layout, J: sp.csr_matrix):
         self.prob, self.J = prob, J
         self._bf = BorderedFactor(self._factor)
 
@@ -163,7 +177,7 @@ class SparseLinearization:
 
 
 
-def build_condensed(prob: PeriodicProblem, A: np.ndarray, hT: np.ndarray, Eb: np.ndarray
+def build_condensed(prob: Layout, A: np.ndarray, hT: np.ndarray, Eb: np.ndarray
                     ) -> CondensedLinearization:
     """Doedel's condensation of the interval blocks (with the positions eliminated when
     ``n_kinematic`` is set, :mod:`.kinematic`)."""
@@ -204,7 +218,7 @@ def build_condensed(prob: PeriodicProblem, A: np.ndarray, hT: np.ndarray, Eb: np
     return CondensedLinearization(prob, local_solve, S, e)
 
 
-def build_sparse(prob: PeriodicProblem, A: Any, hT: np.ndarray, Eb: np.ndarray, dense: bool
+def build_sparse(prob: Layout, A: Any, hT: np.ndarray, Eb: np.ndarray, dense: bool
                  ) -> SparseLinearization:
     """The whole collocation Jacobian as one sparse matrix (mesh values, ``T``, ``p``)."""
     coll, n = prob.coll, prob.n

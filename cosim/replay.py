@@ -19,6 +19,7 @@ from cosim.errors import UserError
 from cosim.log.reader import (
     LogFormatError,
     check_log,
+    iter_raw,
     log_statistics,
     read_messages,
     read_metadata,
@@ -156,33 +157,77 @@ def _ended_in_contact(path: str | Path) -> bool:
     return any(m.data["kind"] == "contact" for m in read_messages(path, ["/events"]))
 
 
-def measured_summary(path: str | Path) -> dict:
-    """Amplitude, frequency, growth, outcome and force recomputed from the log by the run's own definitions."""
-    from cosim.run.summary import bearing_summaries, motion_summary
+def log_digest(path: str | Path, r_e: np.ndarray, clearances_m: np.ndarray, batch: int = 8192):
+    """The run's digest (cosim.run.digest.RunDigest) rebuilt from its log, streaming: /plant and /timing read
+    ``batch`` messages at a time, so a log of any length costs the memory of a short one."""
+    from cosim.run.digest import RunDigest
 
-    cols, cyc = plant_and_timing(path)
+    plant_t, timing_t = log_plant_type(path), TIMING
+    pd, td = plant_t.numpy_dtype(), timing_t.numpy_dtype()
+    nb = len(clearances_m)
+    digest = None
+    parts: dict[str, list] = {"/plant": [], "/timing": []}
+
+    def fold(final: bool = False) -> None:
+        nonlocal digest
+        p = np.frombuffer(b"".join(parts["/plant"]), dtype=pd)
+        parts["/plant"].clear()
+        tm = np.frombuffer(b"".join(parts["/timing"]), dtype=td)
+        parts["/timing"].clear()
+        if not len(p):
+            return
+        rel = (p["journal_displacement"] - p["foundation_displacement"]).reshape(len(p), -1, 2).transpose(1, 2, 0)
+        force = p["command_force"].reshape(len(p), -1).T
+        if digest is None:
+            digest = RunDigest(nb, r_e, clearances_m, slots=force.shape[0])
+        walls = np.zeros((4, len(p)))
+        k = min(len(tm), len(p))  # /timing rows pair with /plant rows in order
+        walls[0, :k], walls[1, :k], walls[2, :k] = tm["cycle_wall_s"][:k], tm["fmu_step_wall_s"][:k], \
+            tm["bus_wall_s"][:k]
+        digest.add_block(np.ascontiguousarray(p["t"]), np.ascontiguousarray(rel), np.ascontiguousarray(force), walls)
+
+    for topic, _t, data in iter_raw(open_log_checked(path), {"/plant", "/timing"}):
+        parts[topic].append(bytes(data[4:]))  # after the CDR encapsulation header
+        if len(parts["/plant"]) >= batch and len(parts["/timing"]) >= batch:
+            fold()
+    fold(final=True)
+    if digest is None:
+        raise ReplayError(f"{path}: no /plant messages")
+    return digest.finish()
+
+
+def measured_summary(path: str | Path) -> dict:
+    """Amplitude, frequency, growth, outcome and force recomputed from the log by the run's own definitions,
+    from the run's digest rebuilt by streaming the log (bounded memory, whatever the log's length)."""
+    from cosim.run.summary import digest_bearings, digest_summary
+
     meta = read_metadata(path)
-    cs = clearances(meta, cols.n_bearings)
-    c = float(cs[0])
     ref = reference_orbit(path)
-    r_e, source = equilibrium_offset(path, meta, cols, ref)
+    n_b = int(meta.get("run", {}).get("n_bearings", 2))
+    cs = clearances(meta, n_b)
+    run = meta.get("run", {})
+    eq = run.get("equilibrium_relative_m")
+    r_e = np.zeros((n_b, 2))
+    if eq:
+        r_e = np.array([float(v) for v in eq.split()]).reshape(-1, 2)
+    if "equilibrium_relative_y_m" in run:
+        r_e[0] = [float(run["equilibrium_relative_y_m"]), float(run["equilibrium_relative_z_m"])]
+        source = "recorded"
+    else:  # an older log: bearing 1's offset estimated (from the whole columns)
+        r_e[0], source = equilibrium_offset(path, meta, plant_columns(path), ref)
+    digest = log_digest(path, r_e, cs)
     reference = None
     if ref is not None and ref["amplitude_rms_bearing1"] > 0:
         reference = {k: ref[k] for k in ("amplitude_rms_bearing1", "frequency_hz", "stable")}
-    out = {"samples": int(len(cols.t)),
-           "simulated_s": float(cols.t[-1] - cols.t[0] + (cols.t[1] - cols.t[0])) if len(cols.t) > 1 else 0.0,
-           "equilibrium_offset": source,
+    out = {"samples": digest.n, "simulated_s": digest.duration_s, "equilibrium_offset": source,
            # the run's own reference (its /reference message), and what it includes
            "reference_model": meta.get("reference", {}).get("reference_model", "continuous cubic force (older log)")}
-    out.update(motion_summary(cols.t, cols.relative1, r_e, c, force=cols.force, contact=_ended_in_contact(path),
-                              reference=reference))
-    eq = meta.get("run", {}).get("equilibrium_relative_m")
+    out.update(digest_summary(digest, contact=_ended_in_contact(path), reference=reference))
     if eq:
-        out["bearings"] = bearing_summaries(cols.t, cols.relative, np.array([float(v) for v in eq.split()]).reshape(
-            -1, 2), cs)
-    if len(cyc):
-        out["cycle_median_us"] = float(np.median(cyc) * 1e6)
-        out["cycle_p99_us"] = float(np.percentile(cyc, 99) * 1e6)
+        out["bearings"] = digest_bearings(digest)
+    if digest.wall[0].n and digest.wall[0].max > 0:
+        out["cycle_median_us"] = digest.wall_quantile_us(0, 0.5)
+        out["cycle_p99_us"] = digest.wall_quantile_us(0, 0.99)
     return out
 
 

@@ -99,6 +99,27 @@ class CycleMeasurement:
         }
 
 
+def period_marks(t: np.ndarray, r: np.ndarray, r_e: np.ndarray, *, t_prev: float | None = None,
+                 r_prev: np.ndarray | None = None, cum_prev: float = 0.0) -> tuple[np.ndarray, np.ndarray, float]:
+    """The period marks of bearing 1's relative motion r (2, m): upward zero crossings ``tc`` of r_y - r_ey
+    (linear interpolation) and the running trapezoid integral of |r - r_e|^2 at them, ``at``; also the
+    integral at the last sample.
+
+    ``t_prev``, ``r_prev``, ``cum_prev``: the sample before ``t`` and the integral there, to continue a record
+    block by block with the same arithmetic, to the last bit, as one pass over the whole record.
+    """
+    if t_prev is not None:
+        t = np.concatenate([[t_prev], t])
+        r = np.concatenate([np.asarray(r_prev, dtype=float).reshape(2, 1), r], axis=1)
+    dy = r[0] - r_e[0]
+    idx = np.flatnonzero((dy[:-1] < 0) & (dy[1:] >= 0))
+    tc = t[idx] - dy[idx] * (t[idx + 1] - t[idx]) / (dy[idx + 1] - dy[idx])
+    dd = r - r_e[:, None]
+    q = np.sum(dd * dd, axis=0)
+    cum = np.cumsum(np.concatenate([[cum_prev], 0.5 * (q[1:] + q[:-1]) * np.diff(t)]))
+    return tc, np.interp(tc, t, cum), float(cum[-1])
+
+
 def measure_cycle(t: np.ndarray, r: np.ndarray, r_e: np.ndarray, clearance: float, *,
                   periods: int = 4) -> CycleMeasurement:
     """Amplitude and frequency of the last ``periods`` whole periods of bearing 1's relative motion r (2, m).
@@ -109,13 +130,20 @@ def measure_cycle(t: np.ndarray, r: np.ndarray, r_e: np.ndarray, clearance: floa
     periods, with the 95 % confidence half width of that slope from blocks of whole periods
     (:func:`_slope_with_ci`).
     """
-    dy = r[0] - r_e[0]
-    idx = np.flatnonzero((dy[:-1] < 0) & (dy[1:] >= 0))
-    if len(idx) < 3:
+    tc, at, _ = period_marks(t, r, r_e)
+    return cycle_from_marks(tc, at, t, r, r_e, clearance, periods=periods)
+
+
+def cycle_from_marks(tc: np.ndarray, at: np.ndarray, t: np.ndarray, r: np.ndarray, r_e: np.ndarray,
+                     clearance: float, *, periods: int = 4) -> CycleMeasurement:
+    """:func:`measure_cycle` from the period marks (:func:`period_marks`) of the whole record and the samples
+    ``t``, ``r`` of (at least) its last ``periods`` whole periods -- so a record need not be kept whole."""
+    if len(tc) < 3:
         raise ValueError("fewer than two whole periods in the record: simulate longer")
-    tc = t[idx] - dy[idx] * (t[idx + 1] - t[idx]) / (dy[idx + 1] - dy[idx])
     k = min(periods, len(tc) - 1)
     t0, t1 = tc[-k - 1], tc[-1]
+    if len(t) == 0 or t[0] > t0:
+        raise ValueError("the samples given do not cover the last whole periods")
     sel = (t >= t0) & (t <= t1)
     d = r[:, sel] - r_e[:, None]
     ts = t[sel]
@@ -123,12 +151,7 @@ def measure_cycle(t: np.ndarray, r: np.ndarray, r_e: np.ndarray, clearance: floa
     rms = float(np.sqrt(np.trapezoid(sq, ts) / (ts[-1] - ts[0])) / clearance)
     ecc = float(np.max(np.hypot(*r[:, sel])) / clearance)
     freq = float(k / (t1 - t0))
-    # RMS per whole period, one pass: cumulative trapezoid of |r - r_e|^2 read at the crossings
-    dd = r - r_e[:, None]
-    q = np.sum(dd * dd, axis=0)
-    cum = np.concatenate([[0.0], np.cumsum(0.5 * (q[1:] + q[:-1]) * np.diff(t))])
-    at = np.interp(tc, t, cum)
-    mean_sq = np.diff(at) / np.diff(tc)
+    mean_sq = np.diff(at) / np.diff(tc)  # RMS per whole period, from the running integral at the crossings
     keep = mean_sq > 0
     mid = 0.5 * (tc[:-1] + tc[1:])[keep]
     log_a = 0.5 * np.log(mean_sq[keep])

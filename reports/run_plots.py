@@ -8,15 +8,16 @@ import numpy as np
 
 from reports._pyplot import pyplot, save_png
 from reports.case import titled
-from reports.envelope import fill_envelope
+from reports.envelope import fill_bins, fill_envelope
 from reports.orbit import MEASURED_COLOUR, REFERENCE_COLOUR, bearings_figure, orbit_figure
 
 
-def plot_run(rec, ref, clearance: float, stem: Path, *, case: str = "", keep: list | None = None,
+def plot_run(data, ref, clearance: float, stem: Path, *, case: str = "", keep: list | None = None,
              clearances=None) -> list[str]:
     """``<stem>-time.png``, ``<stem>-orbit.png``, ``<stem>-force.png``, ``<stem>-bearings.png`` (every
-    bearing's orbit); ``case`` (see reports.case) goes in titles; ``clearances``: each bearing's c_r
-    (default: ``clearance`` for all)."""
+    bearing's orbit) of a run's figure data (cosim.run.digest.FigureData: the whole record of a short run, the
+    envelope bins and the last samples of a long one); ``case`` (see reports.case) goes in titles;
+    ``clearances``: each bearing's c_r (default: ``clearance`` for all)."""
     plt = pyplot()
     c = clearance
     cycle = ref.cycle if ref is not None else None
@@ -27,33 +28,61 @@ def plot_run(rec, ref, clearance: float, stem: Path, *, case: str = "", keep: li
 
     period = 1.0 / cycle.frequency_hz if cycle is not None else None
     fig, ax = plt.subplots(figsize=(8, 3.8), layout="constrained")
-    eps = np.hypot(*rec.relative1) / c
-    fill_envelope(ax, rec.t, eps, period_s=period, color=MEASURED_COLOUR, label="measured (FMU)")
+    if data.whole:
+        fill_envelope(ax, data.t, np.hypot(*data.relative[0]) / c, period_s=period, color=MEASURED_COLOUR,
+                      label="measured (FMU)")
+        t_first, t_last = data.t[0], data.t[-1]
+    else:
+        fill_bins(ax, data.bin_t0, data.bin_t1, data.bin_lo[:, 0], data.bin_hi[:, 0], period_s=period,
+                  color=MEASURED_COLOUR, label="measured (FMU)")
+        t_first, t_last = data.bin_t0[0], data.bin_t1[-1]
     if cycle is not None:
         ax.axhline(cycle.eccentricity_max(0), color=REFERENCE_COLOUR, lw=1, ls="--",
                    label=f"CMR reference ε_max = {cycle.eccentricity_max(0):.3f}")
     ax.set_xlabel("simulated time (s)")
     ax.set_ylabel("eccentricity ratio ε, bearing 1 (-)")
-    ax.set_xlim(rec.t[0], rec.t[-1])
+    ax.set_xlim(t_first, t_last)
     fig.legend(loc="outside lower center", ncols=2, fontsize=8, frameon=False)
     ax.set_title(titled("Bearing 1 eccentricity", case), fontsize=10)
     save(fig, "time")
 
-    k0 = max(0, rec.n - int(0.2 * rec.n))
     kind = "" if cycle is None else (" (stable)" if cycle.stable else " (unstable)")
-    fig = orbit_figure(rec.relative1[:, k0:], None if cycle is None else cycle.relative[0], c,
+    shown = "last 20 %" if data.whole else f"last {data.tail_t[-1] - data.tail_t[0]:.3g} s"
+    fig = orbit_figure(data.tail_relative[0], None if cycle is None else cycle.relative[0], c,
                        titled("Bearing 1 orbit (journal minus foundation)", case),
-                       reference_label="CMR reference" + kind)
+                       reference_label="CMR reference" + kind, measured_label=f"measured, {shown}")
     save(fig, "orbit")
 
-    save(force_figure(plt, rec.t, rec.force, period, case, "control force (N)"), "force")
+    if data.whole:
+        save(force_figure(plt, data.t, data.force, period, case, "control force (N)"), "force")
+    else:
+        save(force_bins_figure(plt, data, period, case, "control force (N)"), "force")
 
-    cs = [clearance] * rec.n_bearings if clearances is None else clearances
+    cs = [clearance] * data.n_bearings if clearances is None else clearances
     refs = None if cycle is None else cycle.relative
-    fig = bearings_figure(rec.relative[:, :, k0:], refs, cs, titled(f"Orbits at the {rec.n_bearings} bearings", case),
+    fig = bearings_figure(data.tail_relative, refs, cs, titled(f"Orbits at the {data.n_bearings} bearings", case),
                           reference_label="CMR reference" + kind)
     save(fig, "bearings")
     return out
+
+
+def force_bins_figure(plt, data, period_s: float | None, case: str, ylabel: str):
+    """:func:`force_figure` of a long run, from its envelope bins (columns 1..: each slot's force)."""
+    fig, ax = plt.subplots(figsize=(8, 3.4), layout="constrained")
+    slots = data.bin_lo.shape[1] - 1
+    for k in range(slots):
+        style = {"alpha": 0.6} if k == 0 else {"fill": False}
+        fill_bins(ax, data.bin_t0, data.bin_t1, data.bin_lo[:, 1 + k], data.bin_hi[:, 1 + k], period_s=period_s,
+                  color=f"C{k}", label=f"actuator {k + 1}", **style)
+    if not (np.any(data.bin_lo[:, 1:]) or np.any(data.bin_hi[:, 1:])):
+        ax.text(0.5, 0.62, "no control force in this run (γ = 0 or the actuator off)", transform=ax.transAxes,
+                ha="center", va="bottom", fontsize=9)
+    ax.set_xlabel("simulated time (s)")
+    ax.set_ylabel(ylabel)
+    ax.set_xlim(data.bin_t0[0], data.bin_t1[-1])
+    fig.legend(loc="outside lower center", ncols=2, fontsize=8, frameon=False)
+    ax.set_title(titled("Actuator force", case), fontsize=10)
+    return fig
 
 
 def force_figure(plt, t: np.ndarray, force: np.ndarray, period_s: float | None, case: str, ylabel: str):

@@ -127,17 +127,19 @@ def _cycle(clearance, amp=0.03, centre=(0.13, -0.02), f_hz=20.9, stable=True):
                           np.array([centre, centre]) * clearance)
 
 
-def _record(clearance, seconds=2.0, rate=5000.0, f_hz=20.9, amp=0.03, centre=(0.13, -0.02), force=0.03):
-    from cosim.run.loop import RunRecord
+def _record(clearance, seconds=2.0, rate=5000.0, f_hz=20.9, amp=0.03, centre=(0.13, -0.02), force=0.03,
+            window=None):
+    """A synthetic run's figure data, through the run's own digest (``window``: its ring, default all)."""
+    from cosim.run.digest import WINDOW_SAMPLES, RunDigest
 
     n = int(seconds * rate)
-    rec = RunRecord.allocate(n)
-    rec.n = n
-    rec.t[:] = np.arange(n) / rate
-    ph = 2 * np.pi * f_hz * rec.t
-    rec.relative1[:] = np.array([centre[0] + amp * np.cos(ph), centre[1] + amp * np.sin(ph)]) * clearance
-    rec.force[:] = force * np.cos(ph) ** 3
-    return rec
+    d = RunDigest(2, np.zeros((2, 2)), [clearance] * 2, window=window or WINDOW_SAMPLES)
+    for k in range(n):
+        ph = 2 * np.pi * f_hz * k / rate
+        r = np.array([centre[0] + amp * np.cos(ph), centre[1] + amp * np.sin(ph)]) * clearance
+        f = force * np.cos(ph) ** 3
+        d.add(k / rate, np.stack([r, r]), (f, f), (False, False), False, 1e-4, 1e-5, 5e-5, 1e-5)
+    return d.finish().figure_data()
 
 
 def test_run_figures_zoom_on_the_orbit(tmp_path):
@@ -162,6 +164,18 @@ def test_run_figures_zoom_on_the_orbit(tmp_path):
     keep = []
     plot_run(_record(c, force=0.0), Reference(None, [], 11), c, tmp_path / "u", case=case, keep=keep)
     assert any("no control force" in t.get_text() for t in keep[2].axes[0].texts)
+    # a run longer than the digest's ring: envelope bins and the last samples, the same four figures
+    keep = []
+    long = _record(c, seconds=8.0, window=4096)
+    assert not long.whole and len(long.tail_t) == 4096
+    paths = plot_run(long, Reference(_cycle(c), [], 11), c, tmp_path / "long", case=case, keep=keep)
+    assert len(paths) == 4
+    ax = keep[0].axes[0]
+    assert ax.get_xlim() == pytest.approx((0.0, 8.0 - 1 / 5000.0))
+    band = ax.collections[0].get_paths()[0].vertices[:, 1]
+    assert band.max() == pytest.approx(np.hypot(0.13, -0.02) + 0.03, rel=1e-3)  # the orbit's farthest point
+    assert "last 0.819 s" in keep[1].legends[0].texts[0].get_text() or any(
+        "last 0.819 s" in t.get_text() for lg in keep[1].legends for t in lg.texts)
 
 
 def test_transient_figure(default_model, tmp_path):

@@ -89,7 +89,7 @@ def test_slots_carry_each_actuators_foundation(bearings, actuators, tmp_path):
     with open_log(path, metadata=meta, attachments={}, types=channels(bearings, len(actuators))) as log:
         log.started("/events", 0.0, 0.0, "run_started", "")
         rec = run_lockstep(plant, ex, log, speed_rad_s=100.0, duration_s=0.005, opts=LoopOptions(
-            sample_rate_hz=1000.0, handle_signals=False))
+            sample_rate_hz=1000.0, handle_signals=False, keep_samples=True))
     expect_u = tuple([1e-6 * (b + 1) for b in actuators] + [0.0] * (2 - len(actuators)))
     assert all(np.allclose(u, expect_u, rtol=0, atol=1e-11) for u in ex.sent)  # DBC quantum 1e-11 m
     gains = (-1e12, -2e12)
@@ -182,7 +182,7 @@ def test_three_bearing_run_matches_direct_integration_at_every_bearing(tmp_path)
     n = 150
     plan = prepare_run(sc, cfg)
     c = plan.model.bearing.clearance
-    summary, rec = run_inprocess(sc, cfg, omega_w_rad_s=plan.op.omega_w_rad_s)
+    summary, rec = run_inprocess(sc, cfg, omega_w_rad_s=plan.op.omega_w_rad_s, keep_samples=True)
     assert rec.n == n and rec.relative.shape == (3, 2, n) and summary["end_reason"] == "completed"
     direct = _direct_sampled(plan, list(cfg.law.gammas), cfg.law.slots[0].force_limit_n, cfg.sample_rate_hz, n)
     assert np.abs(rec.relative - direct).max() / c < 1e-6

@@ -171,7 +171,7 @@ def test_a_sensor_leaving_its_dbc_range_is_a_recorded_event():
     hi = Codec().measurement.signal("UyfBearing1").maximum
     ex = InProcessExchange(ControlLaw.uniform(-8e13, 1.0, 0, 1000.0))
     rec = run_lockstep(_RunawayPlant(), ex, None, speed_rad_s=260.0, duration_s=10.0,
-                       opts=LoopOptions(sample_rate_hz=1000.0, handle_signals=False))
+                       opts=LoopOptions(sample_rate_hz=1000.0, handle_signals=False, keep_samples=True))
     assert rec.end_reason == "sensor_out_of_range" and "UyfBearing1" in rec.end_detail
     # every sample is recorded, up to the first one the sensor frame cannot carry
     assert rec.u_yf[0, rec.n - 1] > hi >= rec.u_yf[0, rec.n - 2]
@@ -363,7 +363,7 @@ def test_controlled_default_job_is_not_whip_after_1_or_2_s(tmp_path):
     from cosim.run.summary import motion_summary
 
     cfg = replace(RunConfig(), name="two", duration_s=2.0, log_dir=tmp_path, plots=False)
-    s, rec = run_inprocess(load_scenario(), cfg)
+    s, rec = run_inprocess(load_scenario(), cfg, keep_samples=True)
     assert s["outcome_kind"] == "whirl", (s["outcome"], s["outcome_reason"])
     ref = {"amplitude_rms_bearing1": s["reference_amplitude_rms_bearing1"], "stable": s["reference_stable"],
            "frequency_hz": s["reference_frequency_hz"]}

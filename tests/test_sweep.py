@@ -74,7 +74,7 @@ def test_inprocess_controller_agrees_bit_for_bit_with_the_process(tmp_path):
     sc = apply_overrides(load_scenario(), ["bearing.length=0.0175"])
     cfg = RunConfig(name="cmp", speed_offset_rpm=2.0, duration_s=0.3, log_dir=tmp_path, plots=False,
                     law=ControlLaw.uniform(-8e13, delay_samples=3, sample_rate_hz=2000.0))
-    _, rec = run_inprocess(sc, cfg)
+    _, rec = run_inprocess(sc, cfg, keep_samples=True)
     b = run_cosim(sc, cfg)
     plant = [m.data for m in read_messages(b["log_path"], ["/plant"])]
     r_y = np.array([p["journal_displacement"][0] - p["foundation_displacement"][0] for p in plant])
@@ -131,8 +131,8 @@ def test_a_known_instability_speed_gives_the_same_run(tmp_path):
     cfg = RunConfig(name="w", speed_offset_rpm=2.0, duration_s=0.2, log_dir=tmp_path, plots=False,
                     law=ControlLaw.uniform(-8e13, sample_rate_hz=2000.0))
     omega_w = instability_speed(build_model(sc)).speed_rad_s
-    a, rec_a = run_inprocess(sc, cfg)
-    b, rec_b = run_inprocess(sc, cfg, omega_w_rad_s=omega_w)
+    a, rec_a = run_inprocess(sc, cfg, keep_samples=True)
+    b, rec_b = run_inprocess(sc, cfg, omega_w_rad_s=omega_w, keep_samples=True)
     np.testing.assert_array_equal(rec_a.relative1, rec_b.relative1)
     assert a["speed_rad_s"] == b["speed_rad_s"] and a["speed_offset_rpm"] == b["speed_offset_rpm"]
     assert b["timing"]["setup_s"] < a["timing"]["setup_s"]  # the scan is most of the setup

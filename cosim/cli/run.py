@@ -166,8 +166,8 @@ def run_figures(summary: dict, rec, plan, log_path: Path) -> list[str]:
     model, op = plan.model, plan.op
     case = case_label(bearing_length_m=model.bearing.length, speed_rad_s=op.speed_rad_s,
                       omega_w_rad_s=op.omega_w_rad_s, gamma=summary["gamma"])
-    return plot_run(rec, plan.reference, model.bearing.clearance, log_path.with_suffix(""), case=case,
-                    clearances=[b.radial_clearance for b in model.layout.bearings])
+    return plot_run(rec.digest.figure_data(), plan.reference, model.bearing.clearance, log_path.with_suffix(""),
+                    case=case, clearances=[b.radial_clearance for b in model.layout.bearings])
 
 
 def _delay_text(r: dict) -> str:

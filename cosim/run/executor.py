@@ -29,6 +29,7 @@ from cosim.errors import RunError
 from cosim.log.schemas import channels
 from cosim.log.writer import open_log
 from cosim.run.bus_session import BusSession
+from cosim.run.digest import RunDigest
 from cosim.run.exchange import InProcessExchange
 from cosim.run.loop import LoopOptions, RunRecord, run_lockstep
 from cosim.run.metadata import run_attachments, run_metadata
@@ -74,13 +75,15 @@ def _progress_line(cfg: RunConfig):
 
 def execute(scenario: Scenario, cfg: RunConfig, *, controller: str | None = None, plan: RunPlan | None = None,
             omega_w_rad_s: float | None = None, log: bool = True, fmu_cache: Path | None = None,
-            figures: Figures | None = None) -> RunResult:
+            figures: Figures | None = None, keep_samples: bool = False) -> RunResult:
     """Run one co-simulation: set-up, exchange, loop, summary (module docstring).
 
     ``controller``: one of :data:`CONTROLLERS` (default: ``external`` when ``cfg.external_controller``, else
     ``process``); ``plan``: a prepared run (the rehearsal's two runs share one operating point);
     ``omega_w_rad_s``: the scenario's instability speed when the caller has it (skips the scan); ``log``: write
-    the MCAP log and the JSON summary beside it; ``figures``: draws the run's figures when ``cfg.plots``.
+    the MCAP log and the JSON summary beside it; ``figures``: draws the run's figures when ``cfg.plots``;
+    ``keep_samples``: keep every sample in memory too (``RunResult.record.samples``; the summary needs only the
+    run's digest, whose memory does not grow with the duration).
     """
     from cosim.run.plant_fmu import PlantFMU
 
@@ -97,7 +100,9 @@ def execute(scenario: Scenario, cfg: RunConfig, *, controller: str | None = None
     plant = PlantFMU(plan.fmu_path, instance_name="plant" if controller != "inprocess" else "sweep")
     opts = LoopOptions(sample_rate_hz=cfg.sample_rate_hz, mode=cfg.mode, command_timeout_s=cfg.command_timeout_s,
                        on_controller_failure=cfg.on_controller_failure, faults=cfg.faults,
-                       handle_signals=controller != "inprocess", latency_budget_samples=cfg.latency_budget_samples)
+                       handle_signals=controller != "inprocess", latency_budget_samples=cfg.latency_budget_samples,
+                       keep_samples=keep_samples)
+    digest = RunDigest(model.n_bearings, op.relative_offset_m, [b.radial_clearance for b in model.layout.bearings])
     session: BusSession | None = None
     with contextlib.ExitStack() as stack:
         stack.callback(plant.close)
@@ -119,7 +124,8 @@ def execute(scenario: Scenario, cfg: RunConfig, *, controller: str | None = None
             exchange, frames = session.exchange, session.frames
         try:
             rec = run_lockstep(plant, exchange, runlog, speed_rad_s=op.speed_rad_s, duration_s=cfg.duration_s,
-                               opts=opts, frames=frames, progress=_progress_line(cfg) if cfg.progress else None)
+                               opts=opts, frames=frames, progress=_progress_line(cfg) if cfg.progress else None,
+                               digest=digest)
         finally:
             if cfg.progress:
                 sys.stderr.write("\r\033[K")
@@ -149,14 +155,14 @@ def run_cosim(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None
 
 
 def run_inprocess(scenario: Scenario, cfg: RunConfig, *, fmu_cache: str | None = None,
-                  omega_w_rad_s: float | None = None) -> tuple[dict, RunRecord]:
+                  omega_w_rad_s: float | None = None, keep_samples: bool = False) -> tuple[dict, RunRecord]:
     """One lock-step run with the controller core in this process and no log (sweeps); (summary, record).
 
     The same controller code and the same DBC quantization as the process over the bus, bit for bit
     (tests/test_sweep.py shows it).
     """
     r = execute(scenario, cfg, controller="inprocess", omega_w_rad_s=omega_w_rad_s, log=False,
-                fmu_cache=Path(fmu_cache) if fmu_cache else None)
+                fmu_cache=Path(fmu_cache) if fmu_cache else None, keep_samples=keep_samples)
     return r.summary, r.record
 
 

@@ -26,6 +26,7 @@ import numpy as np
 from buscontract.messages import Command, Measurement
 from cosim.log.cdr import encode_f64_block
 from cosim.log.schemas import plant_type
+from cosim.run.digest import RunDigest
 from cosim.run.exchange import Exchange
 from cosim.run.latency import LatencyBudget
 from cosim.run.plant_fmu import PlantError, PlantSample
@@ -44,11 +45,13 @@ class LoopOptions:
     faults: FaultPlan = field(default_factory=FaultPlan)
     handle_signals: bool = True  # Ctrl-C / SIGTERM end the loop between samples (main thread only)
     latency_budget_samples: int = 1  # real time: the command answering sample k takes effect at k + L
+    keep_samples: bool = False  # also keep every sample in memory (RunRecord.samples; tests, short studies)
 
 
 @dataclass
-class RunRecord:
-    """What the loop measured, kept in memory for the summary (the log holds the same and more).
+class Samples:
+    """Every sample of a run, kept only when asked for (``LoopOptions.keep_samples``: tests, short studies);
+    the summary and the figures need only the run's digest (:class:`cosim.run.digest.RunDigest`).
 
     ``u_yf``, ``force`` and ``saturated`` are per bus slot (the DBC's two actuator slots: slot s is the
     scenario's actuator s, a slot without an actuator stays 0); ``relative`` covers every bearing.
@@ -61,10 +64,27 @@ class RunRecord:
     saturated: np.ndarray  # (2, n) bool
     failsafe: np.ndarray  # (n,) bool
     eccentricity: np.ndarray  # (n_bearings, n)
-    cycle_wall_s: np.ndarray
-    fmu_wall_s: np.ndarray
-    bus_wall_s: np.ndarray
-    log_wall_s: np.ndarray  # logging this sample, done while the controller computes the next one
+    n: int = 0
+
+    @classmethod
+    def allocate(cls, n: int, n_bearings: int = 2) -> Samples:
+        z2 = np.zeros((2, n))
+        return cls(np.zeros(n), np.zeros((n_bearings, 2, n)), z2.copy(), z2.copy(), np.zeros((2, n), bool),
+                   np.zeros(n, bool), np.zeros((n_bearings, n)))
+
+    def trimmed(self) -> Samples:
+        n = self.n
+        return Samples(self.t[:n], self.relative[:, :, :n], self.u_yf[:, :n], self.force[:, :n],
+                       self.saturated[:, :n], self.failsafe[:n], self.eccentricity[:, :n], n)
+
+
+@dataclass
+class RunRecord:
+    """What the loop measured: the run's digest (bounded memory, whatever the duration), every sample when
+    kept, how the run ended, its misses and timing."""
+
+    digest: RunDigest
+    samples: Samples | None = None
     n: int = 0
     end_reason: str = "completed"
     end_detail: str = ""
@@ -75,28 +95,42 @@ class RunRecord:
     master_overruns: int = 0  # real time: cycles the master itself started more than half a sample late
     worst_lateness_s: float = 0.0
 
+    def _kept(self) -> Samples:
+        if self.samples is None:
+            raise AttributeError("this run kept no samples (LoopOptions.keep_samples): read its log, or its digest")
+        return self.samples
+
+    @property
+    def t(self) -> np.ndarray:
+        return self._kept().t[: self.n]
+
+    @property
+    def relative(self) -> np.ndarray:
+        return self._kept().relative[:, :, : self.n]
+
     @property
     def relative1(self) -> np.ndarray:
-        """(2, n) bearing 1's journal-minus-foundation, m (the summary's headline bearing)."""
+        """(2, n) bearing 1's journal-minus-foundation, m."""
         return self.relative[0]
 
     @property
-    def n_bearings(self) -> int:
-        return self.relative.shape[0]
+    def force(self) -> np.ndarray:
+        return self._kept().force[:, : self.n]
 
-    @classmethod
-    def allocate(cls, n: int, n_bearings: int = 2) -> RunRecord:
-        z2 = np.zeros((2, n))
-        return cls(np.zeros(n), np.zeros((n_bearings, 2, n)), z2.copy(), z2.copy(), np.zeros((2, n), bool),
-                   np.zeros(n, bool), np.zeros((n_bearings, n)), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n))
+    @property
+    def u_yf(self) -> np.ndarray:
+        return self._kept().u_yf[:, : self.n]
+
+    @property
+    def n_bearings(self) -> int:
+        return self.digest.nb
 
     def trimmed(self) -> RunRecord:
-        n = self.n
-        return RunRecord(self.t[:n], self.relative[:, :, :n], self.u_yf[:, :n], self.force[:, :n],
-                         self.saturated[:, :n], self.failsafe[:n], self.eccentricity[:, :n], self.cycle_wall_s[:n],
-                         self.fmu_wall_s[:n], self.bus_wall_s[:n], self.log_wall_s[:n], n, self.end_reason,
-                         self.end_detail, self.missed_commands, self.deadline_misses, self.wall_s, self.latency,
-                         self.master_overruns, self.worst_lateness_s)
+        """The record with its samples (when kept) cut to the samples taken."""
+        if self.samples is not None:
+            self.samples.n = self.n
+            self.samples = self.samples.trimmed()
+        return self
 
 
 #: the bus contract's actuator slots (UyfBearing1/2, ForceActuator1/2 in buscontract/rotor.dbc)
@@ -214,11 +248,13 @@ class SampleLog:
         self._sample_block = slice(first.start, last.stop if self._na else last.start)
         self.pending: tuple | None = None
         self.newest_event = 0.0
+        self.newest_t = 0.0
 
     def hold(self, t1: float, sample: PlantSample, u_yf: tuple[float, float], act: _Actuation, status,
              clocks: tuple, late: float, misses: int) -> None:
         """Keep sample ``t1`` (and the slots' ``u_yf`` it gives, computed once by the loop) until :meth:`flush`."""
         self.pending = (t1, sample, u_yf, act.force, act.saturated, act.failsafe, status, clocks, late, misses)
+        self.newest_t = t1
 
     def flush(self) -> None:
         l0 = time.perf_counter()
@@ -228,42 +264,42 @@ class SampleLog:
             return
         t1, sample, u_yf, f, sat, fs, st, (c0, b0, f0, f1), late, misses = self.pending
         self.pending = None
-        self._record(t1, sample, u_yf, f, sat, fs, c0, b0, f0, f1)
         log = self.log
-        if log is None:
-            self.rec.log_wall_s[self.rec.n - 1] = time.perf_counter() - l0
-            return
-        row, S = self.row, self.fields
-        row[S["t"]] = t1
-        row[S["speed_rad_s"]] = self.speed
-        row[self._sample_block] = sample.raw
-        if self._na:  # without actuators both force fields keep one entry, 0
-            row[S["command_force"]] = f[: self._na]
-        log.write_raw("/plant", t1, encode_f64_block(row))
-        rejected = 0 if st is None else (st.rejected_dlc + st.rejected_id + st.rejected_crc + st.rejected_counter
-                                         + st.rejected_format)
-        log.write("/controller", t1, t1, f, bool(sat[0]), bool(sat[1]), bool(fs),
-                  rejected % (1 << 32), 0 if st is None else st.lost_frames % (1 << 32))
-        self.rec.log_wall_s[self.rec.n - 1] = time.perf_counter() - l0  # not the /timing write itself
-        wall = f1 - self.t_start
-        log.write("/timing", t1, t1, f1 - f0, f0 - b0, f1 - c0, t1 / wall if wall > 0 else 0.0, late, misses)
+        if log is not None:
+            row, S = self.row, self.fields
+            row[S["t"]] = t1
+            row[S["speed_rad_s"]] = self.speed
+            row[self._sample_block] = sample.raw
+            if self._na:  # without actuators both force fields keep one entry, 0
+                row[S["command_force"]] = f[: self._na]
+            log.write_raw("/plant", t1, encode_f64_block(row))
+            rejected = 0 if st is None else (st.rejected_dlc + st.rejected_id + st.rejected_crc
+                                             + st.rejected_counter + st.rejected_format)
+            log.write("/controller", t1, t1, f, bool(sat[0]), bool(sat[1]), bool(fs),
+                      rejected % (1 << 32), 0 if st is None else st.lost_frames % (1 << 32))
+        log_s = time.perf_counter() - l0  # not the /timing write itself
+        self._record(t1, sample, u_yf, f, sat, fs, c0, b0, f0, f1, log_s)
+        if log is not None:
+            wall = f1 - self.t_start
+            log.write("/timing", t1, t1, f1 - f0, f0 - b0, f1 - c0, t1 / wall if wall > 0 else 0.0, late, misses)
 
-    def _record(self, t1, sample, u_yf, f, sat, fs, c0, b0, f0, f1) -> None:
+    def _record(self, t1, sample, u_yf, f, sat, fs, c0, b0, f0, f1, log_s) -> None:
         rec = self.rec
-        i = rec.n
-        rec.t[i] = t1
-        rec.relative[:, :, i] = (sample.journal - sample.foundation).reshape(-1, 2)
-        rec.u_yf[:, i] = u_yf
-        rec.force[:, i] = f
-        rec.saturated[:, i] = sat
+        relative = (sample.journal - sample.foundation).reshape(-1, 2)
         if self._na < BUS_SLOTS:  # a slot without an actuator: its command is ignored
-            rec.force[self._na:, i] = 0.0
-            rec.saturated[self._na:, i] = False
-        rec.failsafe[i] = fs
-        rec.eccentricity[:, i] = sample.eccentricity
-        rec.fmu_wall_s[i] = f1 - f0
-        rec.bus_wall_s[i] = f0 - b0
-        rec.cycle_wall_s[i] = f1 - c0
+            f = tuple(f[:self._na]) + (0.0,) * (BUS_SLOTS - self._na)
+            sat = tuple(sat[:self._na]) + (False,) * (BUS_SLOTS - self._na)
+        rec.digest.add(t1, relative, f, sat, fs, f1 - c0, f1 - f0, f0 - b0, log_s)
+        s = rec.samples
+        if s is not None:
+            i = rec.n
+            s.t[i] = t1
+            s.relative[:, :, i] = relative
+            s.u_yf[:, i] = u_yf
+            s.force[:, i] = f
+            s.saturated[:, i] = sat
+            s.failsafe[i] = fs
+            s.eccentricity[:, i] = sample.eccentricity
         rec.n += 1
 
     def event(self, t: float, kind: str, detail: str) -> None:
@@ -277,9 +313,7 @@ class SampleLog:
     def last_time(self) -> float:
         """The simulated time of the newest logged message (after flushing the pending sample)."""
         self.flush()
-        rec = self.rec
-        return max(self.frames.t if self.frames is not None else 0.0,
-                   float(rec.t[rec.n - 1]) if rec.n else 0.0, self.newest_event)
+        return max(self.frames.t if self.frames is not None else 0.0, self.newest_t, self.newest_event)
 
 
 class _Pacer:
@@ -315,14 +349,15 @@ class _Pacer:
 
 
 def run_lockstep(plant, exchange: Exchange, log, *, speed_rad_s: float, duration_s: float, opts: LoopOptions,
-                 frames=None, progress=None) -> RunRecord:
+                 frames=None, progress=None, digest: RunDigest | None = None) -> RunRecord:
     """Step plant and controller for ``duration_s``; returns the in-memory record, writing the log as it goes.
 
     Lock-step (``opts.mode``): the command answering sample k is awaited and takes effect at once. Real time:
     each sample starts at its wall-clock deadline; the command answering k takes effect at sample
     k + ``opts.latency_budget_samples`` and a later one is a deadline miss (:mod:`cosim.run.latency`).
     ``log``: a RunLog (or None: record only); ``frames``: the FrameLog that stamps CAN frames with
-    the simulated time; ``progress(k, n)``: called about twice a second of wall time.
+    the simulated time; ``progress(k, n)``: called about twice a second of wall time; ``digest``: where the
+    samples go (:class:`cosim.run.digest.RunDigest` with the run's equilibrium offsets and clearances).
     """
     from buscontract.codec import SignalRangeError
 
@@ -336,8 +371,10 @@ def run_lockstep(plant, exchange: Exchange, log, *, speed_rad_s: float, duration
     max_missed = max(opts.max_missed, int(opts.command_timeout_s * opts.sample_rate_hz)) if realtime \
         else opts.max_missed
     slots = SlotMap.of_plant(plant)
-    rec = RunRecord.allocate(n_steps, slots.n_bearings)
-    rec.latency = latency
+    if digest is None:  # no summary wanted (replay's re-drive): equilibrium 0, clearance 1
+        digest = RunDigest(slots.n_bearings, np.zeros((slots.n_bearings, 2)), np.ones(slots.n_bearings))
+    rec = RunRecord(digest, Samples.allocate(n_steps, slots.n_bearings) if opts.keep_samples else None,
+                    latency=latency)
     sample = plant.read()
     u_yf = slots.measured(sample.foundation)  # measured once per sample: sent at k, recorded with sample k
     na = slots.n_actuators
@@ -428,11 +465,12 @@ def run_lockstep(plant, exchange: Exchange, log, *, speed_rad_s: float, duration
         finally:
             slog.flush()
     rec.wall_s = time.perf_counter() - t_start
+    rec.digest.finish()
     rec.deadline_misses = latency.misses
     rec.master_overruns = pacer.overruns
     rec.worst_lateness_s = pacer.worst_lateness_s
     if not realtime:
-        rec.deadline_misses = int(np.sum(rec.cycle_wall_s[: rec.n] > dt))  # cycles slower than real time
+        rec.deadline_misses = rec.digest.slower_than(dt)  # cycles slower than real time (no deadline in lock-step)
     end = slog.last_time()
     if frames is not None:
         frames.t = end  # frames drained after the loop carry the time of the last sample

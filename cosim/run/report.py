@@ -4,12 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
 from cosim.run.loop import RunRecord
 from cosim.run.plan import RunPlan
 from cosim.run.setup import RunConfig
-from cosim.run.summary import bearing_summaries, motion_summary
+from cosim.run.summary import digest_bearings, digest_summary
 from plant.operating_point import rad_s_to_rpm
 
 #: in real time, more deadline misses than this fraction of cycles make the result not meaningful: the plant
@@ -52,9 +50,9 @@ def latency_line(mode: str, latency: dict) -> str | None:
 
 def summarize(plan: RunPlan, rec: RunRecord, cfg: RunConfig, stats: dict, bus: dict | None,
               log_path: Path | None, setup_s: float) -> dict:
-    """The run summary (figures from :func:`cosim.run.summary.motion_summary`, as replay computes them)."""
+    """The run summary, from the run's digest (the figures of :func:`cosim.run.summary.motion_summary`, which
+    replay computes from the log)."""
     op, ref = plan.op, plan.reference
-    c = plan.model.bearing.clearance
     out: dict = {
         "name": cfg.name,
         "log_path": None if log_path is None else str(log_path),
@@ -67,16 +65,14 @@ def summarize(plan: RunPlan, rec: RunRecord, cfg: RunConfig, stats: dict, bus: d
         "latency_budget_samples": cfg.latency_budget_samples if cfg.mode == "realtime" else 0,
         "total_delay_samples": cfg.total_delay_samples,
         "force_limit_n": cfg.law.slots[0].force_limit_n,
-        "simulated_s": float(rec.t[-1]) if rec.n else 0.0,
+        "simulated_s": rec.digest.t_last if rec.n else 0.0,
         "end_reason": rec.end_reason,
         "end_detail": rec.end_detail,
     }
-    m = motion_summary(rec.t, rec.relative1, plan.r_e, c, force=rec.force, contact=rec.end_reason == "contact",
-                       reference=ref.summary_dict())
+    m = digest_summary(rec.digest, contact=rec.end_reason == "contact", reference=ref.summary_dict())
     out.update(m)
     model = plan.model
-    clearances = [b.radial_clearance for b in model.layout.bearings]
-    out["bearings"] = bearing_summaries(rec.t, rec.relative, plan.op.relative_offset_m, clearances)
+    out["bearings"] = digest_bearings(rec.digest)
     out["actuators"] = [{"slot": s + 1, "bearing": b + 1, "gamma": cfg.law.slots[s].gamma,
                          "force_limit_n": cfg.law.slots[s].force_limit_n,
                          "delay_samples": cfg.law.slots[s].delay_samples}
@@ -98,20 +94,22 @@ def summarize(plan: RunPlan, rec: RunRecord, cfg: RunConfig, stats: dict, bus: d
         out["outcome"] = f"{rec.end_reason}: {m['outcome']}" if rec.end_reason == "sensor_out_of_range" \
             else rec.end_reason
         out["outcome_kind"] = "undetermined" if rec.end_reason != "sensor_out_of_range" else m["outcome_kind"]
-    out["saturation_duty"] = float(np.mean(rec.saturated)) if rec.n else 0.0
-    out["failsafe_samples"] = int(np.sum(rec.failsafe))
-    cyc = rec.cycle_wall_s
+    d = rec.digest
+    out["saturation_duty"] = d.saturation_duty
+    out["failsafe_samples"] = d.failsafe
     out["timing"] = {
         "cycles": rec.n,
         "wall_s": rec.wall_s,
         "setup_s": setup_s,
         "cycles_per_s": rec.n / rec.wall_s if rec.wall_s > 0 else 0.0,
-        "realtime_factor": (float(rec.t[-1]) / rec.wall_s) if rec.n and rec.wall_s > 0 else 0.0,
-        "cycle_median_us": float(np.median(cyc) * 1e6) if rec.n else 0.0,
-        "cycle_p99_us": float(np.percentile(cyc, 99) * 1e6) if rec.n else 0.0,
-        "fmu_median_us": float(np.median(rec.fmu_wall_s) * 1e6) if rec.n else 0.0,
-        "bus_median_us": float(np.median(rec.bus_wall_s) * 1e6) if rec.n else 0.0,
-        "log_median_us": float(np.median(rec.log_wall_s) * 1e6) if rec.n else 0.0,
+        "realtime_factor": d.t_last / rec.wall_s if rec.n and rec.wall_s > 0 else 0.0,
+        # quantiles from logarithmic histograms (to within 2.3 %), maxima exact
+        "cycle_median_us": d.wall_quantile_us(0, 0.5),
+        "cycle_p99_us": d.wall_quantile_us(0, 0.99),
+        "cycle_max_us": d.wall_max_us(0),
+        "fmu_median_us": d.wall_quantile_us(1, 0.5),
+        "bus_median_us": d.wall_quantile_us(2, 0.5),
+        "log_median_us": d.wall_quantile_us(3, 0.5),
         "deadline_misses": rec.deadline_misses,
         "master_overruns": rec.master_overruns,
         "worst_start_lateness_us": rec.worst_lateness_s * 1e6,

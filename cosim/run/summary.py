@@ -27,12 +27,43 @@ def motion_summary(t: np.ndarray, relative1: np.ndarray, r_e: np.ndarray, cleara
             steady = measure_cycle(t, relative1, r_e, clearance)
         except ValueError:
             steady = None
-    ref = reference or {}
     duration = float(t[-1] - t[0] + (t[1] - t[0])) if n > 1 else 0.0
+    eps_max = float(np.max(np.hypot(*relative1)) / clearance) if n else None
+    out = _figures(steady, duration, eps_max, contact, reference)
+    if force is not None:
+        f = np.asarray(force)
+        out["control_force_peak_n"] = float(np.max(np.abs(f))) if n else 0.0
+        out["control_force_rms_n"] = float(np.sqrt(np.mean(f * f))) if n else 0.0
+    return out
+
+
+def digest_summary(digest, *, contact: bool = False, reference: dict | None = None) -> dict:
+    """:func:`motion_summary` of a run from its digest (cosim.run.digest.RunDigest): the same figures, from
+    streaming statistics and the last periods kept at full resolution."""
+    steady = digest.cycle(0)
+    out = _figures(steady, digest.duration_s, float(digest.eps_max[0]) if digest.n else None, contact, reference)
+    out["control_force_peak_n"] = digest.force_peak
+    out["control_force_rms_n"] = digest.force_rms
+    return out
+
+
+def digest_bearings(digest) -> list[dict]:
+    """:func:`bearing_summaries` from a run's digest."""
+    out = []
+    for k in range(digest.nb):
+        m = digest.cycle(k)
+        out.append({"bearing": k + 1, "amplitude_rms": m.amplitude_rms_bearing1 if m else None,
+                    "eccentricity_max": float(digest.eps_max[k]) if digest.n else None})
+    return out
+
+
+def _figures(steady: CycleMeasurement | None, duration: float, eps_max: float | None, contact: bool,
+             reference: dict | None) -> dict:
+    ref = reference or {}
     outcome = label_outcome(steady, duration_s=duration, contact=contact,
                             reference_amplitude=ref.get("amplitude_rms_bearing1"),
                             reference_stable=ref.get("stable"), reference_frequency_hz=ref.get("frequency_hz"))
-    out = {
+    return {
         "amplitude_rms_bearing1": steady.amplitude_rms_bearing1 if steady else None,
         "frequency_hz": steady.frequency_hz if steady else None,
         "growth_rate_per_s": steady.growth_rate_per_s if steady else None,
@@ -40,16 +71,11 @@ def motion_summary(t: np.ndarray, relative1: np.ndarray, r_e: np.ndarray, cleara
         "growth_rate_ci95_per_s": steady.growth_rate_ci95_per_s
         if steady and np.isfinite(steady.growth_rate_ci95_per_s) else None,
         "periods": steady.periods if steady else 0,
-        "eccentricity_max_bearing1": float(np.max(np.hypot(*relative1)) / clearance) if n else None,
+        "eccentricity_max_bearing1": eps_max,
         "outcome": outcome.label,
         "outcome_kind": outcome.kind,
         "outcome_reason": outcome.reason,
     }
-    if force is not None:
-        f = np.asarray(force)
-        out["control_force_peak_n"] = float(np.max(np.abs(f))) if n else 0.0
-        out["control_force_rms_n"] = float(np.sqrt(np.mean(f * f))) if n else 0.0
-    return out
 
 
 def bearing_summaries(t: np.ndarray, relative: np.ndarray, r_e: np.ndarray, clearances) -> list[dict]:

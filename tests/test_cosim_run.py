@@ -155,13 +155,22 @@ def test_log_is_readable_after_sigkill(tmp_path):
     assert recover(log, tmp_path / "rec.mcap") >= len(plant)
 
 
+def _cmdline(pid: int) -> str:
+    try:
+        return open(f"/proc/{pid}/cmdline", "rb").read().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return ""
+
+
 def test_no_process_left_behind(base):
-    """Oracle: the process contract. After a run, this process has no child left running."""
+    """Oracle: the process contract. After a run, this process has no child left running -- but for
+    multiprocessing's resource tracker, which a process pool (a sweep run earlier in this session) leaves
+    with the interpreter that started it and which ends with it (it reads a pipe from this process)."""
     run_cosim(SUPER, replace(base, duration_s=0.2))
     time.sleep(0.5)
     alive = [k for k in children_of(os.getpid())
              if subprocess.run(["ps", "-p", str(k), "-o", "stat="], capture_output=True, text=True).stdout.strip()
-             not in ("", "Z")]
+             not in ("", "Z") and "multiprocessing.resource_tracker" not in _cmdline(k)]
     assert alive == []
 
 

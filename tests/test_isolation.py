@@ -227,7 +227,7 @@ def test_a_descheduled_controller_reads_the_queued_heartbeat_before_judging_it()
         return bus.incoming.pop(0) if bus.incoming else None
 
     bus.recv = recv_then_stop  # type: ignore[method-assign]
-    loop._run_lockstep()
+    loop._serve()
     assert loop.stop.reason == "test over" and not loop.stop.failure
     assert [type(p) for p in decoded(bus.sent)] == [Command]
 

@@ -14,7 +14,8 @@ Each check is a named pass/fail with a one-line detail:
 - the C example controller (built on the host into SCRATCH/c_controller, $ROTOR_CTRL_BINARY):
   tests/test_c_controller_vcan.py (check-controller passes, the commands equal the built-in
   controller's), and the HIL pattern with it, whose run must equal the lock-step run bit for bit;
-- a real-time run reports its deadline misses consistently with its log.
+- a real-time run reports its deadline misses and realized latency consistently with its log (an emulated
+  machine cannot hold 5 kHz: the check is that the run says so).
 
 Runs that pair (a free controller, a master asking with PairRequest) never overlap: a free controller
 binds to the first master that asks, whichever it is.
@@ -305,14 +306,18 @@ def realtime(checks: Checks, scratch: Path) -> None:
     if code != 0 or rt is None:
         checks.add("real-time run reports its deadline misses", False, f"exit {code}: {last}")
         return
-    t = rt["timing"]
+    t, lat = rt["timing"], rt["latency"]
     logged = [m.data["deadline_misses"] for m in read_messages(scratch / "rt.mcap", ["/timing"])]
-    consistent = bool(logged) and logged[-1] == t["deadline_misses"]
-    honest = t["realtime_factor"] >= 0.5 or t["deadline_misses"] > 0
-    checks.add("real-time run reports its deadline misses", consistent and honest,
-               f"{t['deadline_misses']} of {t['cycles']} cycles missed (log: {logged[-1] if logged else 'none'}), "
-               f"real-time factor {t['realtime_factor']:.3f}, controller misses "
-               f"{rt['controller'].get('deadline_misses', 'n/a')}")
+    events = sum(1 for m in read_messages(scratch / "rt.mcap", ["/events"]) if m.data["kind"] == "deadline_miss")
+    consistent = bool(logged) and logged[-1] == t["deadline_misses"] == lat["deadline_misses"] == events
+    # an emulated machine cannot hold the rate: what is checked is that the run says so, not that it keeps it
+    said = t["deadline_misses"] == 0 or any("deadlines missed" in w for w in rt["warnings"])
+    verdict = rt["result_meaningful"] == (t["deadline_misses"] <= 0.01 * t["cycles"])
+    checks.add("real-time run reports its deadline misses and latency", consistent and said and verdict,
+               f"{t['deadline_misses']} of {t['cycles']} deadlines missed (log: {logged[-1] if logged else 'none'}, "
+               f"{events} events), realized latency {lat['counts_by_samples']} samples against a budget of "
+               f"{lat['budget_samples']}, master overruns {t['master_overruns']}, result meaningful "
+               f"{rt['result_meaningful']}, real-time factor {t['realtime_factor']:.3f}")
 
 
 def _ring_dir() -> str:

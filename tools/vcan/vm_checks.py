@@ -304,7 +304,7 @@ def realtime(checks: Checks, scratch: Path) -> None:
     code, rt, last = run(cli("run", "--bus", "socketcan:vcan0", "--mode", "realtime",
                              "--log", str(scratch / "rt.mcap"), *args), scratch / "run_rt.err", STEP_TIMEOUT_S)
     if code != 0 or rt is None:
-        checks.add("real-time run reports its deadline misses", False, f"exit {code}: {last}")
+        checks.add("real-time run reports its deadline misses and latency", False, f"exit {code}: {last}")
         return
     t, lat = rt["timing"], rt["latency"]
     logged = [m.data["deadline_misses"] for m in read_messages(scratch / "rt.mcap", ["/timing"])]

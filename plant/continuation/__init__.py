@@ -18,11 +18,15 @@ Layers, bottom up:
   periodic orbits by orthogonal collocation with Gauss--Legendre points and mesh adaptation
   (:mod:`.periodic_problem`, :mod:`.periodic_linear`, :mod:`.collocation`, :mod:`.cyclic`,
   :mod:`.kinematic`, :mod:`.floquet`; entry points :func:`continue_periodic_orbits` and
-  :func:`refine_periodic_orbit` in :mod:`.periodic`).
+  :func:`refine_periodic_orbit` in :mod:`.periodic`);
+* periodic orbits of delay-differential equations (one constant delay on some components) by the same
+  collocation, solved by marching, with the monodromy operator's multipliers (:mod:`.delayed`:
+  :func:`continue_delayed_orbits`, :func:`refine_delayed_orbit`).
 """
 
 from .collocation import Collocation, adapt_mesh, uniform_mesh
-from .detectors import FloquetDetector, FoldDetector, HopfDetector, Limit, ParameterBound
+from .delayed import DelaySystem, continue_delayed_orbits, refine_delayed_orbit
+from .detectors import FloquetDetector, FoldDetector, HopfDetector, Limit, ParameterBound, ParameterValue
 from .driver import Branch, DriverSettings, StartError, follow
 from .equilibria import (
     EquilibriumBranch,
@@ -48,6 +52,7 @@ __all__ = [
     "ContinuationProblem",
     "Crossing",
     "CycleSeed",
+    "DelaySystem",
     "Detector",
     "DriverSettings",
     "EquilibriumBranch",
@@ -64,6 +69,7 @@ __all__ = [
     "Limit",
     "Linearization",
     "ParameterBound",
+    "ParameterValue",
     "PeriodicBranch",
     "PeriodicOptions",
     "PeriodicOrbit",
@@ -76,10 +82,12 @@ __all__ = [
     "Status",
     "adapt_mesh",
     "classify_crossings",
+    "continue_delayed_orbits",
     "continue_equilibria",
     "continue_periodic_orbits",
     "crossing_counts",
     "follow",
+    "refine_delayed_orbit",
     "refine_periodic_orbit",
     "split_trivial",
     "uniform_mesh",

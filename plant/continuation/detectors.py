@@ -8,6 +8,8 @@ Test functions (Kuznetsov, *Elements of Applied Bifurcation Theory*, sec. 10.2 a
 * PD, NS, BP: ``|mu| - 1`` of the real negative / complex / real positive Floquet multiplier that
   crosses the unit circle (:class:`FloquetDetector`, point records with ``multipliers``);
 * a bound on ``p``: the affine ``side (bound - p)`` (:class:`ParameterBound`, terminal);
+* a value of ``p`` passed: the affine ``value - p`` (:class:`ParameterValue`, not terminal: every solution at that
+  parameter along the branch, e.g. every cycle at one speed, each located exactly);
 * a limit on a monitored quantity: ``margin(point)``, positive inside (:class:`Limit`, terminal:
   the amplitude bound of cycles, a journal touching the bearing wall, ...).
 """
@@ -24,7 +26,7 @@ from .events import Crossing, Detector, Sample
 from .hopf import hopf_counts, hopf_pair, tracked_eigenvalue
 from .status import EventKind, Status
 
-__all__ = ["FloquetDetector", "FoldDetector", "HopfDetector", "Limit", "ParameterBound"]
+__all__ = ["FloquetDetector", "FoldDetector", "HopfDetector", "Limit", "ParameterBound", "ParameterValue"]
 
 
 class _HasEigenvalues(Protocol):
@@ -127,6 +129,27 @@ class ParameterBound(Detector):
         row[-1] = 1.0
         return [Crossing(EventKind.BOUND, self.side * (self.bound - a.p), g_b, form=(row, self.bound),
                          critical_b=b.p, label=self.label)]
+
+
+class ParameterValue(Detector):
+    """UZ: ``p`` passes ``value`` (either way). The test function ``value - p`` is affine, so each crossing is
+    located exactly (one anchored Newton solve on ``p = value``) and reported with its point record."""
+
+    linear = True
+
+    def __init__(self, value: float, label: str = ""):
+        if not np.isfinite(value):
+            raise ValueError(f"value must be finite, got {value!r}")
+        self.value = float(value)
+        self.label = label or f"p = {value:g}"
+
+    def crossings(self, a: Sample[Any], b: Sample[Any]) -> list[Crossing]:
+        ga, gb = self.value - a.p, self.value - b.p
+        if ga * gb >= 0 and not (gb == 0.0 and ga != 0.0):
+            return []
+        row = np.zeros(b.u.size)
+        row[-1] = 1.0
+        return [Crossing(EventKind.UZ, ga, gb, form=(row, self.value), critical_b=b.p, label=self.label)]
 
 
 class Limit(Detector):

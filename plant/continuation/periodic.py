@@ -28,9 +28,10 @@ from .events import Detector, Event
 from .options import check_int
 from .orbits import CycleSeed, PeriodicBranch, PeriodicOrbit, PeriodicPoint, PeriodicSpecialPoint
 from .periodic_options import PeriodicOptions
-from .periodic_problem import RHS, BatchJacobian, BatchRHS, Jacobian, setup_problem
+from .periodic_problem import RHS, BatchJacobian, BatchRHS, Jacobian, PeriodicProblem, setup_problem
 
-__all__ = ["continue_periodic_orbits", "periodic_detectors", "refine_periodic_orbit"]
+__all__ = ["continue_periodic_orbits", "follow_problem", "periodic_detectors", "refine_periodic_orbit",
+           "refine_problem"]
 
 Callback = Callable[[PeriodicPoint], bool | None]
 
@@ -59,12 +60,21 @@ def refine_periodic_orbit(
 def _refine(f: RHS, jac: Jacobian | None, seed: Any, f_batch: BatchRHS | None,
             jac_batch: BatchJacobian | None, opts: PeriodicOptions, adapt: int
             ) -> PeriodicPoint:
-    check_int("adapt", adapt, 0)
     if not isinstance(seed, CycleSeed | PeriodicOrbit):
         raise TypeError("refine_periodic_orbit needs a CycleSeed or a PeriodicOrbit, "
                         f"got {type(seed).__name__} (use continue_periodic_orbits for a Hopf "
                         "switch)")
-    prob = setup_problem(f, jac, seed, f_batch, jac_batch, opts)
+    return _refine_problem(setup_problem(f, jac, seed, f_batch, jac_batch, opts), opts, adapt)
+
+
+def refine_problem(prob: PeriodicProblem, opts: PeriodicOptions, adapt: int = 2) -> PeriodicPoint:
+    """:func:`refine_periodic_orbit` of a problem already set up (e.g. :mod:`.delayed`'s)."""
+    with limit_blas_threads(opts.blas_threads):
+        return _refine_problem(prob, opts, adapt)
+
+
+def _refine_problem(prob: PeriodicProblem, opts: PeriodicOptions, adapt: int) -> PeriodicPoint:
+    check_int("adapt", adapt, 0)
     assert prob.u0 is not None
     u = prob.u0
     full = NewtonSettings(max(opts.max_newton, 20), "full", damped=True)
@@ -137,6 +147,13 @@ def continue_periodic_orbits(
     opts = options or PeriodicOptions()
     with limit_blas_threads(opts.blas_threads):
         prob = setup_problem(f, jac, seed, f_batch, jac_batch, opts)
+    return follow_problem(prob, opts, detectors, callback)
+
+
+def follow_problem(prob: PeriodicProblem, opts: PeriodicOptions, detectors: Sequence[Detector] = (),
+                   callback: Callback | None = None) -> PeriodicBranch:
+    """:func:`continue_periodic_orbits` of a problem already set up (e.g. :mod:`.delayed`'s)."""
+    with limit_blas_threads(opts.blas_threads):
         assert prob.u0 is not None
         if not opts.p_min <= prob.u0[-1] <= opts.p_max:
             raise ValueError(f"seed p={prob.u0[-1]} lies outside [p_min, p_max] = "

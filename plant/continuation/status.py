@@ -41,3 +41,4 @@ class EventKind(StrEnum):
     BP = "BP"  # a real multiplier crosses +1 (branch point of cycles)
     BOUND = "bound"  # the parameter reached a bound (an affine test function)
     LIMIT = "limit"  # a monitored quantity reached its limit (amplitude, contact, ...)
+    UZ = "UZ"  # the parameter passed a value of interest (AUTO's user-defined point), located exactly

@@ -216,8 +216,11 @@ def measured_summary(path: str | Path) -> dict:
     else:  # an older log: bearing 1's offset estimated (from the whole columns)
         r_e[0], source = equilibrium_offset(path, meta, plant_columns(path), ref)
     digest = log_digest(path, r_e, cs)
-    reference = None
-    if ref is not None and ref["amplitude_rms_bearing1"] > 0:
+    from cosim.run.reference import evidence_from_metadata
+
+    # the run's own evidence (its reference's cycles and whether they are all); an older log: its /reference
+    reference = evidence_from_metadata(meta.get("reference", {}))
+    if reference is None and ref is not None and ref["amplitude_rms_bearing1"] > 0:
         reference = {k: ref[k] for k in ("amplitude_rms_bearing1", "frequency_hz", "stable")}
     out = {"samples": digest.n, "simulated_s": digest.duration_s, "equilibrium_offset": source,
            # the run's own reference (its /reference message), and what it includes

@@ -144,7 +144,7 @@ def _flatten_axes(axes: dict, prefix: str = "") -> dict:
 
 def point_key(spec: SweepSpec, point: dict) -> str:
     blob = json.dumps({"point": point, "duration": spec.duration_s, "controller": spec.controller,
-                       "scenario": spec.scenario, "set": spec.overrides, "version": 3}, sort_keys=True)
+                       "scenario": spec.scenario, "set": spec.overrides, "version": 4}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 
@@ -185,6 +185,10 @@ def run_point(spec: SweepSpec, point: dict, out_dir: str, omega_w_rad_s: float |
         control_force_rms_n=s["control_force_rms_n"], saturation_duty=s["saturation_duty"],
         deadline_misses=s["timing"]["deadline_misses"], cmr_stable=s["reference_stable"],
         cmr_amplitude_rms_bearing1=s["reference_amplitude_rms_bearing1"], wall_s=s["timing"]["wall_s"],
+        reference_source=s["reference_source"], reference_statement=s["reference_statement"],
+        settles_at_rms_bearing1=s["settles_at_rms_bearing1"], run_longer_than_s=s["run_longer_than_s"],
+        amplitude_first_period_rms_bearing1=s["amplitude_first_period_rms_bearing1"],
+        amplitude_last_period_rms_bearing1=s["amplitude_last_period_rms_bearing1"],
     )
     return row
 
@@ -334,7 +338,7 @@ class _Progress:
 
 COLUMNS = ["gamma", "force_limit", "sample_rate", "delay_samples", "speed_offset_rpm", "amplitude_rms_bearing1",
            "frequency_hz", "growth_rate_per_s", "eccentricity_max_bearing1", "outcome", "outcome_detail",
-           "control_force_peak_n",
+           "settles_at_rms_bearing1", "reference_source", "control_force_peak_n",
            "control_force_rms_n", "saturation_duty", "deadline_misses", "cmr_amplitude_rms_bearing1", "cmr_stable",
            "wall_s", "error"]
 
@@ -360,35 +364,59 @@ def write_table(rows: list[dict], out: Path) -> tuple[Path, Path | None]:
     return csv_path, pq_path
 
 
+DECIDED = ("whirl", "decay", "whip", "contact")  # verdicts a recommendation may rest on
+
+
+def settled_amplitude(row: dict) -> float | None:
+    """The RMS a whirl row settles at (the reference's for one still approaching it), else its measured RMS."""
+    a = row.get("settles_at_rms_bearing1")
+    return row.get("amplitude_rms_bearing1") if a is None else a
+
+
 def recommend(rows: list[dict], target: float) -> dict:
     """The smallest force limit, and the gamma range, that keep whirl below ``target`` at every swept speed.
 
-    Done separately for the points without sampling delay and with it (delay_samples > 0).
+    Done separately for the points without sampling delay and with it (delay_samples > 0). Only decided verdicts
+    count (:data:`DECIDED`): an undetermined point is neither a success nor a failure -- it is listed under
+    ``undetermined`` with the duration that would tell -- and a setting qualifies when every decided point of it
+    whirls (or decays) below the target and each speed has one. ``whirl`` lists, per force limit, the gammas
+    whose decided points all whirl or decay, whatever their amplitude.
     """
-    out = {"target_amplitude_rms_bearing1": target}
+    out: dict = {"target_amplitude_rms_bearing1": target}
     for label, pick in (("without_delay", lambda r: r.get("delay_samples", 0) == 0),
                         ("with_delay", lambda r: r.get("delay_samples", 0) > 0)):
         rs = [r for r in rows if pick(r) and r.get("outcome") != "error"]
-        if not rs:
-            out[label] = None
-            continue
-        speeds = sorted({r.get("speed_offset_rpm", 0.0) for r in rs})
-
-        def good(r):
-            a = r.get("amplitude_rms_bearing1")
-            return r["outcome"] in ("whirl", "decay") and a is not None and a <= target
-
-        best = None
-        for f in sorted({r.get("force_limit", 1.0) for r in rs}):
-            gammas = sorted({r.get("gamma") for r in rs if r.get("force_limit", 1.0) == f})
-            ok = [g for g in gammas if all(good(r) for r in rs if r.get("force_limit", 1.0) == f
-                                           and r.get("gamma") == g)]
-            if ok and all(any(good(r) for r in rs if r.get("force_limit", 1.0) == f and r.get("gamma") in ok
-                              and r.get("speed_offset_rpm", 0.0) == s) for s in speeds):
-                best = {"force_limit_n": f, "gamma_range": [min(ok), max(ok)], "speeds_rpm": speeds,
-                        "peak_force_n": max(r["control_force_peak_n"] for r in rs if r.get("gamma") in ok
-                                            and r.get("force_limit", 1.0) == f)}
-                break
-        out[label] = best or {"force_limit_n": None, "note": "no swept setting keeps every speed in whirl below "
-                                                             "the target"}
+        out[label] = _recommend_group(rs, target) if rs else None
     return out
+
+
+def _recommend_group(rs: list[dict], target: float) -> dict:
+    """:func:`recommend` for one group of rows (without or with delay)."""
+    speeds = sorted({r.get("speed_offset_rpm", 0.0) for r in rs})
+    decided = [r for r in rs if r.get("outcome") in DECIDED]
+
+    def good(r: dict) -> bool:
+        a = settled_amplitude(r)
+        return r["outcome"] in ("whirl", "decay") and a is not None and a <= target
+
+    def setting(f: float, g: float) -> list[dict]:
+        return [r for r in decided if r.get("force_limit", 1.0) == f and r.get("gamma") == g]
+
+    best = None
+    whirl = []
+    for f in sorted({r.get("force_limit", 1.0) for r in rs}):
+        gammas = sorted({r.get("gamma") for r in rs if r.get("force_limit", 1.0) == f})
+        held = [g for g in gammas if setting(f, g) and all(r["outcome"] in ("whirl", "decay") for r in setting(f, g))]
+        if held:
+            whirl.append({"force_limit_n": f, "gammas": held})
+        ok = [g for g in gammas if setting(f, g) and all(good(r) for r in setting(f, g))]
+        if best is None and ok and all(any(good(r) for g in ok for r in setting(f, g)
+                                           if r.get("speed_offset_rpm", 0.0) == s) for s in speeds):
+            best = {"force_limit_n": f, "gamma_range": [min(ok), max(ok)], "speeds_rpm": speeds,
+                    "peak_force_n": max(r["control_force_peak_n"] for g in ok for r in setting(f, g))}
+    entry = best or {"force_limit_n": None, "note": "no swept setting keeps every speed in whirl below the target"}
+    entry["whirl"] = whirl
+    entry["undetermined"] = [{k: r.get(k) for k in ("gamma", "force_limit", "delay_samples", "speed_offset_rpm",
+                                                    "outcome_detail", "run_longer_than_s")}
+                             for r in rs if r.get("outcome") not in DECIDED]
+    return entry

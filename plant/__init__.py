@@ -12,13 +12,16 @@ first:
 - 2 actuator: ``sampled_control`` (the zero-order hold and N-sample delay of the cubic force, Eq. 10,
   as a transfer on each monomial of the center manifold).
 - 3 model: ``scenario_check``, ``layout``, ``scenario`` (the parameters), ``fem``, ``bearing``, ``model``
-  (Eqs. 1-9), ``equilibrium`` (Eq. 2), ``linear`` (Eq. 4, eigenvalues, omega_w), ``stability``.
+  (Eqs. 1-9), ``equilibrium`` (Eq. 2), ``linear`` (Eq. 4, eigenvalues, omega_w), ``stability``,
+  ``actuated_rotor`` (the vector field with the actuator as a run applies it: saturated, and delayed for a
+  sampled controller, in the continuation's scaled coordinates).
 - 4 rotor reduction: ``rotor_cmr`` (the rotor's nonlinearity with the actuator, the reduction at a fixed
   order and its predicted cycles), ``operating_point`` (speed, equilibrium and memoized reductions).
 - 5 adaptive order: ``cmr_convergence`` (the one loop that raises the order until the tracked
   quantity's estimated error meets its tolerance; the rotor's cycles at one speed).
 - 6 studies: ``fold`` (the fold of cycles), ``cmr_study`` (onset, branch and fold around omega_w),
   ``gamma_design`` (gamma for a type change or an amplitude), ``design`` (the design map),
-  ``transient`` (time integration), ``rotor_continuation`` (continuation of the cycles), ``paper_cases``
-  (Figs. 3-8).
+  ``transient`` (time integration), ``outcome`` (the verdict of a record from the evidence),
+  ``rotor_continuation`` (continuation of the cycles), ``exact_cycle`` (the full model's cycles at one speed by
+  collocation: the exact reference where the series is out of its depth), ``paper_cases`` (Figs. 3-8).
 """

@@ -227,6 +227,7 @@ def continue_rotor_cycles(model: RotorModel, *, gamma: float | None = None, omeg
         crit = complex(mu[np.argmin(np.abs(np.abs(mu) - 1.0))]) if mu.size else complex(np.nan)
         special.append({"type": kind, "speed_offset_rpm": float(sp.p),
                         "amplitude_rms_bearing1": float(np.sqrt(np.mean(np.sum(d * d, axis=0))) / c),
+                        "eccentricity_max_bearing1": float(np.max(np.hypot(*r)) / c),
                         "period_s": float(sp.period), "located": bool(sp.located),
                         "critical_multiplier": [crit.real, crit.imag]})
     p_end = branch.end.p if branch.end is not None else float(branch.p[-1])
@@ -256,14 +257,23 @@ def continue_rotor_equilibria(model: RotorModel, *, omega_w: float | None = None
     except RuntimeError as exc:
         raise ContinuationError(f"equilibrium continuation: {exc}") from None
     hopf = [sp for sp in br.special if isinstance(sp, HopfPoint)]
+    n = model.n_dof
+
+    def eps1(y: np.ndarray) -> float:
+        """Bearing 1's eccentricity ratio of the equilibrium with scaled state ``y``."""
+        return float(model.eccentricity((sr.w_ref + sr.scale * np.asarray(y))[:n])[0])
+
     return {
         "points": len(br.p),
         "status": br.status.value,
         "status_message": end_message(br.status, float(br.p[-1]), omega_w, max_steps=opts.max_steps),
         "range_rpm": [float(p0), float(p1)],
         "hopf_points": [{"speed_offset_rpm": float(h.p), "speed_rad_s": sr.speed(float(h.p)),
-                         "whirl_frequency_hz": float(h.omega / (2 * np.pi))} for h in hopf],
-        "folds": [{"speed_offset_rpm": float(f.p), "speed_rad_s": sr.speed(float(f.p))} for f in br.folds],
+                         "whirl_frequency_hz": float(h.omega / (2 * np.pi)), "eccentricity_bearing1": eps1(h.x)}
+                        for h in hopf],
+        "folds": [{"speed_offset_rpm": float(f.p), "speed_rad_s": sr.speed(float(f.p)),
+                   "eccentricity_bearing1": eps1(f.x)} for f in br.folds],
         "stable": [bool(s) for s in br.stable],
         "speed_offset_rpm": [float(p) for p in br.p],
+        "eccentricity_bearing1": [eps1(x) for x in br.x],
     }

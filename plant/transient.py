@@ -11,6 +11,13 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from plant.model import BearingContact, RotorModel
+from plant.outcome import (  # noqa: F401 (the one outcome test, re-exported: plant.transient.label_outcome)
+    DECAYED_AMPLITUDE,
+    GROWTH_THRESHOLD_PER_S,
+    ON_REFERENCE_TOLERANCE,
+    Outcome,
+    label_outcome,
+)
 
 
 @dataclass(frozen=True)
@@ -84,6 +91,8 @@ class CycleMeasurement:
     growth_window_s: float = 0.0  # the span of whole periods the growth rate was fitted over
     growth_change_per_s2: float = 0.0  # d(growth)/dt over the window (a line through block growth rates)
     growth_change_ci95_per_s2: float = float("inf")
+    first_period_rms: float | None = None  # the RMS of the record's first whole period / c_r (its start amplitude)
+    last_period_rms: float | None = None  # the RMS of its last whole period / c_r (its end amplitude)
 
     def to_dict(self) -> dict:
         return {
@@ -96,6 +105,8 @@ class CycleMeasurement:
             "growth_change_per_s2": self.growth_change_per_s2,
             "growth_change_ci95_per_s2": self.growth_change_ci95_per_s2,
             "periods": self.periods,
+            "first_period_rms": self.first_period_rms,
+            "last_period_rms": self.last_period_rms,
         }
 
 
@@ -128,7 +139,8 @@ def measure_cycle(t: np.ndarray, r: np.ndarray, r_e: np.ndarray, clearance: floa
     the RMS of |r - r_e| over whole periods, so it is comparable with the CMR and continuation.
     The growth rate is the least-squares slope of ln(RMS per period) over the second half of the
     periods, with the 95 % confidence half width of that slope from blocks of whole periods
-    (:func:`_slope_with_ci`).
+    (:func:`_slope_with_ci`). The RMS of the first and of the last whole period (the record's start and
+    end amplitudes) come from the running integral at the crossings, exactly.
     """
     tc, at, _ = period_marks(t, r, r_e)
     return cycle_from_marks(tc, at, t, r, r_e, clearance, periods=periods)
@@ -159,7 +171,8 @@ def cycle_from_marks(tc: np.ndarray, at: np.ndarray, t: np.ndarray, r: np.ndarra
     growth, ci = _slope_with_ci(mid[half], log_a[half])
     change, change_ci = _curvature_with_ci(mid[half], log_a[half])
     span = float(mid[half][-1] - mid[half][0]) if len(mid[half]) else 0.0
-    return CycleMeasurement(rms, ecc, freq, growth, k, ci, span, change, change_ci)
+    ends = np.sqrt(np.maximum(mean_sq[[0, -1]], 0.0)) / clearance  # the first and last whole periods, exactly
+    return CycleMeasurement(rms, ecc, freq, growth, k, ci, span, change, change_ci, float(ends[0]), float(ends[1]))
 
 
 GROWTH_BLOCKS = 4  # the growth rate's interval comes from this many consecutive blocks of whole periods
@@ -217,93 +230,6 @@ def _slope_with_ci(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     rates, _ = _block_rates(x, y, blocks)
     se = float(np.std(rates, ddof=1) / np.sqrt(blocks))
     return slope, float(student_t.ppf(0.975, blocks - 1) * se)
-
-
-#: |growth| below this (1/s) counts as a steady cycle; linear rates near omega_w are ~1e-2 1/s
-GROWTH_THRESHOLD_PER_S = 2e-3
-#: a run within this relative amplitude of a stable reference cycle sits on it
-ON_REFERENCE_TOLERANCE = 0.05
-#: smaller RMS amplitudes (of c_r) count as decayed to the equilibrium
-DECAYED_AMPLITUDE = 1e-4
-
-
-@dataclass(frozen=True)
-class Outcome:
-    """whirl / whip / decay / contact / undetermined, with the evidence behind it."""
-
-    label: str  # e.g. "limit cycle (whirl)", "growing (whip)", "undetermined: run longer than 6 s"
-    kind: str  # whirl, whip, decay, contact, undetermined (the short form a sweep tabulates)
-    reason: str
-
-
-def label_outcome(m: CycleMeasurement | None, *, duration_s: float, contact: bool = False,
-                  reference_amplitude: float | None = None, reference_stable: bool | None = None,
-                  reference_frequency_hz: float | None = None,
-                  threshold_per_s: float = GROWTH_THRESHOLD_PER_S) -> Outcome:
-    """The one outcome test of run, simulate, sweep and replay.
-
-    Evidence, in order: contact with the wall; a decayed amplitude; a run ending within
-    ``ON_REFERENCE_TOLERANCE`` of a stable reference cycle that is not significantly growing, or
-    whose growth is significantly slowing down (converging on a cycle next to the reference, as a
-    sampled actuator's does; a run-away whip speeds up instead); a run in that band that grows but
-    would need longer than the record to leave it is "undetermined" (it cannot yet be told from one
-    converging on the attracting cycle); then the growth rate's 95 % interval (over whole periods,
-    widened for correlated periods) against +-``threshold_per_s``: wholly above is whip, wholly below
-    is decay, wholly inside is a steady cycle (whirl). An interval that straddles a threshold says
-    "undetermined" with the duration at which it would not (the half width shrinks as T^-3/2).
-    """
-    if contact:
-        return Outcome("contact (whip)", "contact", "a journal reached the bearing wall")
-    if m is None:
-        need = 2.0 * duration_s if not reference_frequency_hz else max(2.0 * duration_s, 8.0 / reference_frequency_hz)
-        return Outcome(f"undetermined: run longer than {_nice(need)} s", "undetermined",
-                       "fewer than two whole periods in the record")
-    if m.amplitude_rms_bearing1 < DECAYED_AMPLITUDE:
-        return Outcome("decay", "decay", f"RMS {m.amplitude_rms_bearing1:.2g} c_r < {DECAYED_AMPLITUDE:g} c_r")
-    g, h, G = m.growth_rate_per_s, m.growth_rate_ci95_per_s, threshold_per_s
-    interval = _interval_text(g, h)
-    if reference_stable and reference_amplitude:
-        off = m.amplitude_rms_bearing1 / reference_amplitude - 1.0
-        slowing = m.growth_change_per_s2 + m.growth_change_ci95_per_s2 < 0 and g > 0
-        where = f"{off * 100:+.2f} % from the stable reference cycle"
-        if abs(off) <= ON_REFERENCE_TOLERANCE:
-            if g - h <= G or slowing:
-                why = "" if g - h <= G else f", slowing by {-m.growth_change_per_s2:.1e} 1/s^2"
-                return Outcome("limit cycle (whirl)", "whirl", f"{where}; {interval}{why}")
-            # growing and not yet visibly slowing, but next to an attracting cycle: a run converging on it
-            # (or on a cycle beside it) slows down within a few of its time constants, a whip leaves the band
-            t_exit = float(np.log((1.0 + ON_REFERENCE_TOLERANCE) / (1.0 + off)) / g)
-            if t_exit > duration_s:
-                return Outcome(f"undetermined: run longer than {_nice(min(2.0 * duration_s, t_exit))} s",
-                               "undetermined", f"{where}; {interval}, not yet slowing; at this rate it "
-                               f"would leave the {ON_REFERENCE_TOLERANCE:.0%} band after {_nice(t_exit)} s")
-    if g - h > G:
-        return Outcome("growing (whip)", "whip", f"{interval} > {G:g}")
-    if g + h < -G:
-        return Outcome("decay", "decay", f"{interval} < {-G:g}")
-    if g - h >= -G and g + h <= G:
-        return Outcome("limit cycle (whirl)", "whirl", f"{interval} within +-{G:g}")
-    # the fit spans the second half of the record, so its window grows with the duration
-    needed = abs(abs(g) - G)
-    factor = 4.0 if needed <= 0 or not np.isfinite(h) else float(np.clip((h / needed) ** (2 / 3), 1.5, 100.0))
-    tell = "cannot be told from" if not np.isfinite(h) else "straddles"
-    return Outcome(f"undetermined: run longer than {_nice(duration_s * factor)} s", "undetermined",
-                   f"{interval} {tell} +-{G:g}")
-
-
-def _interval_text(g: float, h: float) -> str:
-    """The growth rate and its interval in words (no '+- inf' when there are too few periods)."""
-    if not np.isfinite(h):
-        return f"growth {g:+.2e} 1/s (too few independent periods for a 95 % interval)"
-    return f"growth {g:+.2e} +- {h:.1e} 1/s (95 %)"
-
-
-def _nice(seconds: float) -> str:
-    """Round a duration up to two significant digits."""
-    if seconds <= 0 or not np.isfinite(seconds):
-        return "n/a"
-    e = 10 ** (np.floor(np.log10(seconds)) - 1)
-    return f"{np.ceil(seconds / e) * e:g}"
 
 
 def start_state(model: RotorModel, speed_rad_s: float, kind: str, amplitude: float, *,

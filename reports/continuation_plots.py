@@ -20,7 +20,19 @@ def cmr_curve(model, omega_w, offsets, *, gamma=None, order=11):
     return pts
 
 
-def plot_continuation(model, omega_w, branch, path: Path, *, gamma=None, ax=None, label="") -> Path:
+MARKERS = {"hopf": ("ks", "Hopf point"), "fold": ("k*", "fold of cycles"), "period_doubling": ("kD", "period doubling"),
+           "neimark_sacker": ("k^", "Neimark-Sacker")}
+
+
+def plot_continuation(model, omega_w, branch, path: Path, *, gamma=None, ax=None, label="", equilibria=None,
+                      cmr: bool = True, keep: list | None = None) -> Path:
+    """The continued cycles (max eccentricity of bearing 1 over speed) over the CMR's, with the equilibrium and
+    the Hopf point the branch starts from, and every special point at its own located coordinates (never
+    interpolated: a branch that turns back at a fold has two eccentricities at one speed).
+
+    ``equilibria``: :func:`plant.rotor_continuation.continue_rotor_equilibria`'s result (the equilibrium curve
+    and the Hopf point; None: not drawn); ``cmr``: draw the CMR's cycles (P = 11) over it; ``keep``: receives the
+    figure instead of it being closed (tests)."""
     plt = _pyplot()
     own = ax is None
     if own:
@@ -30,7 +42,19 @@ def plot_continuation(model, omega_w, branch, path: Path, *, gamma=None, ax=None
     st = np.array([q["stable"] for q in branch.points])
     ax.plot(np.where(st, p, np.nan), np.where(st, e, np.nan), "b-", lw=1.5, label=f"{label}continuation, stable")
     ax.plot(np.where(~st, p, np.nan), np.where(~st, e, np.nan), "r--", lw=1.5, label=f"{label}continuation, unstable")
-    if len(p):
+    for mk in marked_points(branch, equilibria):
+        style, name = MARKERS[mk["type"]]
+        ax.plot(mk["speed_offset_rpm"], mk["eccentricity"], style, ms=9 if mk["type"] == "fold" else 6,
+                label=f"{label}{name}")
+    if equilibria is not None and equilibria.get("eccentricity_bearing1"):
+        pe, ee = np.array(equilibria["speed_offset_rpm"]), np.array(equilibria["eccentricity_bearing1"])
+        se = np.array(equilibria["stable"])
+        near = (pe >= min(p.min(initial=0.0), 0.0) - 5.0) & (pe <= max(p.max(initial=0.0), 0.0) + 5.0)
+        ax.plot(np.where(se & near, pe, np.nan), np.where(se & near, ee, np.nan), "k-", lw=1,
+                label=f"{label}equilibrium, stable")
+        ax.plot(np.where(~se & near, pe, np.nan), np.where(~se & near, ee, np.nan), "k:", lw=1,
+                label=f"{label}equilibrium, unstable")
+    if len(p) and cmr:
         offs = np.linspace(max(p.min(), -20), min(p.max(), 20), 15)
         pts = cmr_curve(model, omega_w, offs, gamma=gamma)
         if pts:
@@ -38,14 +62,30 @@ def plot_continuation(model, omega_w, branch, path: Path, *, gamma=None, ax=None
                     label=f"{label}CMR P=11, stable")
             ax.plot([q[0] for q in pts if not q[3]], [q[1] for q in pts if not q[3]], "rx", ms=4,
                     label=f"{label}CMR P=11, unstable")
-    for sp in branch.special_points:
-        if sp["type"] == "fold":
-            ax.plot(sp["speed_offset_rpm"], np.interp(sp["speed_offset_rpm"], p, e), "k*", ms=10)
     ax.set_xlabel("speed offset from omega_w (rpm)")
     ax.set_ylabel("max eccentricity ratio, bearing 1")
     ax.legend(fontsize=7)
     if own:
         fig.tight_layout()
         fig.savefig(path, dpi=120)
-        plt.close(fig)
+        if keep is None:
+            plt.close(fig)
+        else:
+            keep.append(fig)
     return path
+
+
+def marked_points(branch, equilibria=None) -> list[dict]:
+    """Every point the figure marks, at its own computed coordinates: the Hopf point (the equilibrium's
+    eccentricity where the equilibrium continuation located it) and the branch's located folds, period
+    doublings and Neimark-Sacker points (the eccentricity of the cycle located there)."""
+    out = []
+    for h in ([] if equilibria is None else equilibria.get("hopf_points", [])):
+        if "eccentricity_bearing1" in h:
+            out.append({"type": "hopf", "speed_offset_rpm": h["speed_offset_rpm"],
+                        "eccentricity": h["eccentricity_bearing1"]})
+    for sp in branch.special_points:
+        if sp["type"] in MARKERS and "eccentricity_max_bearing1" in sp:
+            out.append({"type": sp["type"], "speed_offset_rpm": sp["speed_offset_rpm"],
+                        "eccentricity": sp["eccentricity_max_bearing1"]})
+    return out

@@ -52,8 +52,9 @@ def fig3(base: Scenario, out: Path, report: dict, max_cycles: int, *, keep: list
         cm = case["cmr"]
         ax.plot([r[0] for r in cm if r[3]], [r[2] for r in cm if r[3]], "bo", mfc="none", label="CMR, stable")
         ax.plot([r[0] for r in cm if not r[3]], [r[2] for r in cm if not r[3]], "rx", label="CMR, unstable")
-        for s in folds:
+        for s in folds:  # at the located fold's own coordinates (the branch turns back there)
             ax.axvline(s["speed_offset_rpm"], color="k", lw=0.6, ls=":")
+            ax.plot(s["speed_offset_rpm"], s["eccentricity_max_bearing1"], "k*", ms=9)
         ax.set_title(f"L_b = {mm:g} mm", fontsize=9)
         ax.set_xlabel("dΩ = Ω - ω_w (rpm)")
         ax.set_ylabel("max eccentricity ε_max, bearing 1 (-)")

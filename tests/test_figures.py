@@ -288,3 +288,32 @@ def test_paper_figures_3_and_6(tmp_path):
     assert report["fig3"]["17.5"]["classification"] == "supercritical"
     assert report["fig3"]["20.0"]["classification"] == "subcritical"
     assert report["fig6"]["20.0"]["-8e+13"]["classification"] == "supercritical"
+
+
+def test_continuation_marks_the_fold_and_the_hopf_point_where_they_were_located(tmp_path):
+    """Oracle: the located points' own coordinates. A branch that turns back at a fold (p = 4 - (s - 1)^2 rpm,
+    eps = 0.2 + 0.05 s) has two eccentricities at the fold's speed neighbourhood, so reading the height off the
+    branch (np.interp on p) puts the star elsewhere; the star must sit on the fold's record, the Hopf square on
+    the equilibrium's located Hopf point, and the equilibrium is drawn."""
+    from types import SimpleNamespace
+
+    from reports.continuation_plots import marked_points, plot_continuation
+
+    s = np.linspace(0.0, 3.0, 31)
+    p, e = 4.0 - (s - 1.0) ** 2, 0.2 + 0.05 * s
+    points = [{"speed_offset_rpm": a, "eccentricity_max_bearing1": b, "stable": bool(k <= 1.0)}
+              for a, b, k in zip(p, e, s, strict=True)]
+    fold = {"type": "fold", "speed_offset_rpm": 4.0, "eccentricity_max_bearing1": 0.25, "amplitude_rms_bearing1": 0.1}
+    branch = SimpleNamespace(points=points, special_points=[fold])
+    eq = {"speed_offset_rpm": [-5.0, 0.0, 5.0], "eccentricity_bearing1": [0.18, 0.19, 0.2],
+          "stable": [True, True, False], "hopf_points": [{"speed_offset_rpm": 0.0, "eccentricity_bearing1": 0.19}]}
+    assert abs(np.interp(4.0, p, e) - 0.25) > 0.04  # what the old figure drew
+    keep: list = []
+    plot_continuation(None, 0.0, branch, tmp_path / "continuation.png", equilibria=eq, cmr=False, keep=keep)
+    (ax,) = keep[0].axes
+    stars = [ln for ln in ax.lines if ln.get_marker() == "*"]
+    squares = [ln for ln in ax.lines if ln.get_marker() == "s"]
+    assert len(stars) == 1 and tuple(np.ravel(stars[0].get_xydata())) == (4.0, 0.25)
+    assert len(squares) == 1 and tuple(np.ravel(squares[0].get_xydata())) == (0.0, 0.19)
+    assert any("equilibrium" in ln.get_label() for ln in ax.lines)
+    assert [m["type"] for m in marked_points(branch, eq)] == ["hopf", "fold"]

@@ -39,6 +39,7 @@ LAYERS: dict[str, int] = {
     "plant.equilibrium": 3,
     "plant.linear": 3,
     "plant.stability": 3,
+    "plant.actuated_rotor": 3,  # the vector field with the saturated, possibly delayed actuator
     "plant.rotor_cmr": 4,
     "plant.operating_point": 4,
     "plant.cmr_convergence": 5,
@@ -47,6 +48,8 @@ LAYERS: dict[str, int] = {
     "plant.gamma_design": 6,
     "plant.design": 6,
     "plant.transient": 6,
+    "plant.outcome": 6,  # the verdict of a record from the evidence
+    "plant.exact_cycle": 6,  # the full model's cycles at one speed (collocation)
     "plant.rotor_continuation": 6,
     "plant.paper_cases": 6,
 }

@@ -84,14 +84,40 @@ def _measure(amplitudes: np.ndarray, freq: float = 20.0, fs: float = 5000.0):
     return measure_cycle(t, r, np.zeros(2), 1.0), float(t[-1])
 
 
+#: a reference that followed the branch born at the Hopf point to the wall and found no cycle at the speed
+NO_CYCLE = {"reference_cycles": [], "reference_complete": True}
+
+
 def test_outcome_from_a_known_growth_rate():
-    """Oracle: a synthetic orbit with a known growth rate (closed form): whip above, whirl at 0, decay below."""
+    """Oracle: a synthetic orbit with a known growth rate (closed form): whirl at 0, decay below; above, whip
+    only with the reference's evidence that no stable cycle is ahead, else undetermined with the time the orbit
+    needs to reach the wall at that rate (ln(0.98 / A) / g for this centred circular orbit)."""
     fs = 5000.0
     t = np.arange(int(4 * fs)) / fs
     for rate, kind in ((0.05, "whip"), (0.0, "whirl"), (-0.05, "decay")):
         m, dur = _measure(0.02 * np.exp(rate * t))
         assert m.growth_rate_per_s == pytest.approx(rate, abs=1e-6)
-        assert label_outcome(m, duration_s=dur).kind == kind
+        assert label_outcome(m, duration_s=dur, **NO_CYCLE).kind == kind
+    m, dur = _measure(0.02 * np.exp(0.05 * t))
+    out = label_outcome(m, duration_s=dur)
+    assert out.kind == "undetermined" and "no reference" in out.reason
+    assert out.run_longer_s == pytest.approx(dur + np.log(0.98 / m.amplitude_rms_bearing1) / 0.05, rel=1e-3)
+    assert out.label.startswith("undetermined: run longer than ")
+
+
+def test_record_start_and_end_amplitudes_are_its_first_and_last_periods():
+    """Oracle: closed form. A = 0.02 exp(0.05 t) sampled at 5 kHz: the RMS of a whole period [t0, t0 + T] of a
+    circle of radius A(t) is A(t0) sqrt((exp(2 g T) - 1) / (2 g T)); the whole periods run between the upward
+    crossings of A cos(2 pi f t), at t = (k + 3/4) T."""
+    fs, f, g = 5000.0, 20.0, 0.05
+    t = np.arange(int(4 * fs)) / fs
+    m, _ = _measure(0.02 * np.exp(g * t), freq=f)
+    T = 1.0 / f
+    factor = np.sqrt((np.exp(2 * g * T) - 1) / (2 * g * T))
+    crossings = (np.arange(int(t[-1] * f) + 1) + 0.75) * T
+    crossings = crossings[crossings <= t[-1]]
+    assert m.first_period_rms == pytest.approx(0.02 * np.exp(g * crossings[0]) * factor, rel=1e-5)
+    assert m.last_period_rms == pytest.approx(0.02 * np.exp(g * crossings[-2]) * factor, rel=1e-5)
 
 
 def test_short_or_ambiguous_runs_are_undetermined():
@@ -111,10 +137,12 @@ def test_too_few_periods_is_said_in_words():
     assert out.kind == "undetermined" and "inf" not in out.reason and "too few independent periods" in out.reason
 
 
-def test_approach_to_a_stable_cycle_is_not_whip_and_a_whip_through_its_band_is():
+def test_approach_to_a_stable_cycle_is_not_whip_and_a_whip_through_its_band_is_not_guessed():
     """Oracle: closed forms. A = 1.02 A_ref (1 - 0.04 exp(-0.1 t)) converges on a stable cycle 2 % above
     the reference (growth ~ +4e-3 1/s, slowing): never whip. ln A = ln A0 + 0.04 t passes through the
-    reference's 5 % band in 1.2 s: whip over 4 s."""
+    reference's 5 % band: with the reference's stable cycle at or above it, not whip (nothing shows that no
+    cycle is ahead); once the run is 20 % above that cycle and the reference shows it is the only stable
+    one, whip."""
     fs = 5000.0
     for dur in (1.0, 2.0):
         t = np.arange(int(dur * fs)) / fs
@@ -123,9 +151,42 @@ def test_approach_to_a_stable_cycle_is_not_whip_and_a_whip_through_its_band_is()
         out = label_outcome(m, duration_s=d, reference_amplitude=0.0335, reference_stable=True)
         assert out.kind in ("whirl", "undetermined"), out
     t = np.arange(int(4 * fs)) / fs
+    only = {"reference_cycles": [{"amplitude_rms_bearing1": 0.0335, "stable": True}], "reference_complete": True}
     m, d = _measure(0.0335 * np.exp(0.04 * (t - 3.5)))
-    out = label_outcome(m, duration_s=d, reference_amplitude=0.0335, reference_stable=True)
-    assert out.kind == "whip", out
+    out = label_outcome(m, duration_s=d, reference_amplitude=0.0335, reference_stable=True, **only)
+    assert out.kind == "undetermined", out
+    m, d = _measure(0.0335 * 1.2 * np.exp(0.04 * (t - 4.0)))
+    assert label_outcome(m, duration_s=d, reference_amplitude=0.0335, reference_stable=True, **only).kind == "whip"
+    assert label_outcome(m, duration_s=d, reference_amplitude=0.0335, reference_stable=True).kind == "undetermined"
+
+
+def test_a_slowing_growth_toward_a_stable_cycle_is_whirl_approaching():
+    """Oracle: closed forms. A = A_s (1 - 0.5 exp(-0.4 t)) climbs toward a stable cycle A_s with its growth
+    slowing: whirl, approaching, settling at A_s; A = 0.5 A_s exp(0.05 t) climbs toward it at a constant rate:
+    undetermined, with the duration that reaches the 5 % band at that rate, T + ln(0.95 A_s / A) / 0.05."""
+    fs, a_s = 5000.0, 0.06
+    t = np.arange(int(4 * fs)) / fs
+    m, d = _measure(a_s * (1 - 0.5 * np.exp(-0.4 * t)))
+    assert m.amplitude_rms_bearing1 < 0.95 * a_s and m.growth_rate_per_s > 2e-3
+    out = label_outcome(m, duration_s=d, reference_amplitude=a_s, reference_stable=True)
+    assert (out.kind, out.label, out.settles_at) == ("whirl", "limit cycle (whirl), approaching", a_s), out
+    m, d = _measure(0.5 * a_s * np.exp(0.05 * t))
+    out = label_outcome(m, duration_s=d, reference_amplitude=a_s, reference_stable=True)
+    assert out.kind == "undetermined", out
+    assert out.run_longer_s == pytest.approx(d + np.log(0.95 * a_s / m.amplitude_rms_bearing1) / 0.05, rel=1e-3)
+
+
+def test_a_slowing_growth_without_reference_is_undetermined_with_its_end_time():
+    """Oracle: closed form. ln A = ln A0 + g0 t - k t^2 / 2 (growth g0 - k t): without a reference the growth
+    that slows is undetermined, run longer than T + 2 g(T) / k."""
+    fs, g0, k = 5000.0, 0.06, 0.01
+    t = np.arange(int(4 * fs)) / fs
+    m, d = _measure(0.02 * np.exp(g0 * t - 0.5 * k * t * t))
+    out = label_outcome(m, duration_s=d)
+    assert out.kind == "undetermined" and "slowing" in out.reason, out
+    g_end = m.growth_rate_per_s
+    assert out.run_longer_s == pytest.approx(d + 2 * g_end / -m.growth_change_per_s2, rel=1e-6)
+    assert -m.growth_change_per_s2 == pytest.approx(k, rel=0.05)
 
 
 def test_on_a_stable_reference_is_whirl_not_whip():

@@ -62,7 +62,8 @@ def run(args: argparse.Namespace) -> int:
 
         out = Path(args.plot)
         out.mkdir(parents=True, exist_ok=True)
-        d["plots"] = [str(plot_continuation(model, w, br, out / "continuation.png", gamma=args.gamma))]
+        d["plots"] = [str(plot_continuation(model, w, br, out / "continuation.png", gamma=args.gamma,
+                                            equilibria=eqc))]
     if args.json:
         emit_json(d)
         return 0

@@ -190,16 +190,32 @@ def _latency_text(r: dict) -> str | None:
 
 
 def _reference_how(r: dict) -> str:
-    """How the reference was computed: its actuator model, order and whether it is converged."""
+    """How the reference was computed: the series (its order, whether converged) or the full model's orbit by
+    collocation (and why the series was not used), its actuator model and its estimated error."""
     if "reference_model" not in r:
         return ""
-    conv = {True: ", converged", False: ", NOT converged up to its highest order",
-            None: ""}[r.get("reference_converged")]
     err = r.get("reference_error_rms_estimate")
     est = "" if err is None or not r.get("reference_amplitude_rms_bearing1") else \
         f" (est. error {err / r['reference_amplitude_rms_bearing1'] * 100:.2g} %)"
-    return (f"\n  computed with     {r['reference_model']}, P = {r['reference_order']}{conv}{est}, "
-            f"{r.get('reference_cpu_s', 0.0):.2f} s CPU")
+    source = r.get("reference_source", "series")
+    if source == "series":
+        conv = {True: ", converged", False: ", NOT converged up to its highest order",
+                None: ", no cycle to converge"}[r.get("reference_converged")]
+        return (f"\n  computed with     {r['reference_model']}, P = {r['reference_order']}{conv}{est}, "
+                f"{r.get('reference_cpu_s', 0.0):.2f} s CPU")
+    return (f"\n  computed with     {r.get('reference_method')}: {r['reference_model']}{est}, "
+            f"{r.get('reference_cpu_s', 0.0):.2f} s CPU"
+            f"\n  because          {r.get('reference_fallback_reason')}"
+            f"\n  it says          {r.get('reference_statement')}")
+
+
+def _from_to(r: dict) -> str:
+    """' from A to B c_r' for a record that grew or decayed (its first and last whole periods)."""
+    a, b = r.get("amplitude_first_period_rms_bearing1"), r.get("amplitude_last_period_rms_bearing1")
+    g, ci = r.get("growth_rate_per_s"), r.get("growth_rate_ci95_per_s") or 0.0
+    if a is None or b is None or g is None or abs(g) <= ci:
+        return ""
+    return f" from {a:.4f} to {b:.4f} c_r"
 
 
 def format_summary(r: dict) -> str:
@@ -214,14 +230,15 @@ def format_summary(r: dict) -> str:
         f"== {r['name']}: {rad_s_to_rpm(r['speed_rad_s']):.2f} rpm ({r['speed_offset_rpm']:+.2f} rpm from "
         f"omega_w), gamma = {r['gamma']:g} N/m^3, {r['mode']} at {r['sample_rate_hz']:g} Hz, "
         + _delay_text(r),
-        f"outcome            {r['outcome']}  (run {r['end_reason']}"
+        f"outcome            {r['outcome']}{_from_to(r)}  (run {r['end_reason']}"
         f"{': ' + r['end_detail'] if r['end_detail'] else ''})",
         f"  because          {r.get('outcome_reason', '')}",
         f"measured           RMS {f(r['amplitude_rms_bearing1'], '.5f')} c_r, f = {f(r['frequency_hz'], '.4f')} Hz, "
         f"growth {f(r['growth_rate_per_s'], '+.3g')}"
         f"{'' if ci is None else f' +- {ci:.2g}'} 1/s, "
         f"eps_max {f(r['eccentricity_max_bearing1'], '.4f')}",
-        f"CMR reference      RMS {f(r['reference_amplitude_rms_bearing1'], '.5f')} c_r, "
+        f"{'CMR reference' if r.get('reference_source', 'series') == 'series' else 'exact reference':<19}"
+        f"RMS {f(r['reference_amplitude_rms_bearing1'], '.5f')} c_r, "
         f"f = {f(r['reference_frequency_hz'], '.4f')} Hz"
         + ("" if r["reference_stable"] is None else f" ({'stable' if r['reference_stable'] else 'unstable'})")
         + _reference_how(r),

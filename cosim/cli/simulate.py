@@ -50,8 +50,13 @@ def run(args: argparse.Namespace) -> int:
     gamma = model.gamma if args.gamma is None else args.gamma
     w0, eq = start_state_at(op, args.start, args.amplitude, gamma=gamma)
     tr = simulate_transient(model, op.speed_rad_s, w0, args.duration, gamma=gamma, rtol=args.rtol)
-    ref = reference_cycle(op, gamma).summary_dict() if args.start == "cycle" else None
-    d = summarize(op, tr, gamma, args, ref)
+    # the verdict's witness: the series where it holds, else the full model's own orbit (cosim.run.reference)
+    reference = reference_cycle(op, gamma, order=None)
+    d = summarize(op, tr, gamma, args, reference.summary_dict())
+    d["reference"] = {"source": reference.source, "method": reference.method, "statement": reference.statement,
+                      "fallback_reason": reference.fallback_reason, "error_rms_estimate": reference.error_rms,
+                      "cpu_s": reference.seconds,
+                      "cycle": None if reference.cycle is None else reference.cycle.to_dict()}
     if plot_dir is not None:
         from reports.transient_plots import plot_transient
 
@@ -89,6 +94,11 @@ def summarize(op, tr, gamma, args, reference: dict | None) -> dict:
         "outcome": m["outcome"],
         "outcome_kind": m["outcome_kind"],
         "outcome_reason": m["outcome_reason"],
+        "settles_at_rms_bearing1": m["settles_at_rms_bearing1"],
+        "run_longer_than_s": m["run_longer_than_s"],
+        # the RMS of the first and the last whole period: where the transient went from and to
+        "amplitude_first_period_rms_bearing1": m["amplitude_first_period_rms_bearing1"],
+        "amplitude_last_period_rms_bearing1": m["amplitude_last_period_rms_bearing1"],
     }
     if m["amplitude_rms_bearing1"] is None:
         d["steady"] = None
@@ -100,6 +110,16 @@ def summarize(op, tr, gamma, args, reference: dict | None) -> dict:
     return d
 
 
+def _from_to(d: dict) -> str:
+    """' from A to B c_r' when the transient grew or decayed (its first and last whole periods)."""
+    st = d.get("steady")
+    a, b = d.get("amplitude_first_period_rms_bearing1"), d.get("amplitude_last_period_rms_bearing1")
+    if not st or a is None or b is None:
+        return ""
+    g, ci = st["growth_rate_per_s"], st.get("growth_rate_ci95_per_s") or 0.0
+    return "" if abs(g) <= ci else f" from {a:.4f} to {b:.4f} c_r"
+
+
 def format_report(d: dict) -> str:
     from plant.operating_point import rad_s_to_rpm
 
@@ -108,8 +128,15 @@ def format_report(d: dict) -> str:
         f"gamma = {d['gamma']:g} N/m^3",
         f"start          {d['start']} at RMS {d['start_amplitude_rms_bearing1']:g} c_r; "
         f"simulated {d['duration_s']:.3f} s ({d['rhs_evaluations']} rhs evaluations)",
-        f"outcome        {d['outcome']}  ({d['outcome_reason']})",
+        f"outcome        {d['outcome']}{_from_to(d)}  ({d['outcome_reason']})",
     ]
+    ref = d.get("reference")
+    if ref:
+        c = ref["cycle"]
+        cyc = "no cycle" if c is None else (f"RMS {c['amplitude_rms_bearing1']:.5f} c_r, "
+                                            f"f = {c['frequency_hz']:.4f} Hz "
+                                            f"({'stable' if c['stable'] else 'unstable'})")
+        lines.append(f"reference      {cyc}: {ref['method']}; {ref['statement']}")
     if d["contact"]:
         lines.append(f"contact        journal {d['contact']['bearing']} reached eps = "
                      f"{d['contact']['eccentricity_ratio']:.3f} at t = {d['contact']['time_s']:.4f} s")

@@ -45,6 +45,8 @@ def run(args: argparse.Namespace) -> int:
               f"delay {r.get('delay_samples', 0):>2}  dOmega {r.get('speed_offset_rpm', 5.0):+5.1f} rpm  -> "
               f"{r.get('outcome'):<8} RMS {'n/a' if amp is None else format(amp, '.4f')}  "
               f"peak {r.get('control_force_peak_n', float('nan')):.3g} N"
+              + (f"  settles at {r['settles_at_rms_bearing1']:.4f}" if r.get("outcome") == "whirl"
+                 and r.get("settles_at_rms_bearing1") is not None else "")
               + (f"  ({r['outcome_detail']})" if r.get("outcome") == "undetermined" else "")
               + (f"  failed: {r['error']}" if r.get("error") else ""))
     rec = res.recommendation
@@ -52,13 +54,20 @@ def run(args: argparse.Namespace) -> int:
         v = rec.get(label)
         if v is None:
             continue
+        name = label.replace("_", " ")
         if v.get("force_limit_n") is None:
-            print(f"recommendation ({label.replace('_', ' ')}): {v['note']}")
+            print(f"recommendation ({name}): {v['note']}")
         else:
-            print(f"recommendation ({label.replace('_', ' ')}): F_max = {v['force_limit_n']:g} N with gamma in "
+            print(f"recommendation ({name}): F_max = {v['force_limit_n']:g} N with gamma in "
                   f"[{v['gamma_range'][0]:.3g}, {v['gamma_range'][1]:.3g}] N/m^3 keeps RMS <= "
                   f"{rec['target_amplitude_rms_bearing1']} c_r at {v['speeds_rpm']} rpm "
                   f"(peak {v['peak_force_n']:.3g} N)")
+        for w in v.get("whirl", []):
+            print(f"  whirl ({name}) at F_max = {w['force_limit_n']:g} N: gamma "
+                  + ", ".join(f"{g:.3g}" for g in w["gammas"]) + " N/m^3")
+        for u in v.get("undetermined", []):
+            print(f"  undetermined ({name}), not counted: gamma {u['gamma']:.3g}, F_max {u['force_limit']:g} N, "
+                  f"{u['speed_offset_rpm']:+g} rpm: {u['outcome_detail']}")
     failed = [r for r in res.rows if r.get("outcome") == "error"]
     if failed:
         print(f"{len(failed)} point(s) failed; first reason: {failed[0]['error']}")

@@ -68,12 +68,15 @@ class RunPlan:
 
 
 def run_reference(op: OperatingPoint, cfg: RunConfig) -> Reference:
-    """The run's reference: the CMR with the run's own ZOH + N-sample delay (unless cfg.reference_delay is off).
+    """The run's reference: the CMR with the run's own ZOH + N-sample delay (unless cfg.reference_delay is off),
+    or where the series is out of its depth the full model's orbit with that delay and the force limits
+    (cosim.run.reference).
 
-    Each actuator takes its bus slot's gamma (one value when they agree); the delay is slot 1's.
+    Each actuator takes its bus slot's gamma and force limit (one value when they agree); the delay is slot 1's.
     """
+    n = max(op.model.n_actuators, 1)
     return reference_cycle(op, cfg.cmr_gamma(op.model.n_actuators), order=cfg.reference_order,
-                           actuator=cfg.reference_actuator)
+                           actuator=cfg.reference_actuator, force_limit_n=cfg.law.force_limits_n[:n])
 
 
 def prepare_run(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None = None,
@@ -91,10 +94,14 @@ def prepare_run(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | No
         w0, desc = np.asarray(cfg.start_state, dtype=float), "given state"
     else:
         amp = cfg.start_amplitude
+        # on the reference cycle's family; a collocated cycle has no family but its own, and is started on only when
+        # it is stable (a run on an unstable cycle leaves it in a direction rounding decides)
+        family = ref.cycle is not None and (ref.source == "series" or ref.cycle.stable)
         if amp is None:
-            amp = ref.cycle.amplitude_rms(0) if ref.cycle is not None else 0.03
-        if ref.cycle is not None and amp > 0.0:
-            w0, desc = ref.start_state(amp), f"cycle at RMS {amp:.4g} c_r"
+            amp = ref.cycle.amplitude_rms(0) if family else 0.03
+        if family and amp > 0.0:
+            w0, desc = ref.start_state(amp, op.equilibrium.state), f"cycle at RMS {amp:.4g} c_r" + (
+                "" if ref.source == "series" else f" ({ref.source})")
         else:
             w0, _ = start_state_at(op, "perturbed", amp, gamma=cfg.cmr_gamma(model.n_actuators))
             desc = f"perturbed at RMS {amp:.4g} c_r"

@@ -87,6 +87,12 @@ def summarize(plan: RunPlan, rec: RunRecord, cfg: RunConfig, stats: dict, bus: d
     out["reference_converged"] = ref.converged
     out["reference_error_rms_estimate"] = ref.error_rms
     out["reference_cpu_s"] = ref.seconds
+    out["reference_source"] = ref.source
+    out["reference_method"] = ref.method
+    out["reference_statement"] = ref.statement
+    out["reference_fallback_reason"] = ref.fallback_reason
+    out["reference_complete"] = ref.complete
+    out["reference_cycles"] = [] if (d := ref.summary_dict()) is None else d["cycles"]
     if m["amplitude_rms_bearing1"] is not None and rc:
         out["amplitude_difference_relative"] = m["amplitude_rms_bearing1"] / rc.amplitude_rms(0) - 1
         out["frequency_difference_hz"] = m["frequency_hz"] - rc.frequency_hz

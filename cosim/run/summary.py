@@ -18,7 +18,8 @@ def motion_summary(t: np.ndarray, relative1: np.ndarray, r_e: np.ndarray, cleara
 
     ``relative1``: bearing 1 journal-minus-foundation (2, n), m; ``r_e``: its equilibrium value (2,),
     m; ``force``: command force (2, n), N; ``reference``: the reference cycle's
-    ``amplitude_rms_bearing1``, ``frequency_hz`` and ``stable`` (None: no reference).
+    ``amplitude_rms_bearing1``, ``frequency_hz`` and ``stable``, and the ``cycles`` it knows at this speed and
+    whether they are ``complete`` (cosim.run.reference.Reference.summary_dict; None: no reference).
     """
     n = len(t)
     steady: CycleMeasurement | None = None
@@ -62,7 +63,8 @@ def _figures(steady: CycleMeasurement | None, duration: float, eps_max: float | 
     ref = reference or {}
     outcome = label_outcome(steady, duration_s=duration, contact=contact,
                             reference_amplitude=ref.get("amplitude_rms_bearing1"),
-                            reference_stable=ref.get("stable"), reference_frequency_hz=ref.get("frequency_hz"))
+                            reference_stable=ref.get("stable"), reference_frequency_hz=ref.get("frequency_hz"),
+                            reference_cycles=ref.get("cycles"), reference_complete=bool(ref.get("complete")))
     return {
         "amplitude_rms_bearing1": steady.amplitude_rms_bearing1 if steady else None,
         "frequency_hz": steady.frequency_hz if steady else None,
@@ -72,9 +74,14 @@ def _figures(steady: CycleMeasurement | None, duration: float, eps_max: float | 
         if steady and np.isfinite(steady.growth_rate_ci95_per_s) else None,
         "periods": steady.periods if steady else 0,
         "eccentricity_max_bearing1": eps_max,
+        # the RMS of the first and the last whole period: where a growing or decaying record went from and to
+        "amplitude_first_period_rms_bearing1": steady.first_period_rms if steady else None,
+        "amplitude_last_period_rms_bearing1": steady.last_period_rms if steady else None,
         "outcome": outcome.label,
         "outcome_kind": outcome.kind,
         "outcome_reason": outcome.reason,
+        "settles_at_rms_bearing1": outcome.settles_at,
+        "run_longer_than_s": outcome.run_longer_s,
     }
 
 

@@ -190,26 +190,28 @@ class DelayedLinearization:
         hist_pos[geo.hist_nodes] = np.arange(H)
         # per Gauss point: the delayed coupling -hT w_i B acting on x_C at the stencil nodes
         Wd = -hT[:, None] * geo.weights  # (M, m+1)
+        M = N * m
+        # every interval's block at once: rows (Gauss point P, a), columns (node i = 0..m of P's interval, b)
+        Bl = -(hT[:, None, None, None] * coll.L[np.arange(M) % m][:, None, :, None]) * A[:, :, None, :]
+        Bl += np.einsum("ki,ab->kaib", coll.D, np.eye(n))[np.arange(M) % m]
+        own = np.repeat(np.arange(N), m)
+        same = np.flatnonzero((geo.interval == own) & ~geo.wrapped)
+        if same.size:  # delayed times in the point's own interval: couplings inside the block
+            Bl[same[:, None], :, :, C[None, :]] += np.einsum("Pi,Pac->Pcai", Wd[same], B[same])
+        Bl = Bl.reshape(N, m * n, (m + 1) * n)
+        prev_all = (geo.interval < own) & ~geo.wrapped
         self._blocks = []
         for j in range(N):
             P = np.arange(j * m, (j + 1) * m)
-            Bl = np.zeros((m, n, m + 1, n))  # rows (k, a), columns (node i = 0..m of interval j, b)
-            Bl += np.einsum("ki,ab->kaib", coll.D, np.eye(n))
-            Bl -= np.einsum("k,ki,kab->kaib", hT[P], coll.L, A[P])
-            same = (geo.interval[P] == j) & ~geo.wrapped[P]
-            prev, wrap = (geo.interval[P] < j) & ~geo.wrapped[P], geo.wrapped[P]
-            for k in np.flatnonzero(same):
-                Bl[k, :, :, C] += np.einsum("i,ac->cai", Wd[P[k]], B[P[k]])
-            Bl = Bl.reshape(m * n, (m + 1) * n)
-            lu, piv, info = _getrf(Bl[:, n:])
+            lu, piv, info = _getrf(Bl[j, :, n:])
             if info != 0:
                 raise np.linalg.LinAlgError(f"the collocation block of interval {j} is singular (info={info})")
             # earlier nodes and the history, per Gauss point k of the interval: (k, nodes, weights)
-            prev_terms = [(k, geo.nodes[P[k]], Wd[P[k]]) for k in np.flatnonzero(prev)]
-            wrap_terms = [(k, hist_pos[geo.nodes[P[k]]], Wd[P[k]]) for k in np.flatnonzero(wrap)]
+            prev_terms = [(k, geo.nodes[P[k]], Wd[P[k]]) for k in np.flatnonzero(prev_all[P])]
+            wrap_terms = [(k, hist_pos[geo.nodes[P[k]]], Wd[P[k]]) for k in np.flatnonzero(geo.wrapped[P])]
             if any((pos < 0).any() for _, pos, _ in wrap_terms):
                 raise AssertionError("a wrapped delayed time outside the history")
-            self._blocks.append((lu, piv, Bl[:, :n], B[P], prev_terms, wrap_terms, ET[P], Ep[P]))
+            self._blocks.append((lu, piv, Bl[j, :, :n], B[P], prev_terms, wrap_terms, ET[P], Ep[P]))
         self._march_homogeneous()
 
     # -- the march

@@ -4,7 +4,8 @@ Oracles: central differences (the actuated field's Jacobians); direct time integ
 scipy's Radau (a cycle found by collocation is a periodic orbit of Eqs. 1-10: the state returns after its period
 and the amplitude holds); the paper's L_b = 20 mm rotor, purely oil whip (Fig. 3: the branch born at omega_w is
 unstable and runs to lower speeds), whose branch followed to the wall has no cycle past omega_w; the
-continuation's own fold event (the cycles on both sides of a fold that one step jumped).
+continuation's own fold event (the cycles on both sides of a fold that one step jumped); the reference's own
+summary (replay's evidence, read back from the log's metadata, is the run's).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from cosim.run.reference import reference_cycle
+from cosim.run.reference import evidence_from_metadata, reference_cycle
 from plant.actuated_rotor import ActuatedRotor, ActuatorLaw
 from plant.linear import instability_speed
 from plant.model import build_model
@@ -73,6 +74,7 @@ def test_near_fold_reference_is_a_periodic_orbit_of_the_full_model(rotor):
     c = ref.cycle
     assert c.stable and 0.9 < c.max_multiplier < 1.0 and c.trivial_multiplier_error < 1e-6
     assert c.error_rms is not None and c.error_rms < 1e-4 * c.amplitude_rms(0)
+    assert evidence_from_metadata(ref.metadata()) == ref.summary_dict()  # what replay reads back from the log
     T, speed = c.period_s, op.speed_rad_s
     scale = np.concatenate([np.full(m.n_dof, m.bearing.clearance), np.full(m.n_dof, m.bearing.clearance * speed)])
     sol = solve_ivp(lambda _t, W: m.rhs(W, speed, -2e13), (0.0, 3 * T), c.state_at(0), method="Radau",
@@ -96,6 +98,7 @@ def test_a_missing_cycle_is_not_converged_and_the_branch_shows_there_is_none(rot
     assert "which is not the same as no cycle" in ref.fallback_reason
     d = ref.summary_dict()
     assert d["complete"] and d["cycles"] == [] and d["amplitude_rms_bearing1"] is None
+    assert evidence_from_metadata(ref.metadata()) == d  # what replay reads back from the log
 
 
 @pytest.mark.slow

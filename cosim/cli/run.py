@@ -238,8 +238,9 @@ def format_summary(r: dict) -> str:
         f"{'' if ci is None else f' +- {ci:.2g}'} 1/s, "
         f"eps_max {f(r['eccentricity_max_bearing1'], '.4f')}",
         f"{'CMR reference' if r.get('reference_source', 'series') == 'series' else 'exact reference':<19}"
-        f"RMS {f(r['reference_amplitude_rms_bearing1'], '.5f')} c_r, "
-        f"f = {f(r['reference_frequency_hz'], '.4f')} Hz"
+        + (f"RMS {f(r['reference_amplitude_rms_bearing1'], '.5f')} c_r, "
+           f"f = {f(r['reference_frequency_hz'], '.4f')} Hz" if r['reference_amplitude_rms_bearing1'] is not None
+           else "no cycle at this speed")
         + ("" if r["reference_stable"] is None else f" ({'stable' if r['reference_stable'] else 'unstable'})")
         + _reference_how(r),
     ]

@@ -47,8 +47,7 @@ def plot_continuation(model, omega_w, branch, path: Path, *, gamma=None, ax=None
         ax.plot(mk["speed_offset_rpm"], mk["eccentricity"], style, ms=9 if mk["type"] == "fold" else 6,
                 label=f"{label}{name}")
     if equilibria is not None and equilibria.get("eccentricity_bearing1"):
-        pe, ee = np.array(equilibria["speed_offset_rpm"]), np.array(equilibria["eccentricity_bearing1"])
-        se = np.array(equilibria["stable"])
+        pe, ee, se = equilibrium_curve(equilibria)
         near = (pe >= min(p.min(initial=0.0), 0.0) - 5.0) & (pe <= max(p.max(initial=0.0), 0.0) + 5.0)
         ax.plot(np.where(se & near, pe, np.nan), np.where(se & near, ee, np.nan), "k-", lw=1,
                 label=f"{label}equilibrium, stable")
@@ -73,6 +72,19 @@ def plot_continuation(model, omega_w, branch, path: Path, *, gamma=None, ax=None
         else:
             keep.append(fig)
     return path
+
+
+def equilibrium_curve(equilibria: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The equilibrium's (speed offset, eccentricity, stable) in speed order with its Hopf points in it, each
+    counted on both sides (the stable and the unstable part meet there)."""
+    pts = list(zip(equilibria["speed_offset_rpm"], equilibria["eccentricity_bearing1"], equilibria["stable"],
+                   strict=True))
+    for h in equilibria.get("hopf_points", []):
+        if "eccentricity_bearing1" in h:
+            pts += [(h["speed_offset_rpm"], h["eccentricity_bearing1"], True),
+                    (h["speed_offset_rpm"], h["eccentricity_bearing1"], False)]
+    pts.sort(key=lambda q: q[0])
+    return (np.array([q[0] for q in pts]), np.array([q[1] for q in pts]), np.array([q[2] for q in pts], dtype=bool))
 
 
 def marked_points(branch, equilibria=None) -> list[dict]:

@@ -3,7 +3,7 @@
 Runs only where the kernel has CAN and vcan0 is up with CAN FD (mtu 72), i.e. inside ``make test-vcan``'s
 virtual machine (which also runs ``rotor-cosim run --external-controller`` against the C controller and holds
 it to the built-in controller's run bit for bit: tools/vcan/vm_checks.py); elsewhere every test skips with the
-reason. Oracles: cosim.conformance.checker's contract checks (``rotor-cosim check-controller``), and the built-in
+reason. Oracles: cosim.conformance's contract checks (``rotor-cosim check-controller``), and the built-in
 controller (``rotor-cosim controller --bus socketcan:vcan0``) driven through the same scripted sequence
 (tests/_controller_drive.py), whose commands the C controller must give bit for bit.
 
@@ -23,6 +23,7 @@ from pathlib import Path
 
 import pytest
 
+from cosim.conformance.registry import ORDER
 from tests import _controller_drive as drive
 from tests._c_build import controller_binary, have_gcc
 
@@ -81,13 +82,14 @@ def test_c_controller_passes_every_check_on_vcan(capsys):
                      "--force-limit", str(drive.FMAX), "--delay-samples", str(drive.DELAY),
                      "--sample-rate", str(drive.RATE), "--watchdog-timeout", str(WATCHDOG_S),
                      "--session", str(drive.SESSION), "--startup-timeout", str(STARTUP_S),
-                     "--reply-timeout", str(REPLY_S), "--json"])
+                     "--reply-timeout", str(REPLY_S), "--command-timeout", "10", "--json"])  # an emulated machine
+    # stalls for seconds: the lock-step deadline is that of a master started with a 10 s command timeout
     finally:
         returncode, stats, err = _finish(proc)
     report = json.loads(capsys.readouterr().out)
     failed = [c for c in report["checks"] if not c["passed"]]
     assert code == 0 and report["passed"] and not failed, failed
-    assert len(report["checks"]) == 14
+    assert [c["name"] for c in report["checks"]] == list(ORDER)  # the three that end a controller are skipped
     assert returncode == 0 and stats is not None, err
     assert stats["stop_reason"] == "PlantStatus STOP" and stats["session"] == f"0x{drive.SESSION:04X}"
 

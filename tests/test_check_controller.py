@@ -1,101 +1,169 @@
-"""``rotor-cosim check-controller`` on the embedded bus: conforming controllers pass, broken ones fail the right checks.
+"""``rotor-cosim check-controller``: conforming controllers pass every check, broken ones fail the checks of their
+defect with a message that names the rule and the expected and observed values.
 
-Oracles: the built-in controller (controller/, whose law, watchdog and E2E handling have their own tests)
-must pass every check; three deliberately broken copies of it -- the law with the wrong sign, a receiver
-that ignores the E2E CRC, no watchdog -- must fail exactly the checks of their flaw and pass the others.
-The C example controller, bridged onto the bus over stdio, must pass every check too.
+Oracles: the built-in controller (controller/, whose law, watchdog and E2E handling have their own tests) and the
+C example controller (which gives the built-in's answers bit for bit, tests/test_c_controller.py) must pass every
+check. Copies of the built-in controller with deliberate defects (tests/_conformance_fixtures.py) must fail
+exactly the checks of their defects among those run; several independent defects share one controller and one
+check run, so that the suite stays fast. The contract's own list of checks (docs/controller-contract.md,
+section 8) must name exactly the registered checks.
 """
 
 from __future__ import annotations
 
-import contextlib
 import json
-import threading
+import re
+import sys
+import time
+from pathlib import Path
 
-import can
 import pytest
+from _conformance_fixtures import FMAX, GAMMA, ThreadController, spec
 
-from buscontract import e2e
 from buscontract.busconfig import open_bus
 from buscontract.codec import Codec
-from controller.core import CoreConfig, Mode
-from controller.law import LawParams
-from controller.process import ControllerLoop, LoopConfig
+from buscontract.messages import Command
 from cosim.cli import main
-from cosim.conformance.checker import Checker, ControllerSpec, check_controller
-from cosim.conformance.stdio_bridge import StdioBridge
+from cosim.conformance.launcher import ProcessController, bus_environment
+from cosim.conformance.registry import ORDER, all_checks, select
+from cosim.conformance.runner import check_controller
+from cosim.conformance.spec import MASTER_COMMAND_TIMEOUT_S
 from tests._c_build import controller_binary, have_gcc
 
-GAMMA, FMAX, DELAY, WATCHDOG = -8e13, 1.0, 2, 0.4
-LAW_ARGS = ["--gamma", str(GAMMA), "--force-limit", str(FMAX), "--delay-samples", str(DELAY),
-            "--watchdog-timeout", str(WATCHDOG)]
+ROOT = Path(__file__).resolve().parent.parent
+LAW_ARGS = ["--gamma", str(GAMMA), "--force-limit", str(FMAX), "--delay-samples", "2", "--watchdog-timeout", "0.4",
+            "--heartbeat-timeout", "0.5"]
 
 
-class _CrcBlindCodec(Codec):
-    """Accepts any CRC: recomputes it before the real checks."""
-
-    def validate(self, msg: can.Message):
-        spec = None if msg.is_extended_id else self.spec_for_id(msg.arbitration_id)
-        if spec is not None and len(msg.data) == spec.length:
-            data = e2e.apply_profile5(bytearray(msg.data), spec.data_id)  # pretend the CRC was right
-            msg = can.Message(arbitration_id=msg.arbitration_id, is_extended_id=False, is_fd=msg.is_fd,
-                              bitrate_switch=msg.bitrate_switch, data=data, check=False)
-        return super().validate(msg)
-
-
-def _broken_loop(flaw: str, bus: can.BusABC, session: int | None = None) -> ControllerLoop:
-    """The built-in controller's loop with one flaw ("none": none), free or bound to ``session``."""
-    config = LoopConfig(CoreConfig(LawParams(GAMMA, FMAX, DELAY), Mode.LOCKSTEP, 5000.0, WATCHDOG), 0.1, session)
-    loop = ControllerLoop(bus, config, codec=_CrcBlindCodec() if flaw == "ignores-crc" else None)
-    if flaw == "wrong-sign":
-        loop.core.law._g1 = loop.core.law._g2 = -GAMMA  # both actuator slots
-    elif flaw == "no-watchdog":
-        loop.core.poll_watchdog = lambda now: None
-    return loop
-
-
-@contextlib.contextmanager
-def _loops_on(channel: str, *loops: tuple[str, int | None], version: int | None = None):
-    """Controller loops (flaw, session) running in threads on a rotorbus channel; yields the checker's bus."""
-    buses = [open_bus("rotorbus", channel) for _ in loops]
+def _run(defects: tuple[str, ...], only: list[str], **kw):  # type: ignore[no-untyped-def]
+    channel = f"chk-{'-'.join(defects)[:40] or 'none'}-{time.monotonic_ns() % 10**6}"
     bus = open_bus("rotorbus", channel)
-    running = [_broken_loop(flaw, b, session) for (flaw, session), b in zip(loops, buses, strict=True)]
-    threads = [threading.Thread(target=loop.run, daemon=True) for loop in running]
-    for loop, thread in zip(running, threads, strict=True):
-        if version is not None:
-            loop.version = version
-        thread.start()
     try:
-        yield bus, running
+        return check_controller(bus, spec(**kw), controller=ThreadController(channel, defects), only=only)
     finally:
-        for loop, thread in zip(running, threads, strict=True):
-            loop.stop.set("test over")
-            thread.join(5.0)
-        for b in (bus, *buses):
-            b.shutdown()
+        bus.shutdown()
 
 
-def _check(bus: can.BusABC, startup_timeout: float = 5.0, session: int | None = None):
-    return check_controller(bus, ControllerSpec(GAMMA, FMAX, DELAY, watchdog_timeout=WATCHDOG,
-                                                startup_timeout=startup_timeout), session=session)
+def _failed(report) -> dict:  # type: ignore[no-untyped-def]
+    return {r.name: r for r in report.results if not r.passed}
 
 
-@pytest.mark.parametrize(("flaw", "failing"), [
-    ("wrong-sign", {"law", "saturation"}),
-    ("ignores-crc", {"e2e_bad_crc", "e2e_wrong_data_id"}),
-    ("no-watchdog", {"watchdog"}),
-])
-def test_a_broken_controller_fails_the_checks_of_its_flaw(flaw, failing):
-    with _loops_on(f"chk-{flaw}", (flaw, None)) as (bus, _):
-        report = _check(bus)
-    failed = {r.name for r in report.results if not r.passed}
-    assert failed == failing, report.text()
-    assert {r.name for r in report.results} == set(Checker.ALL)
-    first = next(r for r in report.results if not r.passed)
-    assert first.frame.startswith("ActuatorCommand") and first.expected and first.observed, first
-    if flaw == "wrong-sign":
-        law = report.result("law")
-        assert "ForceActuator" in law.expected and law.expected.split("= ")[1][0] != law.observed[0], law
+# (defects, the checks run, {failing check: fragments of its report line}); every other check run must pass
+CASES = [
+    (("wrong-sign",), ["law", "saturation"], {
+        "law": ["expected ForceActuator1 = -0.001000 N, observed +0.001000 N"],
+        "saturation": ["expected ForceActuator1 = -1.000000 N, observed +1.000000 N"]}),
+    (("ignores-crc",), ["e2e_bad_crc", "e2e_wrong_data_id"], {
+        "e2e_bad_crc": ["a measurement with a bad CRC", "expected no command", "the frame was acted on"],
+        "e2e_wrong_data_id": ["PlantStatus' data id", "expected no command"]}),
+    (("no-watchdog",), ["watchdog"], {"watchdog": ["expected within [0.4, 0.9] s, observed none within 1.4 s"]}),
+    (("failsafe-holds-force", "watchdog-empties-line", "repeats-failsafe"),
+     ["failsafe_command", "watchdog_once", "watchdog_delay_line", "watchdog_recovery"], {
+         "failsafe_command": ["expected force (0, 0) N, flags clear", "observed force (-0.0", "non-zero forces"],
+         "watchdog_once": ["after the failsafe one: expected none, observed", "Failsafe=1"],
+         "watchdog_delay_line": ["(recovery): expected ForceActuator1 = +0.054872 N, observed +0.000000 N",
+                                 "must be kept (lock-step)"]}),
+    (("late-reply",), ["reply_deadline"], {
+        "reply_deadline": ["expected within 0.25 s (the lock-step master's command timeout), observed after 0.3"]}),
+    (("answers-twice",), ["one_answer_per_measurement"], {
+        "one_answer_per_measurement": ["expected exactly one, observed 2", "answered more than once"]}),
+    (("every-other",), ["sampling_delay", "one_answer_per_measurement"], {
+        "sampling_delay": ["expected a reply, observed none within 2 s (no frame came)"],
+        "one_answer_per_measurement": ["observed none", "(every other one)"]}),
+    (("acts-on-foreign",), ["foreign_session"], {
+        "foreign_session": ["of session 0x", "expected no command", "the frame was acted on"]}),
+    (("counter-before-session",), ["foreign_session"], {
+        "foreign_session": ["RejectedCounter +", "checked the counter before the session"]}),
+    (("ignores-version", "ignores-heartbeat-loss", "sigterm-exit-1"),
+     ["contract_version", "heartbeat_loss", "signal_shutdown"], {
+         "contract_version": ["PlantStatus of contract version 3: expected exit code 1 within 2 s, observed it kept "
+                              "running"],
+         "heartbeat_loss": ["expected within [0.5, 1] s of the last PlantStatus, observed none"],
+         "signal_shutdown": ["after SIGTERM: expected exit code 0, observed exit code 1"]}),
+    (("no-shutdown-status",), ["shutdown"], {"shutdown": ["expected SHUTDOWN within 3 s, observed none"]}),
+    (("crc-swapped-id",), ["e2e_tx"], {
+        "handshake": ["controller frames dropped", "the data id high byte first (11 20)"],
+        "e2e_tx": ["with a wrong CRC", "computed 0x", "the received value is the CRC with the data id high byte "
+                   "first"]}),
+    (("crc-no-data-id",), ["e2e_tx"], {
+        "handshake": ["dropped by the receive checks", "the CRC without the data id"],
+        "e2e_tx": ["received 0x", "computed 0x", "over bytes 2..63, then the data id 0x1120 as 20 11"]}),
+    (("frozen-counter",), ["sampling_delay", "e2e_tx"], {
+        "sampling_delay": ["dropped by the receive checks", "E2E counter 0x00 repeats the previous frame's"],
+        "e2e_tx": ["repeating the previous counter"]}),
+    (("session-zero",), ["tx_frames"], {
+        "handshake": ["it binds to PlantStatus INIT with PairRequest = 1 but keeps sending as unbound (session 0)"],
+        "tx_frames": ["CmdSession 0x0000: the controller sends as unbound (session 0)"]}),
+    (("command-before-first",), ["silent_before_first_measurement"], {
+        "silent_before_first_measurement": ["expected none before the first measurement, observed one"]}),
+    (("binds-without-pair-request",), ["pairing"], {
+        "handshake": ["which did not ask for it"],
+        "pairing": ["it bound to PlantStatus INIT without PairRequest"]}),
+    (("delay-by-index", "dirty-unused-bits", "fed-by-dropped"),
+     ["sample_index_gaps", "tx_unused_bits", "watchdog_ignores_dropped"], {
+         "sample_index_gaps": ["after a gap in the indices", "counts law evaluations, not sample indices"],
+         "tx_unused_bits": ["ActuatorCommand bits 115-127, 144-159 (unused): expected 0, observed bits 127 set"],
+         "watchdog_ignores_dropped": ["observed none within", "they fed the watchdog"]}),
+    (("remote-as-id", "own-kind-rejected", "classic-as-format"),
+     ["e2e_remote_frame", "own_kind_ignored", "e2e_classic_frame"], {
+         "e2e_remote_frame": ["ControllerStatus.RejectedId: expected +0, observed +1"],
+         "own_kind_ignored": ["ControllerStatus.RejectedId: expected +0, observed +2"],
+         "e2e_classic_frame": ["ControllerStatus.RejectedDlc: expected +1, observed +0"]}),
+    (("extended-accepted",), ["e2e_extended_id"], {
+        "e2e_extended_id": ["extended id 0x00000100", "expected no command", "acted on"]}),
+    (("undefined-enum-as-stop",), ["e2e_undefined_enum"], {
+        "e2e_undefined_enum": ["PlantState 7: expected it goes on, observed a SHUTDOWN status"]}),
+    (("stops-on-paused",), ["plant_states_informational"], {
+        "plant_states_informational": ["(PlantStatus PAUSED): expected a reply, observed none: the controller "
+                                       "process ended"]}),
+    (("slow-status",), ["status_rate"], {"status_rate": ["expected every 100 ms +- 20 %, observed median ",
+                                                         "(3 frames in 1.0 s)"]}),
+    (("frames-sent-commands-only", "received-accepted-only", "stale-last-index", "duty-slots-swapped",
+      "samples-count-failsafe", "deadline-misses-ticking", "mode-flips", "lost-not-counted"),
+     ["status_frames_sent", "status_frames_received", "status_last_sample_index", "status_saturation_duty",
+      "status_control_samples", "status_deadline_misses", "status_identity", "status_lost_frames",
+      "e2e_skipped_counter", "e2e_bad_crc", "watchdog", "status_rejected", "status_frames_ignored"], {
+         "status_frames_sent": ["expected FramesSent = ", "counted from the controller's own frames"],
+         "status_frames_received": ["expected FramesReceived = "],
+         "status_last_sample_index": ["(the latest accepted measurement), observed"],
+         "status_saturation_duty": ["expected SaturationDuty1 = "],
+         "status_control_samples": ["expected ControlSamples = "],
+         "status_deadline_misses": ["(lock-step), observed"],
+         "status_identity": ["expected CtrlMode LOCKSTEP, observed REALTIME"],
+         "status_lost_frames": ["expected LostFrames = "],
+         "e2e_skipped_counter": ["ControllerStatus.LostFrames: expected +2, observed +0"],
+         "e2e_bad_crc": ["ControllerStatus.LostFrames: expected +1, observed +0"]}),
+    (("state-always-running", "trips-not-counted"), ["status_state", "status_watchdog_trips", "watchdog"], {
+        "status_state": ["expected CtrlState INIT, observed RUNNING"],
+        "status_watchdog_trips": ["expected WatchdogTrips = 1, observed 0"],
+        "watchdog": ["expected FAILSAFE, WatchdogTrips 1, observed RUNNING, WatchdogTrips 0"]}),
+]
+
+
+@pytest.mark.parametrize(("defects", "only", "failing"), CASES, ids=["+".join(c[0]) for c in CASES])
+def test_a_broken_controller_fails_the_checks_of_its_defects(defects, only, failing):
+    report = _run(defects, only, startup_timeout=1.0 if "crc" in defects[0] or "session" in defects[0] else 5.0)
+    failed = _failed(report)
+    assert set(failed) - {n for n, r in failed.items() if r.outcome == "not_run"} == set(failing), report.text()
+    for name, fragments in failing.items():
+        line = failed[name].line()
+        for fragment in fragments:
+            assert fragment in line, f"{fragment!r} not in:\n{line}"
+    assert all(r.frame and r.expected and r.observed for r in failed.values() if r.outcome == "fail")
+
+
+def test_every_defect_of_the_fixtures_is_caught():
+    """No fixture defect goes unchecked: each one is in a case above (or the process cases below)."""
+    from _conformance_fixtures import DEFECTS
+
+    covered = {d for defects, _, _ in CASES for d in defects} | {"crash"}
+    assert covered == set(DEFECTS)
+
+
+def test_the_correct_in_thread_controller_passes_every_check():
+    report = _run((), [])
+    assert report.passed, report.text()
+    assert [r.name for r in report.results] == list(ORDER)
 
 
 def test_builtin_controller_passes_every_check_json(capsys):
@@ -103,86 +171,158 @@ def test_builtin_controller_passes_every_check_json(capsys):
     report = json.loads(capsys.readouterr().out)
     failed = [c for c in report["checks"] if not c["passed"]]
     assert code == 0 and report["passed"] and not failed, failed
-    assert [c["name"] for c in report["checks"]] == list(Checker.ALL)
+    assert [c["name"] for c in report["checks"]] == list(ORDER)
     assert report["contract"] == "rotor-cosim bus contract 2"
     assert report["bus"].startswith("rotorbus channel 'check-controller-")  # the embedded bus, a private channel
-    assert "exit code 0" in report["checks"][-1]["summary"]
+    shutdown = next(c for c in report["checks"] if c["name"] == "shutdown")
+    assert "process exit code 0" in shutdown["summary"]
+    assert {c["name"] for c in report["checks"] if c["skipped"]} == set()
 
 
 @pytest.mark.skipif(not have_gcc(), reason="needs gcc and make")
 def test_c_controller_passes_every_check_over_the_stdio_bridge(capsys):
-    binary = controller_binary()
-    program = f"{binary} --stdio --sample-rate 5000 " + " ".join(LAW_ARGS)
+    program = f"{controller_binary()} --stdio --sample-rate 5000 " + " ".join(LAW_ARGS)
     code = main(["check-controller", "--controller-stdio", program, *LAW_ARGS])
     out = capsys.readouterr().out
     assert code == 0, out
-    assert out.rstrip().splitlines()[-1].startswith(f"{len(Checker.ALL)} checks: {len(Checker.ALL)} passed, 0 failed")
+    n = len(ORDER)
+    assert out.rstrip().splitlines()[-1].startswith(f"{n} checks: {n} passed, 0 failed"), out
 
 
-def test_nothing_listening_fails_the_handshake_and_skips_the_rest(capsys):
-    code = main(["check-controller", "--bus", "rotorbus:chk-nobody", "--gamma", "-8e13", "--force-limit", "1",
-                 "--startup-timeout", "0.3"])
+def test_a_crashing_controller_shows_its_exit_status_and_stderr(monkeypatch):
+    channel = f"chk-crash-{time.monotonic_ns() % 10**6}"
+    monkeypatch.setenv("PYTHONPATH", str(ROOT))
+    bus = open_bus("rotorbus", channel)
+    ctrl = ProcessController([sys.executable, str(ROOT / "tests" / "_broken_controller.py"), "crash"],
+                             bus_environment("rotorbus", channel))
+    try:
+        report = check_controller(bus, spec(), controller=ctrl, only=["saturation", "watchdog"])
+    finally:
+        bus.shutdown()
+    sat = report.result("saturation")
+    assert not sat.passed and "observed none: the controller process ended" in sat.line()
+    assert sat.details[0] == "the controller process exited with status 1; its stderr ends:"
+    assert "SignalRangeError: ActuatorCommand.ForceActuator1 = " in sat.details[-1]
+    wd = report.result("watchdog")
+    assert wd.outcome == "not_run" and wd.summary == "the controller process exited with status 1"
+
+
+def test_a_controller_that_exits_at_once_is_named_with_its_status_and_stderr_at_once(tmp_path, capsys):
+    script = tmp_path / "exits.py"
+    script.write_text("import sys\nsys.stderr.write('rotor_ctrl: error: no CAN interface vcan7\\n')\nsys.exit(3)\n")
+    t0 = time.monotonic()
+    code = main(["check-controller", "--controller", f"{sys.executable} {script}", *LAW_ARGS, "--checks", "law"])
+    assert code == 1 and time.monotonic() - t0 < 5.0  # not after the 10 s start-up timeout
     lines = capsys.readouterr().out.splitlines()
-    assert code == 1
-    assert lines[1].startswith("FAIL handshake") and "ControllerStatus: expected a frame within 0.3 s" in lines[1]
-    assert all(line.startswith("FAIL") and "not run" in line for line in lines[2:-1])
+    assert lines[1].startswith("FAIL handshake") and "the controller process ended before it answered" in lines[1]
+    assert lines[2].strip() == "the controller process exited with status 3; its stderr ends:"
+    assert lines[3].strip() == "| rotor_ctrl: error: no CAN interface vcan7"
+
+
+def test_nothing_on_the_bus_is_one_line_and_exit_1(capsys):
+    code = main(["check-controller", "--bus", "rotorbus:chk-nobody", *LAW_ARGS, "--startup-timeout", "0.3"])
+    out = capsys.readouterr().out.strip().splitlines()
+    assert code == 1 and len(out) == 1, out
+    assert out[0].startswith("no controller answered on rotorbus channel 'chk-nobody'") and "within 0.3 s" in out[0]
+    assert "--controller 'python -m controller --gamma -8e+13 --force-limit 1'" in out[0]
+    assert "`rotor-cosim controller --gamma -8e+13 --force-limit 1 --bus rotorbus:chk-nobody`" in out[0]
 
 
 @pytest.mark.parametrize(("argv", "message"), [
     (["--gamma", "-8e13", "--force-limit", "500"], "force_limit must be in (0, 134.217727] N, got 500.0"),
     (["--gamma", "1e13", "--force-limit", "1"], "gamma must be a finite number in [-1e+16, 0]"),
     (["--gamma", "-8e13", "--force-limit", "1", "--status-period", "0"], "status_period must be in (0, 10] s"),
-    (["--gamma", "-8e13", "--force-limit", "1", "--session", "0"], "--session must be in [1, 65535], got 0"),
+    (["--gamma", "-8e13", "--force-limit", "1", "--session", "0"], "session must be in [1, 65535], got 0"),
+    (["--gamma", "-8e13", "--force-limit", "1", "--latency-budget", "0"], "latency_budget must be an integer in [1, "
+                                                                          "1000] samples, got 0"),
+    (["--gamma", "-8e13", "--force-limit", "1", "--checks", "law,nope"], "--checks: unknown check 'nope'"),
+    (["--gamma", "-8e13", "--force-limit", "1", "--controller", ""], "--controller needs a program to run"),
 ])
 def test_bad_input_is_one_line_and_exit_2(argv, message, capsys):
     assert main(["check-controller", *argv]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.startswith("rotor-cosim check-controller: error: ") and message in err and "\n" not in err
+    assert err.startswith("rotor-cosim check-controller: error: ") and message in err and "\n" not in err, err
 
 
 def test_a_controller_of_another_contract_version_fails_the_handshake():
-    # built on a later contract: its ControllerStatus says CtrlContractVersion 3
-    with _loops_on("chk-version", ("none", None), version=3) as (bus, _):
-        report = _check(bus, startup_timeout=1.0)
+    channel = f"chk-version-{time.monotonic_ns() % 10**6}"
+    bus = open_bus("rotorbus", channel)
+    try:  # built on a later contract: its ControllerStatus says CtrlContractVersion 3
+        report = check_controller(bus, spec(startup_timeout=1.0),
+                                  controller=ThreadController(channel, version=3), only=["law"])
+    finally:
+        bus.shutdown()
     hs = report.result("handshake")
     assert not hs.passed and hs.frame == "contract version", hs
     assert hs.observed == "the sender of ControllerStatus speaks bus contract version 3, this side version 2", hs
-    assert all(not r.passed and r.summary == "not run" for r in report.results[1:])
+    assert report.result("law").outcome == "not_run"
 
 
 def test_checker_given_a_session_leaves_a_free_controller_on_the_bus_alone():
-    """A bound controller is checked while a free one listens on the same channel: with a session given
-    the checker sends no PairRequest, so the free one stays unbound (else it would answer as well)."""
-    with _loops_on("chk-two", ("none", 0x0BB8), ("none", None)) as (bus, (bound, free)):
-        report = _check(bus, session=0x0BB8)
-        assert free.session == 0 and free.stats.commands_sent == 0
-    assert report.passed, report.text()
-    assert bound.session == 0x0BB8
-
-
-@pytest.mark.skipif(not have_gcc(), reason="needs gcc and make")
-def test_a_bound_c_controller_passes_when_the_checker_uses_its_session():
-    channel = "chk-bound-c"
-    ctrl_bus, bus = open_bus("rotorbus", channel), open_bus("rotorbus", channel)
-    argv = [str(controller_binary()), "--stdio", "--sample-rate", "5000", *LAW_ARGS, "--session", "4660"]
-    bridge = StdioBridge(argv, ctrl_bus).start()
+    """A bound controller is checked while a free one listens on the same channel: with a session given the checker
+    sends no PairRequest, so the free one stays unbound (else it would answer as well)."""
+    channel = f"chk-two-{time.monotonic_ns() % 10**6}"
+    bus = open_bus("rotorbus", channel)
+    free = ThreadController(channel)
+    free.start()
     try:
-        report = check_controller(bus, ControllerSpec(GAMMA, FMAX, DELAY, watchdog_timeout=WATCHDOG,
-                                                      startup_timeout=5.0), session=4660)
-        bridge.proc.wait(timeout=5)
+        report = check_controller(bus, spec(session=0x0BB8), controller=ThreadController(channel, session=0x0BB8),
+                                  only=["pairing", "law", "e2e_bad_crc", "status_frames_sent",
+                                        "status_frames_ignored", "status_frames_received"])
+        assert free.loop.session == 0 and free.loop.stats.commands_sent == 0
     finally:
-        code = bridge.stop()
+        free.stop()
         bus.shutdown()
-        ctrl_bus.shutdown()
     assert report.passed, report.text()
-    assert "session 0x1234" in report.result("handshake").summary
-    assert code == 0 and '"session": "0x1234"' in bridge.stderr
+    assert report.result("pairing").skipped
+    assert "at least: other traffic on this bus" in report.result("status_frames_ignored").summary
 
 
 @pytest.mark.skipif(not have_gcc(), reason="needs gcc and make")
 def test_cli_session_option_checks_a_bound_c_controller(capsys):
     program = f"{controller_binary()} --stdio --sample-rate 5000 --session 513 " + " ".join(LAW_ARGS)
-    code = main(["check-controller", "--controller-stdio", program, *LAW_ARGS, "--session", "513"])
+    code = main(["check-controller", "--controller-stdio", program, *LAW_ARGS, "--session", "513",
+                 "--checks", "law,shutdown,heartbeat_loss"])
     out = capsys.readouterr().out
     assert code == 0, out
     assert "ControllerStatus of session 0x0201" in out
+
+
+def test_the_contracts_list_of_checks_is_the_registry():
+    """docs/controller-contract.md, section 8, lists every check once, in the registry's order, and no other."""
+    text = (ROOT / "docs" / "controller-contract.md").read_text(encoding="utf-8")
+    block = text.split("<!-- checks -->")[1].split("<!-- /checks -->")[0]
+    listed = re.findall(r"^\s*\d+\. `([a-z0-9_]+)`", block, flags=re.M)
+    assert listed == list(ORDER)
+    registered = {c.name: c for c in all_checks()}
+    for name in listed:
+        assert f"(section {registered[name].section})" in block.split(f"`{name}`")[1].split("\n")[0], name
+
+
+def test_selecting_checks_brings_what_they_need():
+    names = [c.name for c in select(["watchdog_recovery"])]
+    assert names == ["handshake", "watchdog", "watchdog_recovery"]
+    with pytest.raises(ValueError, match="unknown check 'nope'; the checks are: handshake, pairing"):
+        select(["nope"])
+
+
+def test_the_checkers_master_deadline_is_the_runs():
+    from cosim.run.setup import RunConfig
+
+    assert RunConfig.__dataclass_fields__["command_timeout_s"].default == MASTER_COMMAND_TIMEOUT_S
+
+
+def test_the_crc_diagnosis_names_each_wrong_variant():
+    from cosim.conformance.diagnose import crc_diagnosis, crc_variants
+
+    codec = Codec()
+    spec_ = codec.command
+    data = bytearray(codec.encode_command(Command(7, (0.5, -0.25)), 3))
+    right = data[0] | data[1] << 8
+    for what, crc in crc_variants(bytes(data), spec_, codec).items():
+        if crc == right:
+            continue  # a variant that happens to coincide says nothing
+        bad = bytearray(data)
+        bad[0], bad[1] = crc & 0xFF, crc >> 8
+        text = crc_diagnosis(bytes(bad), spec_, codec)
+        assert f"received 0x{crc:04X}, computed 0x{right:04X}" in text and text.endswith(what), text

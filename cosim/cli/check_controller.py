@@ -1,21 +1,21 @@
-"""Conformance check of a lock-step controller on a CAN bus: each contract rule, passed or failed.
+"""Conformance check of a controller on a CAN bus: each rule of docs/controller-contract.md, passed or failed.
 
-Checks whatever controller listens on ``--bus`` (started by you, e.g. on an ECU or a board on vcan0), or
-starts one: ``--controller builtin`` (``rotor-cosim controller`` with the same law), or
-``--controller-stdio "PROGRAM ARGS"`` (a program speaking struct canfd_frame records on stdin/stdout, such as
-``examples/c_controller/build/rotor_ctrl --stdio ...``, bridged onto the bus). Tell it the law the controller
-was configured with (--gamma, --force-limit, --delay-samples) and its timing (--watchdog-timeout,
---status-period). Exit code 0 when every check passed, 1 otherwise, 2 for bad input.
+Checks whatever controller listens on ``--bus`` (started by you, e.g. on an ECU or a board on vcan0), or starts
+one: ``--controller builtin`` (``rotor-cosim controller`` with the same law), ``--controller 'PROGRAM ARGS'`` (a
+program that opens the bus itself; it finds the bus in ``CAN_INTERFACE``/``CAN_CHANNEL``), or
+``--controller-stdio 'PROGRAM ARGS'`` (struct canfd_frame records on stdin/stdout, such as
+``examples/c_controller/build/rotor_ctrl --stdio ...``, bridged onto the bus). Tell it the law the controller was
+configured with (--gamma, --force-limit, --delay-samples, slot 2's own with --gamma2 ...) and its timing
+(--mode, --watchdog-timeout, --status-period, --heartbeat-timeout). Exit code 0 when every check passed, 1
+otherwise (or when no controller answered), 2 for bad input.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
 import secrets
 import shlex
-import subprocess
 import sys
 
 from cosim.cli import emit_json
@@ -30,41 +30,67 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     law.add_argument("--gamma", type=float, required=True, metavar="G", help="cubic gain, N/m^3 (<= 0)")
     law.add_argument("--force-limit", type=float, required=True, metavar="F", help="F_max, N")
     law.add_argument("--delay-samples", type=int, default=0, metavar="N", help="sampling delay, samples (default 0)")
+    law.add_argument("--gamma2", type=float, metavar="G", help="actuator slot 2's own gain (default --gamma)")
+    law.add_argument("--force-limit2", type=float, metavar="F", help="slot 2's own F_max (default --force-limit)")
+    law.add_argument("--delay-samples2", type=int, metavar="N", help="slot 2's own delay (default --delay-samples)")
     law.add_argument("--sample-rate", type=float, default=5000.0, metavar="HZ",
-                     help="sample rate announced in PlantStatus, Hz (default 5000)")
-    law.add_argument("--watchdog-timeout", type=float, default=1.0, metavar="S",
-                     help="the controller's watchdog timeout, s (default 1, the lock-step default)")
+                     help="sample rate announced in PlantStatus (real time: the rate measurements are streamed at), "
+                          "Hz (default 5000)")
+    law.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep",
+                     help="the controller's timing mode (default lockstep)")
+    law.add_argument("--latency-budget", type=int, default=1, metavar="L",
+                     help="real time: a command answering sample k must arrive before sample k + L starts, samples "
+                          "(default 1)")
+    law.add_argument("--watchdog-timeout", type=float, default=None, metavar="S",
+                     help="the controller's watchdog timeout, s (default: 1 in lock-step, max(0.05, 20 samples) in "
+                          "real time)")
     law.add_argument("--status-period", type=float, default=0.1, metavar="S",
                      help="the controller's ControllerStatus period, s (default 0.1 = the DBC cycle time)")
+    law.add_argument("--heartbeat-timeout", type=float, default=3.0, metavar="S",
+                     help="the controller's master-heartbeat timeout, s (default 3)")
     chk = p.add_argument_group("checker")
+    chk.add_argument("--command-timeout", type=float, default=None, metavar="S",
+                     help="lock-step: the master's wait for each command, s (default 0.25, that of rotor-cosim run)")
     chk.add_argument("--force-tolerance", type=float, default=0.0, metavar="N",
                      help="accepted force difference, N (default 0: bit for bit with the reference law)")
     chk.add_argument("--startup-timeout", type=float, default=10.0, metavar="S",
                      help="wait this long for the first ControllerStatus, s (default 10)")
     chk.add_argument("--reply-timeout", type=float, default=2.0, metavar="S",
-                     help="wait this long for each command, s (default 2)")
+                     help="wait this long for each command (to tell a late one from none), s (default 2)")
+    chk.add_argument("--max-late", type=float, default=0.01, metavar="FRACTION",
+                     help="real time: answers allowed later than the latency budget, as a fraction (default 0.01)")
     chk.add_argument("--session", type=int, default=None, metavar="ID",
                      help="the session of a controller started with --session ID (1..65535; no PairRequest "
                           "then); default: a random one, which a free controller pairs with")
+    chk.add_argument("--checks", metavar="NAME[,NAME...]",
+                     help="run only these checks (and those they need); --list-checks names them")
+    chk.add_argument("--list-checks", action="store_true", help="print the checks and the rule each checks, then exit")
     chk.add_argument("--keep-running", action="store_true",
-                     help="do not send PlantStatus STOP at the end (the shutdown check is skipped)")
+                     help="do not end the controller (no PlantStatus STOP; the checks that end it are skipped)")
     start = p.add_mutually_exclusive_group()
-    start.add_argument("--controller", choices=["builtin"],
-                       help="start the built-in controller with this configuration on the bus")
+    start.add_argument("--controller", metavar="builtin|'PROGRAM ARGS'",
+                       help="start this controller for the check: 'builtin' (the built-in one with this "
+                            "configuration) or a program that opens the bus itself (CAN_INTERFACE/CAN_CHANNEL)")
     start.add_argument("--controller-stdio", metavar="'PROGRAM ARGS'",
                        help="start PROGRAM (CAN frames on stdin/stdout) bridged onto the bus")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
 
 
 def _spec(args: argparse.Namespace):
-    from cosim.conformance.checker import ControllerSpec
+    from controller.law import LawParams
+    from cosim.conformance.spec import MASTER_COMMAND_TIMEOUT_S, ControllerSpec
 
-    spec = ControllerSpec(
-        gamma=args.gamma, force_limit=args.force_limit, delay_samples=args.delay_samples,
-        sample_rate=args.sample_rate, watchdog_timeout=args.watchdog_timeout, status_period=args.status_period,
-        force_tolerance=args.force_tolerance, startup_timeout=args.startup_timeout,
-        reply_timeout=args.reply_timeout, shutdown=not args.keep_running)
     try:
+        law = LawParams(args.gamma, args.force_limit, args.delay_samples, args.gamma2, args.force_limit2,
+                        args.delay_samples2)
+        spec = ControllerSpec(
+            law=law, sample_rate=args.sample_rate, mode=args.mode, latency_budget=args.latency_budget,
+            watchdog_timeout=args.watchdog_timeout, status_period=args.status_period,
+            heartbeat_timeout=args.heartbeat_timeout,
+            command_timeout=MASTER_COMMAND_TIMEOUT_S if args.command_timeout is None else args.command_timeout,
+            force_tolerance=args.force_tolerance, startup_timeout=args.startup_timeout,
+            reply_timeout=args.reply_timeout, max_late_fraction=args.max_late, shutdown=not args.keep_running,
+            session=args.session)
         spec.validate()
     except ValueError as exc:
         raise UserError(str(exc)) from None
@@ -73,7 +99,7 @@ def _spec(args: argparse.Namespace):
 
 def _bus_choice(args: argparse.Namespace) -> tuple[str | None, str | None]:
     if not args.bus:
-        if args.controller or args.controller_stdio:
+        if args.controller is not None or args.controller_stdio is not None:
             return "rotorbus", f"check-controller-{os.getpid()}-{secrets.token_hex(3)}"
         return None, None
     interface, _, channel = args.bus.partition(":")
@@ -82,88 +108,83 @@ def _bus_choice(args: argparse.Namespace) -> tuple[str | None, str | None]:
     return interface, channel or None
 
 
-def _start(args: argparse.Namespace, spec, interface: str | None, channel: str | None):
-    """The controller process to start, or None; returns an object with stop() -> exit code."""
+def _controller(args: argparse.Namespace, spec, interface: str | None, channel: str | None):  # type: ignore[no-untyped-def]
+    """The controller to start for the check, or None."""
     from buscontract.busconfig import open_bus
+    from cosim.conformance import launcher
 
     if args.controller == "builtin":
-        from controller.launch import ControllerOptions, ControllerProcess
-
-        opts = ControllerOptions(gamma=spec.gamma, force_limit=spec.force_limit, sample_rate=spec.sample_rate,
-                                 delay_samples=spec.delay_samples, watchdog_timeout=spec.watchdog_timeout,
-                                 status_period=spec.status_period, bus_interface=interface, bus_channel=channel)
-        return _Builtin(ControllerProcess(opts).start())
-    if args.controller_stdio:
-        from cosim.conformance.stdio_bridge import StdioBridge
-
-        argv = shlex.split(args.controller_stdio)
-        bus = open_bus(interface, channel)
-        try:
-            return _Bridged(StdioBridge(argv, bus).start(), bus)
-        except OSError as exc:
-            bus.shutdown()
-            raise UserError(f"--controller-stdio: cannot start {argv[0]!r}: {exc.strerror}") from None
+        return launcher.builtin(spec, interface, channel)
+    if args.controller is not None:
+        argv = _split(args.controller, "--controller")
+        return launcher.ProcessController(argv, launcher.bus_environment(interface, channel))
+    if args.controller_stdio is not None:
+        argv = _split(args.controller_stdio, "--controller-stdio")
+        return launcher.BridgedController(argv, lambda: open_bus(interface, channel))
     return None
 
 
-class _Builtin:
-    def __init__(self, ctrl) -> None:
-        self.ctrl = ctrl
-
-    def stop(self, wait_s: float) -> int:
-        proc = self.ctrl.proc
-        try:
-            return proc.wait(timeout=wait_s)  # it ends by itself after PlantStatus STOP
-        except subprocess.TimeoutExpired:
-            proc.terminate()
-            return proc.wait(timeout=10)
+def _split(text: str, option: str) -> list[str]:
+    try:
+        argv = shlex.split(text)
+    except ValueError as exc:
+        raise UserError(f"{option}: cannot split {text!r}: {exc}") from None
+    if not argv:
+        raise UserError(f"{option} needs a program to run")
+    return argv
 
 
-class _Bridged:
-    def __init__(self, bridge, bus) -> None:
-        self.bridge, self.bus = bridge, bus
+def _list_checks() -> int:
+    from cosim.conformance.registry import all_checks
 
-    def stop(self, wait_s: float) -> int:
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            self.bridge.proc.wait(timeout=wait_s)
-        code = self.bridge.stop()
-        self.bus.shutdown()
-        return code
+    for c in all_checks():
+        print(f"{c.name:<32} (section {c.section}) {c.rule}")
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:
     from buscontract.busconfig import BusUnavailableError, open_bus
-    from cosim.conformance.checker import CheckResult, check_controller
+    from cosim.conformance.launcher import LaunchError
+    from cosim.conformance.registry import select
+    from cosim.conformance.runner import check_controller
 
+    if args.list_checks:
+        return _list_checks()
     spec = _spec(args)
-    if args.session is not None and not 1 <= args.session <= 65535:
-        raise UserError(f"--session must be in [1, 65535], got {args.session}")
+    only = [n.strip() for n in (args.checks or "").split(",") if n.strip()]
+    try:
+        select(only)
+    except ValueError as exc:
+        raise UserError(f"--checks: {exc}") from None
     interface, channel = _bus_choice(args)
+    controller = _controller(args, spec, interface, channel)
     try:
         bus = open_bus(interface, channel)
     except BusUnavailableError as exc:
         print(f"rotor-cosim check-controller: {exc}", file=sys.stderr)
         return 1
-    started = None
     try:
-        started = _start(args, spec, interface, channel)
-        report = check_controller(bus, spec, bus_name=str(bus.channel_info), session=args.session)
+        report = check_controller(bus, spec, bus_name=str(bus.channel_info), controller=controller, only=only,
+                                  bus_option=args.bus or "")
+    except LaunchError as exc:
+        print(f"rotor-cosim check-controller: {exc}", file=sys.stderr)
+        return 1
     finally:
-        code = started.stop(5.0 if spec.shutdown else 0.0) if started is not None else None
         bus.shutdown()
-    if code is not None and spec.shutdown:
-        shutdown = report.result("shutdown")
-        if shutdown.passed and code != 0:
-            report.results[report.results.index(shutdown)] = CheckResult(
-                "shutdown", False, "", "the controller process", "exit code 0", f"exit code {code}")
-        elif shutdown.passed:
-            shutdown.summary += "; process exit code 0"
     if args.json:
         emit_json(report.to_dict())
+    elif report.no_controller:
+        print(report.no_controller)
     else:
         s = spec
-        print(f"check-controller on {report.bus}, contract '{report.contract}': gamma = {s.gamma:g} N/m^3, "
-              f"F_max = {s.force_limit:g} N, delay {s.delay_samples} samples, watchdog {s.watchdog_timeout:g} s, "
-              f"status every {s.status_period:g} s")
+        slot2 = "" if s.law.slot_gamma[0] == s.law.slot_gamma[1] and s.force_limits[0] == s.force_limits[1] and \
+            s.delays[0] == s.delays[1] else (f" (slot 2: gamma = {s.gammas[1]:g} N/m^3, F_max = {s.force_limits[1]:g}"
+                                             f" N, delay {s.delays[1]})")
+        timing = (f"{s.mode} at {s.sample_rate:g} Hz" + (f", latency budget {s.latency_budget} samples"
+                                                         if s.realtime else ""))
+        print(f"check-controller on {report.bus}, contract '{report.contract}': gamma = {s.law.gamma:g} N/m^3, "
+              f"F_max = {s.law.force_limit:g} N, delay {s.law.delay_samples} samples{slot2}, {timing}, watchdog "
+              f"{s.watchdog:g} s, status every {s.status_period:g} s"
+              + (f"; controller: {report.controller}" if report.controller else ""))
         print(report.text())
     return 0 if report.passed else 1

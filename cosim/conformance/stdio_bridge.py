@@ -26,6 +26,8 @@ from types import TracebackType
 
 import can
 
+from cosim.conformance.lifetime import die_with_parent
+
 RECORD = struct.Struct("<IBBBB64s")  # struct canfd_frame
 CAN_EFF_FLAG, CAN_RTR_FLAG, CAN_ERR_FLAG = 0x80000000, 0x40000000, 0x20000000
 CAN_EFF_MASK, CAN_SFF_MASK = 0x1FFFFFFF, 0x7FF
@@ -85,7 +87,7 @@ class StdioBridge:
     def start(self) -> StdioBridge:
         """Start the child and the forwarding threads."""
         self.proc = subprocess.Popen(self.argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE, bufsize=0, env=self.env)
+                                     stderr=subprocess.PIPE, bufsize=0, env=self.env, preexec_fn=die_with_parent)
         self._running.set()
         for target in (self._bus_to_child, self._child_to_bus, self._collect_stderr):
             t = threading.Thread(target=target, daemon=True, name=f"stdio-bridge-{target.__name__}")
@@ -121,6 +123,10 @@ class StdioBridge:
         fd = self.proc.stderr.fileno()  # type: ignore[union-attr]
         while chunk := os.read(fd, 65536):
             self._err_chunks.append(chunk)
+
+    def stderr_so_far(self) -> str:
+        """What the child wrote on stderr until now."""
+        return b"".join(list(self._err_chunks)).decode(errors="replace")
 
     def stop(self, sig: int = signal.SIGTERM, timeout: float = 10.0) -> int:
         """Signal the child (unless it already exited), wait, stop forwarding; returns its exit code."""

@@ -30,16 +30,17 @@ from buscontract.messages import (
     PlantStatus,
 )
 from controller.core import CoreConfig, Mode
-from controller.law import LawOutput, LawParams
+from controller.law import ControlLaw, LawOutput
 from controller.process import ControllerLoop, LoopConfig, StopFlag
 from cosim.conformance.spec import ControllerSpec
 
 GAMMA, FMAX, DELAY, WATCHDOG, HEARTBEAT = -8e13, 1.0, 2, 0.4, 0.5
+LAW = ControlLaw.uniform(GAMMA, FMAX, DELAY, 5000.0)
 
 
 def spec(**kw) -> ControllerSpec:  # type: ignore[no-untyped-def]
     """The checker's view of the fixtures' configuration."""
-    base = dict(law=LawParams(GAMMA, FMAX, DELAY), watchdog_timeout=WATCHDOG, heartbeat_timeout=HEARTBEAT,
+    base = dict(law=LAW, watchdog_timeout=WATCHDOG, heartbeat_timeout=HEARTBEAT,
                 startup_timeout=5.0)
     base.update(kw)
     return ControllerSpec(**base)  # type: ignore[arg-type]
@@ -148,7 +149,7 @@ def make_loop(defects: tuple[str, ...], bus: can.BusABC, session: int | None = N
     codec = _CrcBlindCodec() if has("ignores-crc") else _ExtendedBlindCodec() if has("extended-accepted") else \
         _TwoBitStateCodec() if has("undefined-enum-as-stop") else None
     period = 0.3 if has("slow-status") else status_period
-    config = LoopConfig(CoreConfig(LawParams(GAMMA, FMAX, DELAY), Mode.LOCKSTEP, 5000.0, WATCHDOG), period, session,
+    config = LoopConfig(CoreConfig(LAW, Mode.LOCKSTEP, WATCHDOG), period, session,
                         HEARTBEAT)
     loop = ControllerLoop(bus, config, stop=stop, codec=codec, log=log)
     if version is not None:

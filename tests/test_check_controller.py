@@ -229,7 +229,7 @@ def test_nothing_on_the_bus_is_one_line_and_exit_1(capsys):
 
 
 @pytest.mark.parametrize(("argv", "message"), [
-    (["--gamma", "-8e13", "--force-limit", "500"], "force_limit must be in (0, 134.217727] N, got 500.0"),
+    (["--gamma", "-8e13", "--force-limit", "500"], "force_limit must be in (0, 134.217727] N"),
     (["--gamma", "1e13", "--force-limit", "1"], "gamma must be a finite number in [-1e+16, 0]"),
     (["--gamma", "-8e13", "--force-limit", "1", "--status-period", "0"], "status_period must be in (0, 10] s"),
     (["--gamma", "-8e13", "--force-limit", "1", "--session", "0"], "session must be in [1, 65535], got 0"),

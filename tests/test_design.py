@@ -7,11 +7,14 @@ import json
 import numpy as np
 import pytest
 
+from controller.law import ControlLaw
 from cosim.cli import main
 from plant.design import GammaPolynomial, analyze_key, hopf_curve
+from plant.fold import locate_fold
+from plant.gamma_design import gamma_for_type_change
 from plant.linear import instability_speed
 from plant.model import build_model
-from plant.rotor_cmr import RPM, gamma_for_type_change, locate_fold, reduce_rotor
+from plant.rotor_cmr import RPM, reduce_rotor
 from plant.sampled_control import SampledActuator
 from plant.scenario import resolve_scenario
 
@@ -60,7 +63,7 @@ def test_gamma_polynomial_reconstruction_is_exact():
 
 
 def test_fold_agrees_with_the_reduction_at_the_folds_own_speed():
-    """Oracle: plant.rotor_cmr.locate_fold (re-reduces at the fold's own speed, 4 iterations) for 18.75 mm,
+    """Oracle: plant.fold.locate_fold (re-reduces at the fold's own speed, 4 iterations) for 18.75 mm,
     gamma = 0 (whirl turning into whip at +0.36 rpm); the chart's two-speed model gives it to 2 %."""
     [pt] = hopf_curve(BASE, "bearing.length", np.array([0.01875]))
     k = analyze_key(pt, -1e13, 1e13, offset_rpm=1.0, order=7, actuator=None)
@@ -101,6 +104,33 @@ def test_design_command_done_when(capsys):
         assert name in row
 
 
+def test_design_on_a_general_format_rotor(capsys):
+    """The overhung example (general format, two bearings on their own foundations), varying bearing 1's
+    length (a list item's key). Oracles as for the paper rotor: (1) the Hopf curve against a fresh scan with
+    Brent's method (plant.linear.instability_speed) of the scenario with that length set by --set; (2) the
+    type-change gamma against cmr's gamma_for_type_change (two reductions at that speed)."""
+    from pathlib import Path
+
+    example = Path(__file__).resolve().parent.parent / "examples" / "overhung_rotor.toml"
+    argv = ["design", "--scenario", str(example), "--vary", "bearings.1.length=0.015:0.0175:0.0025",
+            "--gamma-range=-2e14:1e13", "--gamma-points", "4", "--order", "5", "--json"]
+    assert main(argv) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert [r["bearings.1.length"] for r in d["hopf_curve"]] == pytest.approx([0.015, 0.0175])
+    for r in d["hopf_curve"]:
+        sc = resolve_scenario(example, [f"bearings.1.length={r['bearings.1.length']!r}"])
+        model = build_model(sc)
+        inst = instability_speed(model)
+        assert r["omega_w_rad_s"] == pytest.approx(inst.speed_rad_s, rel=1e-9)
+        assert r["c1_gamma0"] > 0  # whip without the actuator, at both lengths
+        tc = {round(x["bearings.1.length"], 6): x["gamma"] for x in d["type_change_points"]}
+        assert tc[round(r["bearings.1.length"], 6)] == pytest.approx(
+            gamma_for_type_change(model, inst.speed_rad_s), rel=1e-7)
+    assert main(["design", "--scenario", str(example), "--vary", "bearing.length=0.015:0.0175:0.0025"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown scenario key" in err and "bearings.1.length" in err
+
+
 @pytest.mark.slow
 def test_fold_offsets_against_continuation():
     """Oracle: numerical continuation of the cycles (plant.rotor_continuation), fold of cycles at 17.5 mm,
@@ -124,7 +154,7 @@ def test_map_point_against_lockstep_run(tmp_path):
     chart's amplitude is more than 3 % off, so the sampled chart is what agrees)."""
     from pathlib import Path
 
-    from cosim.run.inprocess import run_inprocess
+    from cosim.run.executor import run_inprocess
     from cosim.run.setup import RunConfig
 
     [pt] = hopf_curve(BASE, "bearing.length", np.array([0.01875]))
@@ -135,8 +165,9 @@ def test_map_point_against_lockstep_run(tmp_path):
     red = reduce_rotor(pt.model, pt.omega_w_rad_s + 5.0 / RPM, order=11, gamma=g, actuator=act)
     # the delayed series' root-test radius puts this cycle at a/rho = 1.005, so it comes flagged
     cyc = min((c for c in red.cycles(include_invalid=True) if c.stable), key=lambda c: c.a)
-    cfg = RunConfig(name="design-point", sample_rate_hz=5000.0, duration_s=10.0, gamma=g, log_dir=Path(tmp_path),
-                    plots=False, start_state=tuple(cyc.state_at(0, pt.model, red)))
+    cfg = RunConfig(name="design-point", duration_s=10.0, log_dir=Path(tmp_path), plots=False,
+                    start_state=tuple(cyc.state_at(0, pt.model, red)), law=ControlLaw.uniform(g,
+                    sample_rate_hz=5000.0))
     out, _ = run_inprocess(pt.model.scenario, cfg, fmu_cache=str(Path(tmp_path) / "fmu"),
                            omega_w_rad_s=pt.omega_w_rad_s)
     assert out["outcome_kind"] == "whirl"

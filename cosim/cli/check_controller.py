@@ -18,6 +18,7 @@ import secrets
 import shlex
 import sys
 
+from controller.law import LAW_OPTIONS, law_from_options
 from cosim.cli import emit_json
 from cosim.errors import UserError
 
@@ -27,15 +28,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="python-can bus, e.g. socketcan:vcan0 or rotorbus:rig1 (default: python-can config, else "
                         "rotorbus:rotor; a private rotorbus channel when --controller/--controller-stdio starts one)")
     law = p.add_argument_group("the controller's configuration (what its answers are judged against)")
-    law.add_argument("--gamma", type=float, required=True, metavar="G", help="cubic gain, N/m^3 (<= 0)")
-    law.add_argument("--force-limit", type=float, required=True, metavar="F", help="F_max, N")
-    law.add_argument("--delay-samples", type=int, default=0, metavar="N", help="sampling delay, samples (default 0)")
-    law.add_argument("--gamma2", type=float, metavar="G", help="actuator slot 2's own gain (default --gamma)")
-    law.add_argument("--force-limit2", type=float, metavar="F", help="slot 2's own F_max (default --force-limit)")
-    law.add_argument("--delay-samples2", type=int, metavar="N", help="slot 2's own delay (default --delay-samples)")
-    law.add_argument("--sample-rate", type=float, default=5000.0, metavar="HZ",
-                     help="sample rate announced in PlantStatus (real time: the rate measurements are streamed at), "
-                          "Hz (default 5000)")
+    for opt in LAW_OPTIONS:  # the law's own option table (controller.law), as the controller takes it
+        kind = int if opt.field == "delay_samples" else float
+        default = 5000.0 if opt.slot is None else opt.default
+        required = opt.slot == 0 and opt.default is None
+        extra = " (real time: the rate measurements are streamed at; default 5000)" if opt.slot is None else ""
+        law.add_argument(opt.flag, dest=opt.dest, metavar=opt.metavar, type=kind, default=default, required=required,
+                         help=opt.help + extra)
     law.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep",
                      help="the controller's timing mode (default lockstep)")
     law.add_argument("--latency-budget", type=int, default=1, metavar="L",
@@ -77,14 +76,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _spec(args: argparse.Namespace):
-    from controller.law import LawParams
     from cosim.conformance.spec import MASTER_COMMAND_TIMEOUT_S, ControllerSpec
 
     try:
-        law = LawParams(args.gamma, args.force_limit, args.delay_samples, args.gamma2, args.force_limit2,
-                        args.delay_samples2)
+        law = law_from_options(vars(args))
         spec = ControllerSpec(
-            law=law, sample_rate=args.sample_rate, mode=args.mode, latency_budget=args.latency_budget,
+            law=law, mode=args.mode, latency_budget=args.latency_budget,
             watchdog_timeout=args.watchdog_timeout, status_period=args.status_period,
             heartbeat_timeout=args.heartbeat_timeout,
             command_timeout=MASTER_COMMAND_TIMEOUT_S if args.command_timeout is None else args.command_timeout,
@@ -177,13 +174,12 @@ def run(args: argparse.Namespace) -> int:
         print(report.no_controller)
     else:
         s = spec
-        slot2 = "" if s.law.slot_gamma[0] == s.law.slot_gamma[1] and s.force_limits[0] == s.force_limits[1] and \
-            s.delays[0] == s.delays[1] else (f" (slot 2: gamma = {s.gammas[1]:g} N/m^3, F_max = {s.force_limits[1]:g}"
-                                             f" N, delay {s.delays[1]})")
+        slot2 = "" if s.law.uniform_slots else (f" (slot 2: gamma = {s.gammas[1]:g} N/m^3, F_max = "
+                                                f"{s.force_limits[1]:g} N, delay {s.delays[1]})")
         timing = (f"{s.mode} at {s.sample_rate:g} Hz" + (f", latency budget {s.latency_budget} samples"
                                                          if s.realtime else ""))
-        print(f"check-controller on {report.bus}, contract '{report.contract}': gamma = {s.law.gamma:g} N/m^3, "
-              f"F_max = {s.law.force_limit:g} N, delay {s.law.delay_samples} samples{slot2}, {timing}, watchdog "
+        print(f"check-controller on {report.bus}, contract '{report.contract}': gamma = {s.gammas[0]:g} N/m^3, "
+              f"F_max = {s.force_limits[0]:g} N, delay {s.delays[0]} samples{slot2}, {timing}, watchdog "
               f"{s.watchdog:g} s, status every {s.status_period:g} s"
               + (f"; controller: {report.controller}" if report.controller else ""))
         print(report.text())

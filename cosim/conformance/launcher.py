@@ -23,6 +23,7 @@ from typing import Protocol
 
 import can
 
+from controller.law import law_argv
 from cosim.conformance.lifetime import die_with_parent
 from cosim.conformance.spec import ControllerSpec
 
@@ -217,18 +218,13 @@ class LaunchError(RuntimeError):
 
 def builtin_argv(spec: ControllerSpec, interface: str | None, channel: str | None) -> list[str]:
     """``python -m controller`` with the checked law and timing, on the checker's bus, tied to this process."""
-    law = spec.law
-    args = [sys.executable, "-m", "controller", "--gamma", repr(law.gamma), "--force-limit", repr(law.force_limit),
-            "--delay-samples", str(law.delay_samples), "--sample-rate", repr(spec.sample_rate),
-            "--mode", spec.mode, "--watchdog-timeout", repr(spec.watchdog), "--status-period",
-            repr(spec.status_period), "--heartbeat-timeout", repr(spec.heartbeat_timeout),
-            "--parent-pid", str(os.getpid()), "--json"]
-    for flag, value in (("--gamma2", law.gamma2), ("--force-limit2", law.force_limit2),
-                        ("--delay-samples2", law.delay_samples2)):
-        if value is not None:
-            args += [flag, repr(value)]
+    args = [sys.executable, "-m", "controller", *law_argv(spec.law), "--mode", spec.mode,
+            "--watchdog-timeout", repr(spec.watchdog), "--status-period", repr(spec.status_period),
+            "--heartbeat-timeout", repr(spec.heartbeat_timeout), "--parent-pid", str(os.getpid()), "--json"]
     if interface:
-        args += ["--bus", f"{interface}:{channel}" if channel else interface]
+        args += ["--bus-interface", interface]
+    if channel:
+        args += ["--bus-channel", channel]
     if spec.session is not None:
         args += ["--session", str(spec.session)]
     return args

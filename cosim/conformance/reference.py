@@ -12,7 +12,7 @@ import bisect
 
 from buscontract.codec import Codec
 from buscontract.messages import Command
-from controller.law import CubicLaw, LawParams
+from controller.law import ControlLaw, CubicLaw, SlotLaw
 from cosim.conformance.spec import ControllerSpec
 
 ZERO = Command(0, (0.0, 0.0))
@@ -27,9 +27,9 @@ class Reference:
     """Expected commands for the checker's law evaluations (``history``: the decoded displacements in order)."""
 
     def __init__(self, spec: ControllerSpec, codec: Codec) -> None:
-        g1, g2 = spec.gammas
-        f1, f2 = spec.force_limits
-        self.law = CubicLaw(LawParams(g1, f1, 0, g2, f2, 0))  # undelayed: the delays are applied here
+        undelayed = ControlLaw(tuple(SlotLaw(s.gamma, s.force_limit_n, 0) for s in spec.law.slots),
+                               spec.law.sample_rate_hz)
+        self.law = CubicLaw(undelayed)  # the delays are applied here, per slot
         self.delays = spec.delays
         self.codec = codec
         self.history: list[tuple[float, float]] = []

@@ -65,7 +65,7 @@ def _run(ctx: Context, chk: CheckDef) -> CheckResult:
 
 def no_controller_line(spec: ControllerSpec, bus_name: str, bus_option: str = "") -> str:
     """One line: nothing answered, and how to start a controller for the check."""
-    law = f"--gamma {spec.law.gamma:g} --force-limit {spec.law.force_limit:g}"
+    law = f"--gamma {spec.gammas[0]:g} --force-limit {spec.force_limits[0]:g}"
     on = f" --bus {bus_option}" if bus_option else ""
     return (f"no controller answered on {bus_name} within {spec.startup_timeout:g} s: start one with --controller "
             f"'python -m controller {law}' (or --controller builtin), or run `rotor-cosim controller {law}{on}` "
@@ -73,9 +73,7 @@ def no_controller_line(spec: ControllerSpec, bus_name: str, bus_option: str = ""
 
 
 def _spec_dict(spec: ControllerSpec) -> dict:
-    law = spec.law
-    return {"gamma": law.slot_gamma, "force_limit": law.slot_force_limit, "delay_samples": law.slot_delay,
-            "sample_rate": spec.sample_rate, "mode": spec.mode, "latency_budget": spec.latency_budget,
+    return {"law": spec.law.to_dict(), "mode": spec.mode, "latency_budget": spec.latency_budget,
             "watchdog_timeout": spec.watchdog, "status_period": spec.status_period,
             "heartbeat_timeout": spec.heartbeat_timeout, "command_timeout": spec.command_timeout,
             "force_tolerance": spec.force_tolerance, "startup_timeout": spec.startup_timeout,

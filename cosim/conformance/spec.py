@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from controller.law import LawParams
+from controller.law import ControlLaw
 
 #: the lock-step master's wait for each command [s] (cosim.run.setup.RunConfig.command_timeout_s, whose
 #: default tests/test_check_controller.py holds this to)
@@ -29,7 +29,7 @@ def default_watchdog_timeout(mode: str, sample_rate: float) -> float:
 class ControllerSpec:
     """The controller's configuration (what its answers are judged against) and the checker's patience.
 
-    ``law``: per-slot gamma [N/m^3], force limit [N] and delay [samples]; ``sample_rate`` [Hz] (sent in
+    ``law``: per-slot gamma [N/m^3], force limit [N] and delay [samples], and the sample rate [Hz] (sent in
     PlantStatus; real time: the rate the checker streams at); ``mode`` lockstep or realtime;
     ``latency_budget`` [samples] (real time: a command answering sample k must arrive before sample
     k + L starts); ``watchdog_timeout`` [s] (None: the mode's default); ``status_period`` [s];
@@ -40,8 +40,7 @@ class ControllerSpec:
     ``shutdown`` (end with PlantStatus STOP); ``session`` (that of a controller started bound, else None).
     """
 
-    law: LawParams
-    sample_rate: float = 5000.0
+    law: ControlLaw
     mode: str = "lockstep"
     latency_budget: int = 1
     watchdog_timeout: float | None = None
@@ -67,23 +66,27 @@ class ControllerSpec:
         return self.mode == "realtime"
 
     @property
+    def sample_rate(self) -> float:
+        """[Hz] (the law's)."""
+        return self.law.sample_rate_hz
+
+    @property
     def gammas(self) -> tuple[float, float]:
-        return self.law.slot_gamma
+        return self.law.gammas  # type: ignore[return-value]
 
     @property
     def force_limits(self) -> tuple[float, float]:
-        return self.law.slot_force_limit
+        return self.law.force_limits_n  # type: ignore[return-value]
 
     @property
     def delays(self) -> tuple[int, int]:
-        return self.law.slot_delay
+        return self.law.delays  # type: ignore[return-value]
 
     def validate(self) -> None:
         """Raise ValueError naming the first parameter outside its allowed range."""
         if self.mode not in MODES:
             raise ValueError(f"mode must be lockstep or realtime, got {self.mode!r}")
         checks = [
-            ("sample_rate", 0 < self.sample_rate <= 4294967.295, "(0, 4294967.295] Hz"),
             ("status_period", 0 < self.status_period <= 10, "(0, 10] s (the checker needs periodic status)"),
             ("heartbeat_timeout", 0 < self.heartbeat_timeout <= 600, "(0, 600] s"),
             ("command_timeout", 0 < self.command_timeout <= 10, "(0, 10] s"),

@@ -13,7 +13,7 @@ import threading
 import time
 import traceback
 from binascii import crc_hqx
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import can
 
@@ -140,8 +140,10 @@ DEFECTS = {
 
 def make_loop(defects: tuple[str, ...], bus: can.BusABC, session: int | None = None,
               status_period: float = 0.1, version: int | None = None,
-              log: collections.abc.Callable[[str], None] | None = None, stop: StopFlag | None = None) -> ControllerLoop:
-    """The built-in controller's loop with ``defects`` (names of :data:`DEFECTS`)."""
+              log: collections.abc.Callable[[str], None] | None = None, stop: StopFlag | None = None,
+              realtime: RealTime | None = None) -> ControllerLoop:
+    """The built-in controller's loop with ``defects`` (names of :data:`DEFECTS`); ``realtime``: a real-time
+    controller of the event-driven contract instead (:func:`_make_realtime`)."""
     unknown = set(defects) - set(DEFECTS)
     if unknown:
         raise ValueError(f"unknown defects {unknown}")
@@ -149,9 +151,12 @@ def make_loop(defects: tuple[str, ...], bus: can.BusABC, session: int | None = N
     codec = _CrcBlindCodec() if has("ignores-crc") else _ExtendedBlindCodec() if has("extended-accepted") else \
         _TwoBitStateCodec() if has("undefined-enum-as-stop") else None
     period = 0.3 if has("slow-status") else status_period
-    config = LoopConfig(CoreConfig(LAW, Mode.LOCKSTEP, WATCHDOG), period, session,
-                        HEARTBEAT)
+    law = LAW if realtime is None else realtime.law
+    watchdog = WATCHDOG if realtime is None else realtime.watchdog
+    config = LoopConfig(CoreConfig(law, Mode.LOCKSTEP, watchdog), period, session, HEARTBEAT)
     loop = ControllerLoop(bus, config, stop=stop, codec=codec, log=log)
+    if realtime is not None:
+        _make_realtime(loop, realtime)
     if version is not None:
         loop.version = version
     core, ep = loop.core, loop.endpoint
@@ -197,6 +202,51 @@ def make_loop(defects: tuple[str, ...], bus: can.BusABC, session: int | None = N
                 ep.send(core._failsafe_command())  # noqa: SLF001
         loop._send_status = status_and_failsafe  # type: ignore[method-assign]  # noqa: SLF001
     return loop
+
+
+@dataclass(frozen=True)
+class RealTime:
+    """A real-time controller of the event-driven contract: its law and watchdog timeout; ``extra_latency`` [s]
+    delays every answer (a slow target); ``keeps_line``: a trip keeps the delay line (as in lock-step)."""
+
+    law: ControlLaw
+    watchdog: float
+    extra_latency: float = 0.0
+    keeps_line: bool = False
+
+
+def _make_realtime(loop: ControllerLoop, rt: RealTime) -> None:
+    """The real-time contract on the event-driven lock-step loop: each accepted measurement answered at once from
+    the delay line, CtrlMode REALTIME, a trip sends one failsafe command and empties the delay line."""
+    core = loop.core
+    status_of, poll = core.status, core.poll_watchdog
+
+    def realtime_status(state: ControllerState | None = None, contract_version: int = 0) -> ControllerStatus:
+        return replace(status_of(state, contract_version), mode=ControllerMode.REALTIME)
+
+    def trip(now: float) -> Command | None:
+        cmd = poll(now)
+        if cmd is not None and not rt.keeps_line:
+            core.law.reset()
+        return cmd
+    core.status = realtime_status  # type: ignore[method-assign]
+    core.poll_watchdog = trip  # type: ignore[method-assign]
+    if rt.extra_latency:  # answers go out rt.extra_latency s late (flushed as frames come), keeping up the rate
+        send, handle = loop.endpoint.send, loop._handle  # noqa: SLF001
+        queue: collections.deque = collections.deque()
+
+        def later(payload):  # type: ignore[no-untyped-def]
+            if isinstance(payload, Command) and not payload.failsafe:
+                queue.append((time.monotonic() + rt.extra_latency, payload))
+                return None
+            return send(payload)
+
+        def handle_and_flush(msg: can.Message, now: float) -> None:
+            handle(msg, now)
+            while queue and queue[0][0] <= time.monotonic():
+                send(queue.popleft()[1])
+        loop.endpoint.send = later  # type: ignore[method-assign]
+        loop._handle = handle_and_flush  # type: ignore[method-assign]  # noqa: SLF001
 
 
 def _patch_commands(loop: ControllerLoop, has) -> None:  # type: ignore[no-untyped-def]
@@ -374,9 +424,10 @@ class ThreadController:
     """A (broken) built-in controller loop in a thread, behind the checker's launcher interface."""
 
     def __init__(self, channel: str, defects: tuple[str, ...] = (), session: int | None = None,
-                 version: int | None = None) -> None:
+                 version: int | None = None, realtime: RealTime | None = None) -> None:
         self.channel = channel
         self.defects = defects
+        self.realtime = realtime
         self.session = session
         self.version = version
         self.description = "in-thread controller" + (f" with {', '.join(defects)}" if defects else "")
@@ -391,7 +442,7 @@ class ThreadController:
         self.bus = open_bus("rotorbus", self.channel)
         self.code = None
         self.loop = make_loop(self.defects, self.bus, self.session, version=self.version,
-                              log=lambda line: self.lines.append(f"controller: {line}"))
+                              log=lambda line: self.lines.append(f"controller: {line}"), realtime=self.realtime)
         self.thread = threading.Thread(target=self._run, daemon=True, name="fixture-controller")
         self.thread.start()
 

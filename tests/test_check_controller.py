@@ -18,11 +18,12 @@ import time
 from pathlib import Path
 
 import pytest
-from _conformance_fixtures import FMAX, GAMMA, ThreadController, spec
+from _conformance_fixtures import FMAX, GAMMA, RealTime, ThreadController, spec
 
 from buscontract.busconfig import open_bus
 from buscontract.codec import Codec
 from buscontract.messages import Command
+from controller.law import ControlLaw
 from cosim.cli import main
 from cosim.conformance.launcher import ProcessController, bus_environment
 from cosim.conformance.registry import ORDER, all_checks, select
@@ -150,6 +151,50 @@ def test_a_broken_controller_fails_the_checks_of_its_defects(defects, only, fail
         for fragment in fragments:
             assert fragment in line, f"{fragment!r} not in:\n{line}"
     assert all(r.frame and r.expected and r.observed for r in failed.values() if r.outcome == "fail")
+
+
+RT_LAW = ControlLaw.uniform(GAMMA, FMAX, 2, 200.0)
+RT = {"law": RT_LAW, "mode": "realtime", "latency_budget": 2, "watchdog_timeout": None}  # 200 Hz: the checker
+# streams from Python on a shared machine, and the in-thread controller shares its interpreter
+
+
+def _run_realtime(rt: RealTime, only: list[str]):  # type: ignore[no-untyped-def]
+    channel = f"chk-rt-{time.monotonic_ns() % 10**6}"
+    bus = open_bus("rotorbus", channel)
+    try:
+        return check_controller(bus, spec(**RT), controller=ThreadController(channel, realtime=rt), only=only)
+    finally:
+        bus.shutdown()
+
+
+def test_a_realtime_controller_of_the_event_driven_contract_passes_every_check():
+    report = _run_realtime(RealTime(RT_LAW, max(0.05, 20 / 200.0)), [])
+    assert report.passed, report.text()
+    assert "INIT, REALTIME" in report.result("handshake").summary
+    assert "delay line emptied (real time)" in report.result("watchdog_delay_line").summary
+    assert "later than 2 samples: latency median" in report.result("reply_deadline").summary
+
+
+@pytest.mark.parametrize(("rt", "name", "fragments"), [
+    (RealTime(RT_LAW, 0.1, extra_latency=0.015), "reply_deadline",
+     ["expected before sample k + 2 starts (10 ms at 200 Hz), observed ", "samples later", "answers late"]),
+    (RealTime(RT_LAW, 0.1, keeps_line=True), "watchdog_delay_line",
+     ["(recovery): expected ForceActuator1 = +0.000000 N, observed ", "must be emptied (real time)"]),
+], ids=["late", "keeps-the-delay-line"])
+def test_a_broken_realtime_controller_fails_its_check(rt, name, fragments):
+    report = _run_realtime(rt, [name])
+    failed = _failed(report)
+    assert set(failed) == {name}, report.text()
+    for fragment in fragments:
+        assert fragment in failed[name].line(), failed[name].line()
+
+
+@pytest.mark.xfail(strict=True, reason="the built-in real-time controller still samples on its own clock (contract 2 "
+                   "as it was); its event-driven one (the lead's) makes this pass: then drop this mark")
+def test_builtin_realtime_controller_passes_every_check(capsys):
+    code = main(["check-controller", "--controller", "builtin", *LAW_ARGS, "--mode", "realtime", "--sample-rate",
+                 "200", "--latency-budget", "2", "--watchdog-timeout", "0.1"])
+    assert code == 0, capsys.readouterr().out
 
 
 def test_every_defect_of_the_fixtures_is_caught():

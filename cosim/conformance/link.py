@@ -164,7 +164,10 @@ class Master:
             msg = self.bus.recv(max(wait, 0.0))
             if msg is not None:
                 self.endpoint.accept(msg)
-                return self.trace.received[-1]
+                r = self.trace.received[-1]
+                if self.spec.realtime and r.command is not None and r.command.failsafe and r.from_controller:
+                    self.reference.reset_at(len(self.reference.history))  # a real-time trip empties the line
+                return r
             if self.clock() >= deadline:
                 return None
 
@@ -334,13 +337,15 @@ class Master:
         sents = self.stream(points, indices)
         pending = {s.index for s in sents}
         deadline = self.clock() + min(self.reply_wait, 0.5)
-        n = len(self.trace.received)
-        while pending and self.clock() < deadline:
-            self.idle(1.0 / self.spec.sample_rate)
+        n = next((i for i, r in enumerate(self.trace.received) if r.t >= sents[0].t), len(self.trace.received))
+        while True:
             for r in self.trace.received[n:]:
                 if r.command is not None and not r.command.failsafe:
                     pending.discard(r.command.sample_index)
             n = len(self.trace.received)
+            if not pending or self.clock() >= deadline:
+                break
+            self.idle(1.0 / self.spec.sample_rate)
         answers = self.trace.answers()
         pos = {id(s): i for i, s in enumerate(self.trace.sent)}
         out = []

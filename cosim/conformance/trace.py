@@ -95,8 +95,10 @@ class Trace:
         return [(r.t, r.status) for r in self.from_controller(since) if r.status is not None]
 
     def dropped(self, since: float = -1.0, frame_id: int | None = None) -> list[Received]:
-        """The controller's frames the checker's receive checks dropped (or took for another session's)."""
+        """The controller's frames the checker's receive checks dropped (or took for another session's), but not
+        a free controller's announcements (ControllerStatus of session 0)."""
         return [r for r in self.from_controller(since) if r.reason is not None
+                and not (r.reason == FOREIGN and isinstance(r.payload, ControllerStatus) and r.payload.session == 0)
                 and (frame_id is None or r.msg.arbitration_id == frame_id)]
 
     @property

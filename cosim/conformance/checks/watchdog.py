@@ -18,12 +18,16 @@ def late_bound(timeout: float) -> float:
     return timeout + max(0.5, 0.5 * timeout)
 
 
-def _history(ctx: Context, n: int) -> list[tuple[Sent, Command | None]]:
-    """``n`` distinct non-zero unsaturated measurements (so a held force or an emptied line shows)."""
+def _points(ctx: Context, n: int) -> list[tuple[float, float]]:
+    """``n`` distinct non-zero unsaturated displacements (so a held force or an emptied line shows)."""
     us = reach(ctx)
-    points = [(0.5 * us[0] * (0.4 + 0.6 * j / n) * (-1) ** j, -0.6 * us[1] * (0.4 + 0.6 * j / n) * (-1) ** j)
-              for j in range(n)]
-    return ctx.master.drive(points)
+    return [(0.5 * us[0] * (0.4 + 0.6 * j / n) * (-1) ** j, -0.6 * us[1] * (0.4 + 0.6 * j / n) * (-1) ** j)
+            for j in range(n)]
+
+
+def _history(ctx: Context, n: int) -> list[tuple[Sent, Command | None]]:
+    """``n`` non-zero measurements and their answers."""
+    return ctx.master.drive(_points(ctx, n))
 
 
 def _trip(ctx: Context, dropped: bool = False) -> dict:
@@ -32,12 +36,15 @@ def _trip(ctx: Context, dropped: bool = False) -> dict:
     m, spec = ctx.master, ctx.spec
     timeout = spec.watchdog
     n = max(m.reference.delays) + 3
-    history = _history(ctx, n)
-    last = history[-1][0]
-    if history[-1][1] is None and not spec.realtime:
-        observed, details = ctx.no_reply(last, spec.reply_timeout)
-        raise NotRun(f"no reply to SampleIndex {last.index} before the pause: {observed}", details)
-    t_last = max(s.t for s, _ in history)
+    if spec.realtime:  # the stream ends with non-zero measurements: no zeros after them
+        last = m.stream(_points(ctx, n))[-1]
+    else:
+        history = _history(ctx, n)
+        last = history[-1][0]
+        if history[-1][1] is None:
+            observed, details = ctx.no_reply(last, spec.reply_timeout)
+            raise NotRun(f"no reply to SampleIndex {last.index} before the pause: {observed}", details)
+    t_last = last.t
     trips0 = ctx.master.trace.statuses()[-1][1].watchdog_trips if m.trace.statuses() else 0
     late = late_bound(timeout)
     other = random_session({m.session})
@@ -56,8 +63,6 @@ def _trip(ctx: Context, dropped: bool = False) -> dict:
     if failsafe is None:
         out["others"] = [(t, c) for t, c in m.trace.commands(t_last) if c.sample_index != last.index]
         return out
-    if spec.realtime:
-        m.reference.reset_at(len(m.reference.history))
     quiet = max(3.5 * spec.status_period, 0.35)
     t_quiet = m.clock()
     m.idle(quiet, feed=False)

@@ -39,6 +39,26 @@ def build_controller(out_dir: Path) -> Path:
     return out_dir / "rotor_ctrl"
 
 
+CONTROLLER_SOURCES = ("main.c", "ctrl_core.c", "can_io.c")
+
+
+@functools.cache
+def controller_with_defect(defect: str) -> Path:
+    """The example controller with one deliberate E2E defect of tests/c_defects.c (``DEFECT_<defect>``), built once
+    per test session: buscontract/c's e2e_p5_protect is compiled renamed, the defective one takes its place."""
+    out = Path(tempfile.mkdtemp(prefix=f"rotor-ctrl-{defect.lower()}-"))
+    flags = [*CFLAGS, "-I", str(CONTRACT_C)]
+    renamed = out / "e2e_p5_real.o"
+    subprocess.run(["gcc", *flags, "-De2e_p5_protect=e2e_p5_protect_real", "-c", str(CONTRACT_C / "e2e_p5.c"),
+                    "-o", str(renamed)], check=True, capture_output=True, text=True)
+    sources = [str(CONTROLLER_DIR / s) for s in CONTROLLER_SOURCES] + [str(CONTRACT_C / s) for s in
+                                                                       ("rotor_frames.c", "rotor_dbc.c")]
+    binary = out / "rotor_ctrl"
+    subprocess.run(["gcc", *flags, f"-DDEFECT_{defect}", *sources, str(ROOT / "tests" / "c_defects.c"), str(renamed),
+                    "-lm", "-o", str(binary)], check=True, capture_output=True, text=True)
+    return binary
+
+
 @functools.cache
 def controller_binary() -> Path:
     """The controller built once per test session (in a private temporary directory).

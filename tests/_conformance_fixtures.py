@@ -94,6 +94,7 @@ def _recrc(data: bytearray, data_id: int, how: str) -> bytearray:
 #: defect -> what it gets wrong (the keys are the names the tests use)
 DEFECTS = {
     "wrong-sign": "the law with the wrong sign (both slots)",
+    "wrong-sign-slot2": "slot 2's law with the wrong sign",
     "ignores-crc": "accepts frames with a wrong E2E CRC",
     "no-watchdog": "no watchdog",
     "late-reply": "answers each measurement 300 ms late",
@@ -162,6 +163,8 @@ def make_loop(defects: tuple[str, ...], bus: can.BusABC, session: int | None = N
     core, ep = loop.core, loop.endpoint
     if has("wrong-sign"):
         core.law._g1 = core.law._g2 = -GAMMA  # noqa: SLF001
+    if has("wrong-sign-slot2"):
+        core.law._g2 = -core.law._g2  # noqa: SLF001
     if has("crash"):
         law_command = core._law_command  # noqa: SLF001
 

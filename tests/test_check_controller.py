@@ -29,7 +29,7 @@ from cosim.conformance.launcher import ProcessController, bus_environment
 from cosim.conformance.registry import ORDER, all_checks, select
 from cosim.conformance.runner import check_controller
 from cosim.conformance.spec import MASTER_COMMAND_TIMEOUT_S
-from tests._c_build import controller_binary, have_gcc
+from tests._c_build import controller_binary, controller_with_defect, have_gcc
 
 ROOT = Path(__file__).resolve().parent.parent
 LAW_ARGS = ["--gamma", str(GAMMA), "--force-limit", str(FMAX), "--delay-samples", "2", "--watchdog-timeout", "0.4",
@@ -54,6 +54,7 @@ CASES = [
     (("wrong-sign",), ["law", "saturation"], {
         "law": ["expected ForceActuator1 = -0.001000 N, observed +0.001000 N"],
         "saturation": ["expected ForceActuator1 = -1.000000 N, observed +1.000000 N"]}),
+    (("wrong-sign-slot2",), ["law"], {"law": ["expected ForceActuator2 = ", "N, observed "]}),
     (("ignores-crc",), ["e2e_bad_crc", "e2e_wrong_data_id"], {
         "e2e_bad_crc": ["a measurement with a bad CRC", "expected no command", "the frame was acted on"],
         "e2e_wrong_data_id": ["PlantStatus' data id", "expected no command"]}),
@@ -224,6 +225,16 @@ def test_builtin_controller_passes_every_check_json(capsys):
     assert {c["name"] for c in report["checks"] if c["skipped"]} == set()
 
 
+def test_builtin_controller_with_its_own_law_per_slot_passes(capsys):
+    slot2 = ["--gamma2", "-3e13", "--force-limit2", "0.5", "--delay-samples2", "4"]
+    code = main(["check-controller", "--controller", "builtin", *LAW_ARGS, *slot2, "--checks",
+                 "sampling_delay,law,saturation,sample_index_gaps,watchdog_delay_line,status_saturation_duty"])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "(slot 2: gamma = -3e+13 N/m^3, F_max = 0.5 N, delay 4)" in out.splitlines()[0]
+    assert "2 and 4 samples (slots 1, 2)" in out
+
+
 @pytest.mark.skipif(not have_gcc(), reason="needs gcc and make")
 def test_c_controller_passes_every_check_over_the_stdio_bridge(capsys):
     program = f"{controller_binary()} --stdio --sample-rate 5000 " + " ".join(LAW_ARGS)
@@ -232,6 +243,23 @@ def test_c_controller_passes_every_check_over_the_stdio_bridge(capsys):
     assert code == 0, out
     n = len(ORDER)
     assert out.rstrip().splitlines()[-1].startswith(f"{n} checks: {n} passed, 0 failed"), out
+
+
+@pytest.mark.skipif(not have_gcc(), reason="needs gcc and make")
+@pytest.mark.parametrize(("defect", "fragments"), [
+    ("CRC_SWAPPED_ID", ["with a wrong CRC", "computed 0x", "the data id high byte first (11 20)"]),
+    ("FROZEN_COUNTER", ["repeating the previous counter", "E2E counter 0x00 repeats the previous frame's"]),
+])
+def test_the_c_controller_built_with_an_e2e_defect_fails_e2e_tx(defect, fragments, capsys):
+    program = f"{controller_with_defect(defect)} --stdio --sample-rate 5000 " + " ".join(LAW_ARGS)
+    code = main(["check-controller", "--controller-stdio", program, *LAW_ARGS, "--startup-timeout", "2",
+                 "--checks", "e2e_tx", "--json"])
+    report = json.loads(capsys.readouterr().out)
+    e2e_tx = next(c for c in report["checks"] if c["name"] == "e2e_tx")
+    assert code == 1 and not e2e_tx["passed"]
+    line = " ".join([e2e_tx["observed"], *e2e_tx["details"]])
+    for fragment in fragments:
+        assert fragment in line, line
 
 
 def test_a_crashing_controller_shows_its_exit_status_and_stderr(monkeypatch):
@@ -342,6 +370,13 @@ def test_the_contracts_list_of_checks_is_the_registry():
     registered = {c.name: c for c in all_checks()}
     for name in listed:
         assert f"(section {registered[name].section})" in block.split(f"`{name}`")[1].split("\n")[0], name
+
+
+def test_list_checks_names_each_check_with_its_rule(capsys):
+    assert main(["check-controller", "--gamma", "-8e13", "--force-limit", "1", "--list-checks"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [ln.split()[0] for ln in lines] == list(ORDER)
+    assert lines[0].startswith("handshake") and "(section 6a)" in lines[0]
 
 
 def test_selecting_checks_brings_what_they_need():

@@ -78,6 +78,15 @@ class _TwoBitStateCodec(Codec):
         return super().decode(spec_, data)
 
 
+class _RepeatBlind(e2e.CounterMonitor):
+    """Takes a repeated counter for a new frame."""
+
+    __slots__ = ()
+
+    def check(self, counter: int) -> int:
+        return max(super().check(counter), 0)
+
+
 def _recrc(data: bytearray, data_id: int, how: str) -> bytearray:
     """Rewrite the CRC of ``data`` the wrong way ``how``."""
     lo, hi = data_id & 0xFF, data_id >> 8
@@ -135,6 +144,12 @@ DEFECTS = {
     "mode-flips": "periodic ControllerStatus frames say REALTIME",
     "trips-not-counted": "WatchdogTrips stays 0",
     "lost-not-counted": "LostFrames stays 0",
+    "first-counter-after-255": "takes the first counter of a session for the successor of 255 (counts it lost)",
+    "unknown-id-as-dlc": "counts an unknown standard id as RejectedDlc",
+    "dlc-as-format": "counts a frame of the wrong length as RejectedFormat",
+    "repeat-accepted": "accepts a repeated E2E counter",
+    "no-recovery": "says FAILSAFE for ever after a trip",
+    "wrong-delay": "delays by 1 sample instead of 2",
     "crash": "a saturated force scaled to 200 N, beyond the frame's range: its encoder raises a range error",
 }
 
@@ -153,6 +168,8 @@ def make_loop(defects: tuple[str, ...], bus: can.BusABC, session: int | None = N
         _TwoBitStateCodec() if has("undefined-enum-as-stop") else None
     period = 0.3 if has("slow-status") else status_period
     law = LAW if realtime is None else realtime.law
+    if has("wrong-delay"):
+        law = ControlLaw.uniform(GAMMA, FMAX, DELAY - 1, 5000.0)
     watchdog = WATCHDOG if realtime is None else realtime.watchdog
     config = LoopConfig(CoreConfig(law, Mode.LOCKSTEP, watchdog), period, session, HEARTBEAT)
     loop = ControllerLoop(bus, config, stop=stop, codec=codec, log=log)
@@ -318,6 +335,15 @@ def _patch_receive(loop: ControllerLoop, has) -> None:  # type: ignore[no-untype
             rx.received += 1
             rx.rejected["format"] += 1
             return None
+        spec_ = None if msg.is_extended_id else codec.spec_for_id(msg.arbitration_id)
+        if has("unknown-id-as-dlc") and not msg.is_extended_id and spec_ is None:
+            rx.received += 1
+            rx.rejected["dlc"] += 1
+            return None
+        if has("dlc-as-format") and spec_ is not None and len(msg.data) != spec_.length:
+            rx.received += 1
+            rx.rejected["format"] += 1
+            return None
         if has("counter-before-session") and not msg.is_extended_id and msg.is_fd:
             spec_ = codec.spec_for_id(msg.arbitration_id)
             if spec_ is not None and spec_.sender != "CTRL" and len(msg.data) == spec_.length and \
@@ -330,6 +356,17 @@ def _patch_receive(loop: ControllerLoop, has) -> None:  # type: ignore[no-untype
                     ep._monitors[spec_.frame_id].check(msg.data[2])  # noqa: SLF001
         return accept(msg)
     ep.accept = accept_wrongly  # type: ignore[method-assign]
+    if has("first-counter-after-255"):
+        bind = ep.bind
+
+        def bind_after_255(session: int) -> None:
+            bind(session)
+            for monitor in ep._monitors.values():  # noqa: SLF001
+                monitor.last = 255
+        ep.bind = bind_after_255  # type: ignore[method-assign]
+    if has("repeat-accepted"):
+        for fid in ep._monitors:  # noqa: SLF001
+            ep._monitors[fid] = _RepeatBlind()  # noqa: SLF001
     on_foreign = ep.on_foreign
 
     def foreign(payload):  # type: ignore[no-untyped-def]
@@ -386,6 +423,8 @@ def _patch_status(loop: ControllerLoop, has) -> None:  # type: ignore[no-untyped
             fix["watchdog_trips"] = 0
         if has("lost-not-counted"):
             fix["lost_frames"] = 0
+        if has("no-recovery") and stats.watchdog_trips and s.state is ControllerState.RUNNING:
+            fix["state"] = ControllerState.FAILSAFE
         return _replace(s, **fix)
     core.status = wrong_status  # type: ignore[method-assign]
     if has("no-shutdown-status"):

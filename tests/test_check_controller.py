@@ -106,11 +106,25 @@ CASES = [
          "sample_index_gaps": ["after a gap in the indices", "counts law evaluations, not sample indices"],
          "tx_unused_bits": ["ActuatorCommand bits 115-127, 144-159 (unused): expected 0, observed bits 127 set"],
          "watchdog_ignores_dropped": ["observed none within", "they fed the watchdog"]}),
-    (("remote-as-id", "own-kind-rejected", "classic-as-format"),
-     ["e2e_remote_frame", "own_kind_ignored", "e2e_classic_frame"], {
+    (("remote-as-id", "own-kind-rejected", "classic-as-format", "unknown-id-as-dlc", "dlc-as-format"),
+     ["e2e_remote_frame", "own_kind_ignored", "e2e_classic_frame", "e2e_unknown_id", "e2e_wrong_length",
+      "status_rejected", "status_frames_ignored"], {
          "e2e_remote_frame": ["ControllerStatus.RejectedId: expected +0, observed +1"],
          "own_kind_ignored": ["ControllerStatus.RejectedId: expected +0, observed +2"],
-         "e2e_classic_frame": ["ControllerStatus.RejectedDlc: expected +1, observed +0"]}),
+         "e2e_classic_frame": ["ControllerStatus.RejectedDlc: expected +1, observed +0"],
+         "e2e_unknown_id": ["ControllerStatus.RejectedDlc: expected +0, observed +1"],
+         "e2e_wrong_length": ["ControllerStatus.RejectedDlc: expected +1, observed +0"],
+         "status_rejected": ["expected RejectedFormat "],
+         "status_frames_ignored": ["expected FramesIgnored "]}),
+    (("repeat-accepted",), ["e2e_repeated_counter"], {
+        "e2e_repeated_counter": ["a measurement repeating the previous counter", "expected no command",
+                                 "the frame was acted on"]}),
+    (("first-counter-after-255", "no-recovery", "wrong-delay"),
+     ["e2e_first_counter", "sampling_delay", "watchdog_recovery"], {
+         "e2e_first_counter": ["expected LostFrames +0, RejectedCounter +0, observed LostFrames +16"],
+         "sampling_delay": ["expected delay 2, 2 samples (slots 1, 2), observed delay 1, 1 samples",
+                            "later checks use the observed delay"],
+         "watchdog_recovery": ["CtrlState after recovery: expected RUNNING, observed FAILSAFE"]}),
     (("extended-accepted",), ["e2e_extended_id"], {
         "e2e_extended_id": ["extended id 0x00000100", "expected no command", "acted on"]}),
     (("undefined-enum-as-stop",), ["e2e_undefined_enum"], {
@@ -126,13 +140,13 @@ CASES = [
       "status_control_samples", "status_deadline_misses", "status_identity", "status_lost_frames",
       "e2e_skipped_counter", "e2e_bad_crc", "watchdog", "status_rejected", "status_frames_ignored"], {
          "status_frames_sent": ["expected FramesSent = ", "counted from the controller's own frames"],
-         "status_frames_received": ["expected FramesReceived = "],
+         "status_frames_received": ["expected FramesReceived "],
          "status_last_sample_index": ["(the latest accepted measurement), observed"],
          "status_saturation_duty": ["expected SaturationDuty1 = "],
-         "status_control_samples": ["expected ControlSamples = "],
+         "status_control_samples": ["expected ControlSamples "],
          "status_deadline_misses": ["(lock-step), observed"],
          "status_identity": ["expected CtrlMode LOCKSTEP, observed REALTIME"],
-         "status_lost_frames": ["expected LostFrames = "],
+         "status_lost_frames": ["expected LostFrames "],
          "e2e_skipped_counter": ["ControllerStatus.LostFrames: expected +2, observed +0"],
          "e2e_bad_crc": ["ControllerStatus.LostFrames: expected +1, observed +0"]}),
     (("state-always-running", "trips-not-counted"), ["status_state", "status_watchdog_trips", "watchdog"], {
@@ -190,6 +204,7 @@ def test_a_broken_realtime_controller_fails_its_check(rt, name, fragments):
         assert fragment in failed[name].line(), failed[name].line()
 
 
+@pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="the built-in real-time controller still samples on its own clock (contract 2 "
                    "as it was); its event-driven one (the lead's) makes this pass: then drop this mark")
 def test_builtin_realtime_controller_passes_every_check(capsys):
@@ -206,6 +221,7 @@ def test_every_defect_of_the_fixtures_is_caught():
     assert covered == set(DEFECTS)
 
 
+@pytest.mark.slow  # the built-in controller's full run below is the oracle of the suite; this one the fixtures'
 def test_the_correct_in_thread_controller_passes_every_check():
     report = _run((), [])
     assert report.passed, report.text()
@@ -245,6 +261,7 @@ def test_c_controller_passes_every_check_over_the_stdio_bridge(capsys):
     assert out.rstrip().splitlines()[-1].startswith(f"{n} checks: {n} passed, 0 failed"), out
 
 
+@pytest.mark.slow  # two gcc builds; the in-thread cases above show the same diagnoses
 @pytest.mark.skipif(not have_gcc(), reason="needs gcc and make")
 @pytest.mark.parametrize(("defect", "fragments"), [
     ("CRC_SWAPPED_ID", ["with a wrong CRC", "computed 0x", "the data id high byte first (11 20)"]),

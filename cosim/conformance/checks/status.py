@@ -3,7 +3,8 @@
 The checker knows each frame it put on the bus and what the contract says the controller must make of it, so
 it knows the counters the controller must report, up to a constant (what the controller counted before the
 check). A status is sent somewhere between two frames of the checker: after the last measurement whose answer
-came before it, before the first frame sent after it arrived. A field passes when one constant explains every
+came before it, before the first frame sent after it arrived, and (when its LastSampleIndex names one of those
+measurements) after that measurement and before the next. A field passes when one constant explains every
 status for some such cut; the first status no constant explains is the failure. The controller's own frames
 (FramesSent, WatchdogTrips, SaturationDuty) arrive in its sending order, so those are exact.
 """
@@ -102,7 +103,11 @@ def build_model(tr: Trace) -> Model:
             j += 1
         if first is None or t <= first:
             continue
-        windows.append(Window(t, status, best, bisect.bisect_left(times, t)))
+        lo, hi = best, bisect.bisect_left(times, t)
+        named = [p for p in range(lo, hi + 1) if last_index[p] == status.last_sample_index]
+        if named:  # LastSampleIndex says which measurement was processed last: the cut follows it
+            lo, hi = named[0], named[-1]
+        windows.append(Window(t, status, lo, hi))
     return Model(cum, last_index, windows, times)
 
 

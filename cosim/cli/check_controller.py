@@ -56,7 +56,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                      help="wait this long for the first ControllerStatus, s (default 10)")
     chk.add_argument("--reply-timeout", type=float, default=2.0, metavar="S",
                      help="wait this long for each command (to tell a late one from none), s (default 2)")
-    chk.add_argument("--max-late", type=float, default=0.01, metavar="FRACTION",
+    chk.add_argument("--max-late-fraction", type=float, default=0.01, metavar="FRACTION",
                      help="real time: answers allowed later than the latency budget, as a fraction (default 0.01)")
     chk.add_argument("--session", type=int, default=None, metavar="ID",
                      help="the session of a controller started with --session ID (1..65535; no PairRequest "
@@ -86,7 +86,7 @@ def _spec(args: argparse.Namespace):
             heartbeat_timeout=args.heartbeat_timeout,
             command_timeout=MASTER_COMMAND_TIMEOUT_S if args.command_timeout is None else args.command_timeout,
             force_tolerance=args.force_tolerance, startup_timeout=args.startup_timeout,
-            reply_timeout=args.reply_timeout, max_late_fraction=args.max_late, shutdown=not args.keep_running,
+            reply_timeout=args.reply_timeout, max_late_fraction=args.max_late_fraction, shutdown=not args.keep_running,
             session=args.session)
         spec.validate()
     except ValueError as exc:

@@ -113,9 +113,6 @@ class ProcessController:
         lines = [ln for ln in self._stderr.lines if ln.strip()]
         return lines[-n:]
 
-    def stdout_lines(self) -> list[str]:
-        return list(self._stdout.lines)
-
     def terminate(self) -> None:
         if self.alive():
             self.proc.send_signal(signal.SIGTERM)  # type: ignore[union-attr]

@@ -73,15 +73,6 @@ class Trace:
     first_measurement_at: float | None = None
     third_party: dict[str, int] = field(default_factory=dict)  # other nodes' traffic seen: description -> frames
 
-    # ------------------------------------------------------------------ sent
-    def measurements(self) -> list[Sent]:
-        """Accepted measurements in the order sent (= the controller's law evaluations)."""
-        return [s for s in self.sent if s.is_measurement]
-
-    def sent_before(self, t: float) -> int:
-        """How many frames were sent before time ``t``."""
-        return bisect.bisect_left([s.t for s in self.sent], t)
-
     # ------------------------------------------------------------------ received
     def from_controller(self, since: float = -1.0) -> Iterator[Received]:
         return (r for r in self.received if r.from_controller and r.t >= since)

@@ -50,7 +50,6 @@ class Model:
     cum: dict[str, list[int]]
     last_index: list[int | None]
     windows: list[Window]
-    times: list[float]
 
 
 def _timeline(tr: Trace) -> list[tuple[float, str, int | None, int | None, int | None]]:
@@ -108,7 +107,7 @@ def build_model(tr: Trace) -> Model:
         if named:  # LastSampleIndex says which measurement was processed last: the cut follows it
             lo, hi = named[0], named[-1]
         windows.append(Window(t, status, lo, hi))
-    return Model(cum, last_index, windows, times)
+    return Model(cum, last_index, windows)
 
 
 def _model(ctx: Context) -> Model:

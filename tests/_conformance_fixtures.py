@@ -158,8 +158,8 @@ def make_loop(defects: tuple[str, ...], bus: can.BusABC, session: int | None = N
               status_period: float = 0.1, version: int | None = None,
               log: collections.abc.Callable[[str], None] | None = None, stop: StopFlag | None = None,
               realtime: RealTime | None = None) -> ControllerLoop:
-    """The built-in controller's loop with ``defects`` (names of :data:`DEFECTS`); ``realtime``: a real-time
-    controller of the event-driven contract instead (:func:`_make_realtime`)."""
+    """The built-in controller's loop with ``defects`` (names of :data:`DEFECTS`); ``realtime``: in real-time mode
+    (with the defects of :class:`RealTime`)."""
     unknown = set(defects) - set(DEFECTS)
     if unknown:
         raise ValueError(f"unknown defects {unknown}")
@@ -171,7 +171,8 @@ def make_loop(defects: tuple[str, ...], bus: can.BusABC, session: int | None = N
     if has("wrong-delay"):
         law = ControlLaw.uniform(GAMMA, FMAX, DELAY - 1, 5000.0)
     watchdog = WATCHDOG if realtime is None else realtime.watchdog
-    config = LoopConfig(CoreConfig(law, Mode.LOCKSTEP, watchdog), period, session, HEARTBEAT)
+    mode = Mode.LOCKSTEP if realtime is None else Mode.REALTIME
+    config = LoopConfig(CoreConfig(law, mode, watchdog), period, session, HEARTBEAT)
     loop = ControllerLoop(bus, config, stop=stop, codec=codec, log=log)
     if realtime is not None:
         _make_realtime(loop, realtime)
@@ -226,8 +227,8 @@ def make_loop(defects: tuple[str, ...], bus: can.BusABC, session: int | None = N
 
 @dataclass(frozen=True)
 class RealTime:
-    """A real-time controller of the event-driven contract: its law and watchdog timeout; ``extra_latency`` [s]
-    delays every answer (a slow target); ``keeps_line``: a trip keeps the delay line (as in lock-step)."""
+    """The built-in controller in real time: its law and watchdog timeout; ``extra_latency`` [s] delays every
+    answer (a slow target); ``keeps_line``: a trip keeps the delay line (as in lock-step)."""
 
     law: ControlLaw
     watchdog: float
@@ -236,21 +237,15 @@ class RealTime:
 
 
 def _make_realtime(loop: ControllerLoop, rt: RealTime) -> None:
-    """The real-time contract on the event-driven lock-step loop: each accepted measurement answered at once from
-    the delay line, CtrlMode REALTIME, a trip sends one failsafe command and empties the delay line."""
+    """The defects of ``rt`` on the built-in real-time loop."""
     core = loop.core
-    status_of, poll = core.status, core.poll_watchdog
-
-    def realtime_status(state: ControllerState | None = None, contract_version: int = 0) -> ControllerStatus:
-        return replace(status_of(state, contract_version), mode=ControllerMode.REALTIME)
-
-    def trip(now: float) -> Command | None:
-        cmd = poll(now)
-        if cmd is not None and not rt.keeps_line:
-            core.law.reset()
-        return cmd
-    core.status = realtime_status  # type: ignore[method-assign]
-    core.poll_watchdog = trip  # type: ignore[method-assign]
+    if rt.keeps_line:
+        def trip_keeping_the_line(now: float) -> Command | None:
+            if not core.watchdog.poll(now):
+                return None
+            core.stats.watchdog_trips += 1
+            return core._failsafe_command()  # noqa: SLF001
+        core.poll_watchdog = trip_keeping_the_line  # type: ignore[method-assign]
     if rt.extra_latency:  # answers go out rt.extra_latency s late (flushed as frames come), keeping up the rate
         send, handle = loop.endpoint.send, loop._handle  # noqa: SLF001
         queue: collections.deque = collections.deque()

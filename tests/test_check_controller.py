@@ -134,21 +134,23 @@ CASES = [
                                        "process ended"]}),
     (("slow-status",), ["status_rate"], {"status_rate": ["expected every 100 ms +- 20 %, observed median ",
                                                          "(3 frames in 1.0 s)"]}),
-    (("frames-sent-commands-only", "received-accepted-only", "stale-last-index", "duty-slots-swapped",
-      "samples-count-failsafe", "deadline-misses-ticking", "mode-flips", "lost-not-counted"),
-     ["status_frames_sent", "status_frames_received", "status_last_sample_index", "status_saturation_duty",
-      "status_control_samples", "status_deadline_misses", "status_identity", "status_lost_frames",
-      "e2e_skipped_counter", "e2e_bad_crc", "watchdog", "status_rejected", "status_frames_ignored"], {
+    # counting defects; the status's cut is pinned by its (right) LastSampleIndex, so an off-by-one shows
+    (("frames-sent-commands-only", "received-accepted-only", "lost-not-counted"),
+     ["status_frames_sent", "status_frames_received", "status_lost_frames", "e2e_skipped_counter", "e2e_bad_crc",
+      "status_rejected", "status_frames_ignored", "status_control_samples", "status_last_sample_index"], {
          "status_frames_sent": ["expected FramesSent = ", "counted from the controller's own frames"],
          "status_frames_received": ["expected FramesReceived "],
+         "status_lost_frames": ["expected LostFrames "],
+         "e2e_skipped_counter": ["ControllerStatus.LostFrames: expected +2, observed +0"],
+         "e2e_bad_crc": ["ControllerStatus.LostFrames: expected +1, observed +0"]}),
+    (("stale-last-index", "duty-slots-swapped", "samples-count-failsafe", "deadline-misses-ticking", "mode-flips"),
+     ["status_last_sample_index", "status_saturation_duty", "status_control_samples", "status_deadline_misses",
+      "status_identity", "watchdog", "status_frames_sent"], {
          "status_last_sample_index": ["(the latest accepted measurement), observed"],
          "status_saturation_duty": ["expected SaturationDuty1 = "],
          "status_control_samples": ["expected ControlSamples "],
          "status_deadline_misses": ["(lock-step), observed"],
-         "status_identity": ["expected CtrlMode LOCKSTEP, observed REALTIME"],
-         "status_lost_frames": ["expected LostFrames "],
-         "e2e_skipped_counter": ["ControllerStatus.LostFrames: expected +2, observed +0"],
-         "e2e_bad_crc": ["ControllerStatus.LostFrames: expected +1, observed +0"]}),
+         "status_identity": ["expected CtrlMode LOCKSTEP, observed REALTIME"]}),
     (("state-always-running", "trips-not-counted"), ["status_state", "status_watchdog_trips", "watchdog"], {
         "status_state": ["expected CtrlState INIT, observed RUNNING"],
         "status_watchdog_trips": ["expected WatchdogTrips = 1, observed 0"],
@@ -170,7 +172,8 @@ def test_a_broken_controller_fails_the_checks_of_its_defects(defects, only, fail
 
 RT_LAW = ControlLaw.uniform(GAMMA, FMAX, 2, 200.0)
 RT = {"law": RT_LAW, "mode": "realtime", "latency_budget": 2, "watchdog_timeout": None}  # 200 Hz: the checker
-# streams from Python on a shared machine, and the in-thread controller shares its interpreter
+# streams from Python on a shared machine (and an in-thread controller shares its interpreter)
+RT_ARGS = ["--mode", "realtime", "--sample-rate", "200", "--latency-budget", "2", "--watchdog-timeout", "0.1"]
 
 
 def _run_realtime(rt: RealTime, only: list[str]):  # type: ignore[no-untyped-def]
@@ -182,12 +185,23 @@ def _run_realtime(rt: RealTime, only: list[str]):  # type: ignore[no-untyped-def
         bus.shutdown()
 
 
-def test_a_realtime_controller_of_the_event_driven_contract_passes_every_check():
-    report = _run_realtime(RealTime(RT_LAW, max(0.05, 20 / 200.0)), [])
-    assert report.passed, report.text()
-    assert "INIT, REALTIME" in report.result("handshake").summary
-    assert "delay line emptied (real time)" in report.result("watchdog_delay_line").summary
-    assert "later than 2 samples: latency median" in report.result("reply_deadline").summary
+def test_builtin_realtime_controller_passes_every_check(capsys):
+    code = main(["check-controller", "--controller", "builtin", *LAW_ARGS, *RT_ARGS, "--json"])
+    report = json.loads(capsys.readouterr().out)
+    checks = {c["name"]: c for c in report["checks"]}
+    assert code == 0, [c for c in report["checks"] if not c["passed"]]
+    assert "INIT, REALTIME" in checks["handshake"]["summary"]
+    assert "delay line emptied (real time)" in checks["watchdog_delay_line"]["summary"]
+    assert "later than 2 samples: latency median" in checks["reply_deadline"]["summary"]
+
+
+@pytest.mark.skipif(not have_gcc(), reason="needs gcc and make")
+def test_c_realtime_controller_passes_every_check_over_the_stdio_bridge(capsys):
+    own = ["--mode", "realtime", "--sample-rate", "200", "--watchdog-timeout", "0.1"]  # the budget is the master's
+    program = f"{controller_binary()} --stdio " + " ".join([*LAW_ARGS, *own])
+    code = main(["check-controller", "--controller-stdio", program, *LAW_ARGS, *RT_ARGS])
+    out = capsys.readouterr().out
+    assert code == 0, out
 
 
 @pytest.mark.parametrize(("rt", "name", "fragments"), [
@@ -202,15 +216,6 @@ def test_a_broken_realtime_controller_fails_its_check(rt, name, fragments):
     assert set(failed) == {name}, report.text()
     for fragment in fragments:
         assert fragment in failed[name].line(), failed[name].line()
-
-
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="the built-in real-time controller still samples on its own clock (contract 2 "
-                   "as it was); its event-driven one (the lead's) makes this pass: then drop this mark")
-def test_builtin_realtime_controller_passes_every_check(capsys):
-    code = main(["check-controller", "--controller", "builtin", *LAW_ARGS, "--mode", "realtime", "--sample-rate",
-                 "200", "--latency-budget", "2", "--watchdog-timeout", "0.1"])
-    assert code == 0, capsys.readouterr().out
 
 
 def test_every_defect_of_the_fixtures_is_caught():

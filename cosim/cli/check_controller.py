@@ -16,6 +16,7 @@ import argparse
 import os
 import secrets
 import shlex
+import shutil
 import sys
 
 from controller.law import LAW_OPTIONS, law_from_options
@@ -107,7 +108,6 @@ def _bus_choice(args: argparse.Namespace) -> tuple[str | None, str | None]:
 
 def _controller(args: argparse.Namespace, spec, interface: str | None, channel: str | None):  # type: ignore[no-untyped-def]
     """The controller to start for the check, or None."""
-    from buscontract.busconfig import open_bus
     from cosim.conformance import launcher
 
     if args.controller == "builtin":
@@ -116,8 +116,7 @@ def _controller(args: argparse.Namespace, spec, interface: str | None, channel: 
         argv = _split(args.controller, "--controller")
         return launcher.ProcessController(argv, launcher.bus_environment(interface, channel))
     if args.controller_stdio is not None:
-        argv = _split(args.controller_stdio, "--controller-stdio")
-        return launcher.BridgedController(argv, lambda: open_bus(interface, channel))
+        return launcher.bridged(_split(args.controller_stdio, "--controller-stdio"), interface, channel)
     return None
 
 
@@ -128,6 +127,8 @@ def _split(text: str, option: str) -> list[str]:
         raise UserError(f"{option}: cannot split {text!r}: {exc}") from None
     if not argv:
         raise UserError(f"{option} needs a program to run")
+    if shutil.which(argv[0]) is None:
+        raise UserError(f"{option}: no program {argv[0]!r} (not a path to an executable, nor on PATH)")
     return argv
 
 

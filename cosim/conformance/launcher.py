@@ -3,9 +3,9 @@
 Three kinds, one interface (:class:`ControllerUnderTest`): the built-in controller with the checked law
 (:func:`builtin`), any program that finds the bus itself (:class:`ProcessController`; it gets the bus in
 python-can's environment variables ``CAN_INTERFACE``/``CAN_CHANNEL``), and a program speaking struct
-canfd_frame on stdin/stdout bridged onto the bus (:class:`BridgedController`). Each child gets the Linux
-parent-death signal, so none outlives the checker; :meth:`restart` gives a fresh instance for the checks
-that end it (contract version, heartbeat loss, SIGTERM).
+canfd_frame on stdin/stdout bridged onto the bus by the stdio bridge in a process of its own (:func:`bridged`).
+Each child gets the Linux parent-death signal, so none outlives the checker; :meth:`restart` gives a fresh
+instance for the checks that end it (contract version, heartbeat loss, SIGTERM).
 """
 
 from __future__ import annotations
@@ -20,8 +20,6 @@ import threading
 import time
 from pathlib import Path
 from typing import Protocol
-
-import can
 
 from controller.law import law_argv
 from cosim.conformance.lifetime import die_with_parent
@@ -110,6 +108,8 @@ class ProcessController:
         return None if self.proc is None else self.proc.poll()
 
     def stderr_tail(self, n: int = 5) -> list[str]:
+        if not self.alive():
+            self._stderr.join()  # an ended process's last lines may still be in the pipe
         lines = [ln for ln in self._stderr.lines if ln.strip()]
         return lines[-n:]
 
@@ -150,65 +150,6 @@ class ProcessController:
         self.start()
 
 
-class BridgedController:
-    """A program speaking struct canfd_frame on stdin/stdout, bridged onto a bus of its own on the channel."""
-
-    def __init__(self, argv: list[str], open_bus, description: str = "") -> None:  # type: ignore[no-untyped-def]
-        self.argv = list(argv)
-        self.open_bus = open_bus
-        self.description = description or " ".join(argv)
-        self.bridge = None
-        self.bus: can.BusABC | None = None
-        self.code: int | None = None
-
-    def start(self) -> None:
-        from cosim.conformance.stdio_bridge import StdioBridge
-
-        self.bus = self.open_bus()
-        self.code = None
-        try:
-            self.bridge = StdioBridge(self.argv, self.bus).start()
-        except OSError as exc:
-            self.bus.shutdown()
-            raise LaunchError(f"cannot start {self.argv[0]!r}: {exc.strerror}") from None
-
-    def alive(self) -> bool:
-        return self.bridge is not None and self.bridge.proc.poll() is None
-
-    def exit_status(self) -> int | None:
-        return None if self.bridge is None else self.bridge.proc.poll()
-
-    def stderr_tail(self, n: int = 5) -> list[str]:
-        if self.bridge is None:
-            return []
-        return [ln for ln in self.bridge.stderr_so_far().splitlines() if ln.strip()][-n:]
-
-    def terminate(self) -> None:
-        if self.alive():
-            self.bridge.proc.send_signal(signal.SIGTERM)  # type: ignore[union-attr]
-
-    def wait(self, timeout: float) -> int | None:
-        if self.bridge is None:
-            return None
-        try:
-            return self.bridge.proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            return None
-
-    def stop(self, timeout: float = 5.0) -> int | None:
-        if self.bridge is None:
-            return self.code
-        self.code = self.bridge.stop(timeout=timeout)
-        if self.bus is not None:
-            self.bus.shutdown()
-            self.bus = None
-        return self.code
-
-    def restart(self) -> None:
-        self.stop()
-        self.start()
-
-
 class LaunchError(RuntimeError):
     """The controller program could not be started (one line)."""
 
@@ -229,9 +170,21 @@ def builtin_argv(spec: ControllerSpec, interface: str | None, channel: str | Non
 
 def builtin(spec: ControllerSpec, interface: str | None, channel: str | None) -> ProcessController:
     """The built-in controller configured as ``spec`` says."""
-    env = {"PYTHONPATH": str(ROOT) + (os.pathsep + os.environ["PYTHONPATH"] if os.environ.get("PYTHONPATH") else "")}
-    return ProcessController(builtin_argv(spec, interface, channel), env, "the built-in controller (python -m "
-                             "controller)")
+    return ProcessController(builtin_argv(spec, interface, channel), _pythonpath(), "the built-in controller "
+                             "(python -m controller)")
+
+
+def bridged(argv: list[str], interface: str | None, channel: str | None) -> ProcessController:
+    """A program speaking struct canfd_frame on stdin/stdout, behind ``python -m cosim.conformance.stdio_bridge``
+    in a process of its own (so its timing is not the checker's); the bridge exits with the program's status and
+    passes its stderr on when it ends."""
+    bus = ["--bus", f"{interface}:{channel}" if channel else interface] if interface else []
+    return ProcessController([sys.executable, "-m", "cosim.conformance.stdio_bridge", *bus, "--", *argv],
+                             _pythonpath(), " ".join(argv))
+
+
+def _pythonpath() -> dict[str, str]:
+    return {"PYTHONPATH": str(ROOT) + (os.pathsep + os.environ["PYTHONPATH"] if os.environ.get("PYTHONPATH") else "")}
 
 
 def bus_environment(interface: str | None, channel: str | None) -> dict[str, str]:

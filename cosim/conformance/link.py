@@ -139,10 +139,11 @@ class Master:
         return self.link.session
 
     # ------------------------------------------------------------------ heartbeat
-    def heartbeat(self) -> None:
-        """Send the PlantStatus heartbeat if it is due."""
+    def heartbeat(self, slack: float = 0.0) -> None:
+        """Send the PlantStatus heartbeat if it is due (``slack`` s overdue: waits send it late, so that it goes
+        out just before a measurement and no heartbeat is in flight when the controller reports its counters)."""
         now = self.clock()
-        if self.heartbeat_on and now >= self.next_heartbeat:
+        if self.heartbeat_on and now >= self.next_heartbeat + slack:
             self.next_heartbeat = now + self.heartbeat_period
             self.link.send_status(self.state, self.spec.sample_rate, max(self.next_index - 1, 0) & 0xFFFFFFFF)
 
@@ -156,11 +157,12 @@ class Master:
     def poll(self, timeout: float) -> Received | None:
         """The next frame received within ``timeout`` s (accepted or dropped), heartbeat going."""
         deadline = self.clock() + timeout
+        slack = self.heartbeat_period / 2
         while True:
-            self.heartbeat()
+            self.heartbeat(slack)
             now = self.clock()
             left = deadline - now
-            wait = min(left, self.next_heartbeat - now) if self.heartbeat_on else left
+            wait = min(left, self.next_heartbeat + slack - now) if self.heartbeat_on else left
             msg = self.bus.recv(max(wait, 0.0))
             if msg is not None:
                 self.endpoint.accept(msg)

@@ -124,10 +124,6 @@ class StdioBridge:
         while chunk := os.read(fd, 65536):
             self._err_chunks.append(chunk)
 
-    def stderr_so_far(self) -> str:
-        """What the child wrote on stderr until now."""
-        return b"".join(list(self._err_chunks)).decode(errors="replace")
-
     def stop(self, sig: int = signal.SIGTERM, timeout: float = 10.0) -> int:
         """Signal the child (unless it already exited), wait, stop forwarding; returns its exit code."""
         proc = self.proc
@@ -179,7 +175,12 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    bridge = StdioBridge(program, bus).start()
+    try:
+        bridge = StdioBridge(program, bus).start()
+    except OSError as exc:
+        bus.shutdown()
+        print(f"stdio_bridge: cannot start {program[0]!r}: {exc.strerror}", file=sys.stderr)
+        return 127
     try:
         while not stop.is_set() and bridge.proc.poll() is None:  # type: ignore[union-attr]
             stop.wait(0.1)

@@ -281,22 +281,34 @@ def status_saturation_duty(ctx: Context) -> CheckResult:
     return passed(name, f"{len(statuses)} status frames agree with the saturation flags of the commands sent")
 
 
-@check("status_deadline_misses", "6", "DeadlineMisses never decreases; in lock-step (no deadlines) it stays as it is",
+@check("status_deadline_misses", "6", "DeadlineMisses never decreases; it stays as it is in lock-step, and grows in "
+       "real time by at most the answers the checker got more than a sample period after their measurement",
        kind=TRACE, requires=(), uses=_USES)
 def status_deadline_misses(ctx: Context) -> CheckResult:
     name = "status_deadline_misses"
-    statuses = ctx.main.trace.statuses()
+    tr = ctx.main.trace
+    statuses = tr.statuses()
     if not statuses:
         raise NotRun("no ControllerStatus was accepted")
-    t0 = ctx.main.trace.handshake_at or statuses[0][0]
+    t0 = tr.handshake_at or statuses[0][0]
     first = statuses[0][1].deadline_misses
     prev = first
+    period = 1.0 / ctx.spec.sample_rate
+    answers = tr.answers()
+    pos = {id(s): i for i, s in enumerate(tr.sent)}
+    slow = sorted(got[0][0] for s in tr.sent if s.is_measurement and (got := answers[pos[id(s)]])
+                  and got[0][0] - s.t > period)  # arrival times of answers later than a period, as the checker saw
     for t, s in statuses:
         v = s.deadline_misses
-        if not ctx.spec.realtime and v != first:
-            return failed(name, f"ControllerStatus at {t - t0:.3f} s", f"DeadlineMisses {first} (lock-step)", str(v))
+        where = f"ControllerStatus at {t - t0:.3f} s"
         if (v - prev) % U32 > U32 // 2:
-            return failed(name, f"ControllerStatus at {t - t0:.3f} s", f"DeadlineMisses >= {prev}", str(v))
+            return failed(name, where, f"DeadlineMisses >= {prev}", str(v))
+        if not ctx.spec.realtime and v != first:
+            return failed(name, where, f"DeadlineMisses {first} (lock-step)", str(v))
+        bound = bisect.bisect_left(slow, t)
+        if ctx.spec.realtime and (v - first) % U32 > bound:
+            return failed(name, where, f"DeadlineMisses at most {first + bound} (+{bound}: the answers that took "
+                          f"longer than a sample period, {period * 1e3:.3g} ms, to reach the checker)", str(v))
         prev = v
     return passed(name, f"{len(statuses)} status frames: DeadlineMisses {first} .. {prev}")
 

@@ -25,8 +25,10 @@ ALLOWED: dict[str, set[str]] = {
     "reports": {"plant"},
     "cosim.errors": {"plant"},
     "cosim.log": {"cosim.errors", "fmu_export.sample_layout"},  # the one per-sample layout
-    "cosim.conformance": {"buscontract", "controller", "cosim.errors", "cosim.log"},
-    "cosim.run": {"plant", "fmu_export", "buscontract", "controller", "cosim.errors", "cosim.log"},
+    "cosim.conformance": {"buscontract", "controller.law", "cosim.errors", "cosim.log"},  # the law it holds to
+    "cosim.conformance.law_monitor": {"controller.law"},  # the online law check, standalone for the run loop
+    "cosim.run": {"plant", "fmu_export", "buscontract", "controller", "cosim.errors", "cosim.log",
+                  "cosim.conformance.law_monitor"},
     "cosim.sweep": {"plant", "fmu_export", "buscontract", "controller", "cosim.errors", "cosim.log", "cosim.run"},
     "cosim.replay": {"plant", "fmu_export", "buscontract", "controller", "cosim.errors", "cosim.log", "cosim.run"},
     "cosim.cli": {"plant", "fmu_export", "buscontract", "controller", "reports", "cosim"},

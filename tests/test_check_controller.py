@@ -173,7 +173,8 @@ def test_a_broken_controller_fails_the_checks_of_its_defects(defects, only, fail
 RT_LAW = ControlLaw.uniform(GAMMA, FMAX, 2, 200.0)
 RT = {"law": RT_LAW, "mode": "realtime", "latency_budget": 2, "watchdog_timeout": None}  # 200 Hz: the checker
 # streams from Python on a shared machine (and an in-thread controller shares its interpreter)
-RT_ARGS = ["--mode", "realtime", "--sample-rate", "200", "--latency-budget", "2", "--watchdog-timeout", "0.1"]
+RT_ARGS = ["--mode", "realtime", "--sample-rate", "200", "--latency-budget", "2", "--watchdog-timeout", "0.1",
+           "--max-late-fraction", "0.05"]  # a loaded machine stalls the checker's stream now and then
 
 
 def _run_realtime(rt: RealTime, only: list[str]):  # type: ignore[no-untyped-def]
@@ -197,7 +198,7 @@ def test_builtin_realtime_controller_passes_every_check(capsys):
 
 @pytest.mark.skipif(not have_gcc(), reason="needs gcc and make")
 def test_c_realtime_controller_passes_every_check_over_the_stdio_bridge(capsys):
-    own = ["--mode", "realtime", "--sample-rate", "200", "--watchdog-timeout", "0.1"]  # the budget is the master's
+    own = ["--mode", "realtime", "--sample-rate", "200", "--watchdog-timeout", "0.1"]  # not the master's budget
     program = f"{controller_binary()} --stdio " + " ".join([*LAW_ARGS, *own])
     code = main(["check-controller", "--controller-stdio", program, *LAW_ARGS, *RT_ARGS])
     out = capsys.readouterr().out

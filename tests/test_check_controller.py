@@ -388,11 +388,11 @@ def test_the_contracts_list_of_checks_is_the_registry():
     """docs/controller-contract.md, section 8, lists every check once, in the registry's order, and no other."""
     text = (ROOT / "docs" / "controller-contract.md").read_text(encoding="utf-8")
     block = text.split("<!-- checks -->")[1].split("<!-- /checks -->")[0]
-    listed = re.findall(r"^\s*\d+\. `([a-z0-9_]+)`", block, flags=re.M)
-    assert listed == list(ORDER)
+    listed = re.findall(r"^\d+\. `([a-z0-9_]+)` \(section ([^)]+)\): (.*)\.$", block, flags=re.M)
+    assert [name for name, _, _ in listed] == list(ORDER)
     registered = {c.name: c for c in all_checks()}
-    for name in listed:
-        assert f"(section {registered[name].section})" in block.split(f"`{name}`")[1].split("\n")[0], name
+    for name, section, rule in listed:  # the same section and rule in both
+        assert (section, rule) == (registered[name].section, registered[name].rule), name
 
 
 def test_list_checks_names_each_check_with_its_rule(capsys):

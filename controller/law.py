@@ -12,7 +12,7 @@ arguments are written.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
 #: The bus contract's actuator slots (UyfBearing1/2, ForceActuator1/2 in buscontract/rotor.dbc).
@@ -66,6 +66,12 @@ def check_sample_rate(value: float, name: str = "sample_rate") -> float:
     return float(value)
 
 
+#: each law field's check, and the name it goes by in messages (slot 2: with a "2")
+_CHECKS = {"gamma": check_gamma, "force_limit_n": check_force_limit, "delay_samples": check_delay,
+           "sample_rate_hz": check_sample_rate}
+_NAMES = {"gamma": "gamma", "force_limit_n": "force_limit", "delay_samples": "delay_samples"}
+
+
 @dataclass(frozen=True)
 class SlotLaw:
     """One actuator slot's law: gamma [N/m^3] (<= 0, hardening), force limit F_max [N], delay N [samples]."""
@@ -76,9 +82,8 @@ class SlotLaw:
 
     def checked(self, slot: int) -> SlotLaw:
         """This law with every value checked (LawError names slot ``slot``'s parameter)."""
-        return SlotLaw(check_gamma(self.gamma, _slot_name("gamma", slot)),
-                       check_force_limit(self.force_limit_n, _slot_name("force_limit", slot)),
-                       check_delay(self.delay_samples, _slot_name("delay_samples", slot)))
+        return SlotLaw(**{f.name: _CHECKS[f.name](getattr(self, f.name), _slot_name(_NAMES[f.name], slot))
+                          for f in fields(SlotLaw)})
 
 
 @dataclass(frozen=True)
@@ -136,14 +141,13 @@ class ControlLaw:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain values (the log's metadata, the run summary's JSON); :meth:`from_dict` reads them back."""
-        return {"sample_rate_hz": self.sample_rate_hz,
-                "slots": [{"gamma": s.gamma, "force_limit_n": s.force_limit_n, "delay_samples": s.delay_samples}
-                          for s in self.slots]}
+        return {"sample_rate_hz": self.sample_rate_hz, "slots": [asdict(s) for s in self.slots]}
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> ControlLaw:
+        """The law of :meth:`to_dict` (a slot field an older record lacks takes its default)."""
         try:
-            return cls(tuple(SlotLaw(float(s["gamma"]), float(s["force_limit_n"]), int(s["delay_samples"]))
+            return cls(tuple(SlotLaw(**{f.name: s[f.name] for f in fields(SlotLaw) if f.name in s})
                              for s in d["slots"]), float(d["sample_rate_hz"]))
         except (KeyError, TypeError) as exc:
             raise LawError("law", f"not a control law record: {exc!r} in {d!r}") from None
@@ -184,8 +188,6 @@ LAW_OPTIONS: tuple[LawOption, ...] = (
               "these samples)"),
 )
 
-_CHECKS = {"gamma": check_gamma, "force_limit_n": check_force_limit, "delay_samples": check_delay,
-           "sample_rate_hz": check_sample_rate}
 
 
 def parse_option(option: LawOption, raw: str) -> float | int:

@@ -165,7 +165,7 @@ def run_point(spec: SweepSpec, point: dict, out_dir: str, omega_w_rad_s: float |
     row: dict = {**point}
     try:
         scenario = resolve_scenario(spec.scenario, list(_scenario_overrides(spec, point)))
-        law = law_for_scenario(scenario, LawRequest(**{LAW_AXES[k]: v for k, v in point.items() if k in LAW_AXES}))
+        law = law_for_scenario(scenario, LawRequest.of(**{LAW_AXES[k]: v for k, v in point.items() if k in LAW_AXES}))
         kw = {RUN_AXES[k]: v for k, v in point.items() if k in RUN_AXES and k not in LAW_AXES}
         cfg = RunConfig(name="sweep", duration_s=spec.duration_s, law=law, plots=False,
                         log_dir=Path(out_dir) / "logs", **kw)
@@ -220,7 +220,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, workers: int | None = Non
 
     for p in points:  # every point's law is checked before any work (a bad value is one line, not a failed row)
         try:
-            law_for_scenario(scenario, LawRequest(**{LAW_AXES[k]: v for k, v in p.items() if k in LAW_AXES}))
+            law_for_scenario(scenario, LawRequest.of(**{LAW_AXES[k]: v for k, v in p.items() if k in LAW_AXES}))
         except ValueError as exc:
             raise SweepError(f"sweep point {p}: {exc}") from None
     todo, rows_by_key = [], {}

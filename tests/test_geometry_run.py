@@ -128,14 +128,14 @@ def test_scenario_actuators_set_the_slots_law():
     law = law_for_scenario(sc)
     assert law.force_limits_n == (50.0, 50.0) and law.delays == (1, 1)
     assert law.gammas == (-8e13, -8e13) and law.sample_rate_hz == 5000.0  # gamma 0 in the file: the run's default
-    law = law_for_scenario(sc, LawRequest(gamma=-1e13, force_limit_n=2.0, delay_samples=0))
+    law = law_for_scenario(sc, LawRequest.of(gamma=-1e13, force_limit_n=2.0, delay_samples=0))
     assert law.slots[0] == SlotLaw(-1e13, 2.0, 0) and law.uniform_slots
     sc2 = resolve_scenario(EXAMPLES / "overhung_rotor.toml", ["actuators.2.gamma=-3e13", "actuators.1.gamma=-1e13"])
     assert law_for_scenario(sc2).gammas == (-1e13, -3e13)
     with pytest.raises(SlotError, match=r"actuators.1.delay = 0.00015 s is not a whole number of samples"):
         law_for_scenario(resolve_scenario(EXAMPLES / "overhung_rotor.toml", ["actuators.1.delay=0.00015"]))
     with pytest.raises(SlotError, match=r"actuators.1.sample_rate = 5000 Hz differs from the run's sample rate"):
-        law_for_scenario(sc, LawRequest(sample_rate_hz=2000.0))
+        law_for_scenario(sc, LawRequest.of(sample_rate_hz=2000.0))
 
 
 def _direct_sampled(plan, gammas, force_limit_n: float, rate_hz: float, n: int) -> np.ndarray:

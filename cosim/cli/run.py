@@ -95,8 +95,8 @@ def law_request(args: argparse.Namespace, scenario) -> LawRequest:
     if args.gamma is not None and _gamma_set(args) and any(g != args.gamma for g in own):
         raise UserError(f"--gamma {args.gamma:g} and --set control.gamma={own[0]:g} disagree: "
                         "give one (they mean the same)")
-    return LawRequest(**{o.field: getattr(args, o.dest) for o in RUN_LAW_OPTIONS},
-                      gamma_from_scenario=_gamma_set(args))
+    return LawRequest.of(**{o.field: getattr(args, o.dest) for o in RUN_LAW_OPTIONS},
+                         gamma_from_scenario=_gamma_set(args))
 
 
 def config_from_args(args: argparse.Namespace, scenario) -> RunConfig:

@@ -17,7 +17,7 @@ from __future__ import annotations
 import functools
 import math
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 from controller.law import N_SLOTS, ControlLaw, LawError, SlotLaw
@@ -170,24 +170,44 @@ class RunConfig:
 # --------------------------------------------------------------------------- the law on each actuator slot
 @dataclass(frozen=True)
 class LawRequest:
-    """What the user gave for the law (None: not given): ``run``'s options or a sweep point's axes.
+    """What the user gave for the law (``run``'s options, a sweep point's axes): ``slot`` maps SlotLaw's fields
+    to a value for every actuator; what it leaves out each actuator keeps (its own, else the default).
 
     ``gamma_from_scenario``: the user set the actuators' gamma in the scenario (``--set control.gamma``),
     so each actuator's own gamma is meant even where it is 0.
     """
 
-    gamma: float | None = None
-    force_limit_n: float | None = None
-    delay_samples: int | None = None
+    slot: dict = field(default_factory=dict)
     sample_rate_hz: float | None = None
     gamma_from_scenario: bool = False
+
+    @classmethod
+    def of(cls, *, gamma_from_scenario: bool = False, **values) -> LawRequest:
+        """From keyword values by SlotLaw field (and ``sample_rate_hz``); None means not given."""
+        rate = values.pop("sample_rate_hz", None)
+        unknown = set(values) - {f.name for f in fields(SlotLaw)}
+        if unknown:
+            raise ValueError(f"not a law parameter: {', '.join(sorted(unknown))}")
+        return cls({k: v for k, v in values.items() if v is not None}, rate, gamma_from_scenario)
 
 
 class SlotError(ValueError):
     """The scenario's actuators and the bus's slots cannot be reconciled (the message names the key)."""
 
 
-def law_for_scenario(scenario, request: LawRequest = LawRequest()) -> ControlLaw:
+def _slot_law(request: LawRequest, own: dict) -> SlotLaw:
+    """A slot's law: the request's value of each field, else the actuator's own, else the run's default."""
+    defaults = {"gamma": DEFAULT_GAMMA, "force_limit_n": DEFAULT_FORCE_LIMIT_N}
+    values = {}
+    for f in fields(SlotLaw):
+        v = request.slot.get(f.name)
+        v = own.get(f.name) if v is None else v
+        v = defaults.get(f.name, f.default) if v is None else v
+        values[f.name] = v
+    return SlotLaw(**values)
+
+
+def law_for_scenario(scenario, request: LawRequest | None = None) -> ControlLaw:
     """The controller's law on the bus's slots for ``scenario``'s actuators (slot s carries actuator s).
 
     gamma: the request's for every actuator, else each actuator's own when the scenario gives any non-zero one
@@ -196,6 +216,7 @@ def law_for_scenario(scenario, request: LawRequest = LawRequest()) -> ControlLaw
     sample rate: the request's, else the actuators' (they must agree), else :data:`DEFAULT_SAMPLE_RATE_HZ`. A
     slot without an actuator takes slot 1's law; it measures 0 and its command is ignored.
     """
+    request = request or LawRequest()
     acts = scenario.layout.actuators
     if len(acts) > N_SLOTS:
         raise SlotError(f"actuators: the scenario has {len(acts)} actuators; a run carries at most {N_SLOTS} "
@@ -213,24 +234,19 @@ def law_for_scenario(scenario, request: LawRequest = LawRequest()) -> ControlLaw
     own_gamma = request.gamma_from_scenario or any(a.gamma != 0.0 for a in acts)
     slots = []
     for i, a in enumerate(acts, 1):
-        gamma = request.gamma if request.gamma is not None else (a.gamma if own_gamma else DEFAULT_GAMMA)
-        limit = request.force_limit_n if request.force_limit_n is not None else (
-            DEFAULT_FORCE_LIMIT_N if a.force_limit_n is None else a.force_limit_n)
-        if request.delay_samples is not None:
-            delay = request.delay_samples
-        elif a.delay_s is None:
-            delay = 0
-        else:
+        # each actuator's own settings in the scenario (only some law fields have one)
+        own: dict = {"force_limit_n": a.force_limit_n}
+        if own_gamma:
+            own["gamma"] = a.gamma
+        if a.delay_s is not None:
             n = a.delay_s * rate
             if abs(n - round(n)) > 1e-6:
                 raise SlotError(f"actuators.{i}.delay = {a.delay_s:g} s is not a whole number of samples at "
                                 f"{rate:g} Hz (the controller delays by whole samples)")
-            delay = int(round(n))
-        slots.append(SlotLaw(gamma, limit, delay))
+            own["delay_samples"] = int(round(n))
+        slots.append(_slot_law(request, own))
     if not slots:  # no actuator: both slots carry the run's (unused) law
-        slots.append(SlotLaw(DEFAULT_GAMMA if request.gamma is None else request.gamma,
-                             DEFAULT_FORCE_LIMIT_N if request.force_limit_n is None else request.force_limit_n,
-                             request.delay_samples or 0))
+        slots.append(_slot_law(request, {}))
     while len(slots) < N_SLOTS:
         slots.append(slots[0])
     try:

@@ -95,8 +95,8 @@ def law_request(args: argparse.Namespace, scenario) -> LawRequest:
     if args.gamma is not None and _gamma_set(args) and any(g != args.gamma for g in own):
         raise UserError(f"--gamma {args.gamma:g} and --set control.gamma={own[0]:g} disagree: "
                         "give one (they mean the same)")
-    return LawRequest(**{o.field: getattr(args, o.dest) for o in RUN_LAW_OPTIONS},
-                      gamma_from_scenario=_gamma_set(args))
+    return LawRequest.of(**{o.field: getattr(args, o.dest) for o in RUN_LAW_OPTIONS},
+                         gamma_from_scenario=_gamma_set(args))
 
 
 def config_from_args(args: argparse.Namespace, scenario) -> RunConfig:
@@ -166,8 +166,8 @@ def run_figures(summary: dict, rec, plan, log_path: Path) -> list[str]:
     model, op = plan.model, plan.op
     case = case_label(bearing_length_m=model.bearing.length, speed_rad_s=op.speed_rad_s,
                       omega_w_rad_s=op.omega_w_rad_s, gamma=summary["gamma"])
-    return plot_run(rec, plan.reference, model.bearing.clearance, log_path.with_suffix(""), case=case,
-                    clearances=[b.radial_clearance for b in model.layout.bearings])
+    return plot_run(rec.digest.figure_data(), plan.reference, model.bearing.clearance, log_path.with_suffix(""),
+                    case=case, clearances=[b.radial_clearance for b in model.layout.bearings])
 
 
 def _delay_text(r: dict) -> str:

@@ -86,7 +86,8 @@ def test_killed_writer_is_salvaged_and_recovered(tmp_path):
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=10)
     got = [m.data["id"] for m in read_messages(p)]
-    assert len(got) >= 5000 and got == list(range(len(got)))
+    # chunks close every 500 messages; the writer thread may not have written the last one or two yet
+    assert len(got) >= 4000 and got == list(range(len(got)))
     out = tmp_path / "recovered.mcap"
     assert recover(p, out) == len(got)
     with open(out, "rb") as fh:

@@ -63,6 +63,19 @@ def log_info(path: str | Path) -> dict:
     }
 
 
+def recover_log(path: str | Path, out: str | Path) -> dict:
+    """Every complete chunk of ``path`` into the complete file ``out`` (never the input itself): what was saved."""
+    from cosim.errors import RunFailed
+    from cosim.log.recover import recover_log as recover
+
+    try:
+        return recover(open_log_checked(path), out).as_dict()
+    except LogFormatError as exc:
+        raise ReplayError(str(exc)) from None
+    except OSError as exc:
+        raise RunFailed(f"--recover {str(out)!r}: cannot write it: {exc.strerror or exc}") from None
+
+
 def require_channel(path: str | Path, topic: str) -> None:
     """ReplayError unless the log holds at least one ``topic`` message."""
     _complete, counts, _t0, _t1 = log_statistics(path)

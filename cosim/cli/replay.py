@@ -18,7 +18,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     mode.add_argument("--to-bus", action="store_true", help="put the recorded frames back onto a bus")
     mode.add_argument("--compare", metavar="OTHER.mcap", help="differences to another run")
     mode.add_argument("--export", choices=["csv", "parquet"], help="write /plant and /can as tables")
-    mode.add_argument("--recover", metavar="OUT.mcap", help="rewrite a log cut short as a complete file")
+    mode.add_argument("--recover", metavar="OUT.mcap",
+                      help="rewrite a log cut short as a complete file (every complete chunk; never over the input)")
     p.add_argument("--rate", type=float, default=1.0, help="--to-bus: speed-up of the original timing (default 1)")
     p.add_argument("--bus", metavar="INTERFACE[:CHANNEL]", help="--to-bus: python-can bus (default: config/rotorbus)")
     p.add_argument("--out", metavar="DIR", default=".", help="--export: output folder (default .)")
@@ -66,10 +67,8 @@ def run(args: argparse.Namespace) -> int:
         d = {"files": replay.export_log(log, args.export, output_dir(args.out, "--out"))}
         text = "files written:\n" + "\n".join(f"  {p}" for p in d["files"])
     else:
-        from cosim.log.reader import recover
-
-        d = {"messages": recover(log, args.recover), "out": args.recover, "files": [args.recover]}
-        text = f"recovered {d['messages']} messages into {d['out']}"
+        d = replay.recover_log(log, args.recover)
+        text = format_recovery(d)
     if args.json:
         emit_json(d)
     else:
@@ -92,6 +91,16 @@ def format_info(d: dict) -> str:
         s = d["summary"]
         lines.append(f"summary      outcome {s.get('outcome')}, RMS {s.get('amplitude_rms_bearing1')}, "
                      f"reference {s.get('reference_amplitude_rms_bearing1')}")
+    return "\n".join(lines)
+
+
+def format_recovery(d: dict) -> str:
+    lines = [f"recovered {d['messages']} messages ({d['simulated_s']:.3f} s of simulated time, {d['chunks']} "
+             f"chunks) into {d['out']}"]
+    if d["chunks_dropped"]:
+        lines.append(f"dropped {d['chunks_dropped']} damaged chunks")
+    if d["bytes_cut"]:
+        lines.append(f"lost the last {d['bytes_cut']} bytes of the input (after its last complete record)")
     return "\n".join(lines)
 
 

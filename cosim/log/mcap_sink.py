@@ -70,6 +70,13 @@ def message_index(channel_id: int, flat) -> bytes:
     return _MESSAGE_INDEX_HEAD.pack(Opcode.MESSAGE_INDEX, 2 + 4 + n, channel_id, n) + flat.tobytes()
 
 
+def chunk_head(start: int, end: int, uncompressed_size: int, crc: int, compression: str, data_size: int) -> bytes:
+    """A Chunk record up to its compressed records (opcode 0x06): times, sizes, CRC, compression name."""
+    name = compression.encode()
+    return _CHUNK_HEAD.pack(Opcode.CHUNK, 8 + 8 + 8 + 4 + 4 + len(name) + 8 + data_size, start, end,
+                            uncompressed_size, crc) + struct.pack("<I", len(name)) + name + struct.pack("<Q", data_size)
+
+
 class ChunkSink:
     """Writes records to ``stream`` at once (see the module docstring); ``check`` runs before every chunk write."""
 
@@ -139,32 +146,35 @@ class ChunkSink:
         if self._check is not None:
             self._check()
         compressed = self._compress(data)
-        name = self._compression.encode()
-        head = _CHUNK_HEAD.pack(Opcode.CHUNK, 8 + 8 + 8 + 4 + 4 + len(name) + 8 + len(compressed), start, end,
-                                len(data), zlib.crc32(data)) + struct.pack("<I", len(name)) + name \
-            + struct.pack("<Q", len(compressed))
+        head = chunk_head(start, end, len(data), zlib.crc32(data), self._compression, len(compressed))
+        self._raw_chunk((head, compressed), {cid: message_index(cid, flat) for cid, flat in index.items()},
+                        start, end, self._compression, len(compressed), len(data))
+
+    def _raw_chunk(self, record: tuple, indexes: dict[int, bytes], start: int, end: int, compression: str,
+                   compressed_size: int, uncompressed_size: int) -> None:
+        """A whole Chunk record (``record``: its parts) and its MessageIndex records; counts from the indexes."""
         chunk_offset = self.position
-        chunk_length = len(head) + len(compressed)
-        offsets, records = {}, []
+        chunk_length = sum(len(p) for p in record)
+        offsets = {}
         position = chunk_offset + chunk_length
-        for cid, flat in index.items():
+        for cid, rec in indexes.items():
             offsets[cid] = position
-            records.append(message_index(cid, flat))
-            position += len(records[-1])
-        indexes = b"".join(records)
-        self._write(head, compressed, indexes)
+            position += len(rec)
+        self._write(*record, *indexes.values())
         self.chunk_indexes.append(ChunkIndex(
             message_start_time=start, message_end_time=end, chunk_start_offset=chunk_offset,
-            chunk_length=chunk_length, message_index_offsets=offsets, message_index_length=len(indexes),
-            compression=self._compression, compressed_size=len(compressed), uncompressed_size=len(data)))
+            chunk_length=chunk_length, message_index_offsets=offsets,
+            message_index_length=position - chunk_offset - chunk_length, compression=compression,
+            compressed_size=compressed_size, uncompressed_size=uncompressed_size))
         n = 0
         counts = self.counts
-        for cid, flat in index.items():
-            k = len(flat) // 2
+        for cid, rec in indexes.items():
+            k = (len(rec) - _MESSAGE_INDEX_HEAD.size) // 16
             counts[cid] = counts.get(cid, 0) + k
             n += k
-        self.start, self.end = (start, end) if self.message_count == 0 else (min(self.start, start),
-                                                                              max(self.end, end))
+        if n:
+            self.start, self.end = (start, end) if self.message_count == 0 else (min(self.start, start),
+                                                                                  max(self.end, end))
         self.message_count += n
 
     def _flush(self) -> None:

@@ -16,7 +16,6 @@ import numpy as np
 from mcap.reader import NonSeekingReader, make_reader
 
 from cosim.log.cdr import MessageType, parse_schema
-from cosim.log.mcap_writer import ChunkedWriter
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -225,44 +224,10 @@ def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:
 
 
 def recover(src: str | Path, dst: str | Path) -> int:
-    """Rewrite a log cut short (no footer) into a complete MCAP file; returns the messages kept."""
-    check_log(src)
-    from mcap.records import Attachment, Channel, Metadata, Schema
-    from mcap.stream_reader import StreamReader
+    """Rewrite the log ``src`` (cut short or not) as a complete file ``dst``; returns the messages kept.
 
-    schemas, channels, metadata, attachments = {}, {}, {}, []
-    count = 0
-    with open(dst, "wb") as out_fh:
-        w = ChunkedWriter(out_fh)
-        w.start(profile="ros2", library="rotor-cosim log-recover")
-        id_map: dict[int, int] = {}
-        schema_map: dict[int, int] = {}
-        with open(src, "rb") as fh:
-            try:
-                for rec in StreamReader(fh, skip_magic=False).records:
-                    if isinstance(rec, Metadata):
-                        metadata[rec.name] = dict(rec.metadata)
-                        w.add_metadata(rec.name, dict(rec.metadata))
-                    elif isinstance(rec, Attachment):
-                        attachments.append(rec.name)
-                        w.add_attachment(rec.create_time, rec.log_time, rec.name, rec.media_type, rec.data)
-                    elif isinstance(rec, Schema) and rec.id not in schema_map:
-                        schemas[rec.id] = rec
-                        schema_map[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
-                    elif isinstance(rec, Channel) and rec.id not in id_map:
-                        channels[rec.id] = rec
-                        id_map[rec.id] = w.register_channel(rec.topic, rec.message_encoding,
-                                                            schema_map.get(rec.schema_id, 0), dict(rec.metadata))
-            except Exception:  # noqa: BLE001 - truncated tail
-                pass
-        with open(src, "rb") as fh:
-            try:
-                for _schema, channel, message in NonSeekingReader(fh).iter_messages(log_time_order=False):
-                    w.add_message(id_map[channel.id], message.log_time, message.data, message.publish_time,
-                                  message.sequence)
-                    count += 1
-            except Exception:  # noqa: BLE001 - truncated tail
-                pass
-        w.add_metadata("recovery", {"source": str(src), "messages": str(count)})
-        w.finish()
-    return count
+    See :func:`cosim.log.recover.recover_log` (which also reports the simulated time saved).
+    """
+    from cosim.log.recover import recover_log
+
+    return recover_log(src, dst).messages

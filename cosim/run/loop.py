@@ -25,6 +25,7 @@ import numpy as np
 from buscontract.messages import Command, Measurement
 from cosim.log.cdr import encode_f64_block
 from cosim.log.schemas import plant_type
+from cosim.log.writer import LogWriteError
 from cosim.run.exchange import Exchange
 from cosim.run.plant_fmu import PlantError, PlantSample
 from cosim.run.tapbus import FaultPlan
@@ -384,6 +385,8 @@ def run_lockstep(plant, exchange: Exchange, log, *, speed_rad_s: float, duration
         except _Interrupted as exc:
             rec.end_reason, rec.end_detail = "interrupted", str(exc)
             slog.event(slog.last_time(), "interrupted", str(exc))
+        except LogWriteError as exc:  # raised once; later log writes do nothing, the file stays readable
+            rec.end_reason, rec.end_detail = "log_write_failed", str(exc)
         finally:
             slog.flush()
     rec.wall_s = time.perf_counter() - t_start

@@ -133,22 +133,7 @@ def _chunk_messages(fh, topics: set[str] | None):
         if ci.message_index_offsets and not (set(ci.message_index_offsets) & wanted):
             continue
         fh.seek(ci.chunk_start_offset)
-        rec = fh.read(ci.chunk_length)
-        body = memoryview(rec)[9:]  # opcode (1) + record length (8)
-        uncompressed_size = struct.unpack_from("<Q", body, 16)[0]
-        (clen,) = struct.unpack_from("<I", body, 28)
-        compression = bytes(body[32 : 32 + clen]).decode()
-        pos = 32 + clen
-        (rlen,) = struct.unpack_from("<Q", body, pos)
-        data = bytes(body[pos + 8 : pos + 8 + rlen])
-        if compression == "zstd":
-            data = dctx.decompress(data, max_output_size=uncompressed_size)
-        elif compression == "lz4":
-            import lz4.frame
-
-            data = lz4.frame.decompress(data)
-        elif compression:
-            raise LogFormatError(f"chunk compression {compression!r} is not supported")
+        data = _chunk_data(fh.read(ci.chunk_length), dctx)
         mv = memoryview(data)
         i, end = 0, len(data)
         while i < end:
@@ -162,7 +147,8 @@ def _chunk_messages(fh, topics: set[str] | None):
 
 
 def log_statistics(path: str | Path) -> tuple[bool, dict[str, int], int | None, int | None]:
-    """(complete, message count per topic, first and last log_time in ns): from the summary, else by streaming."""
+    """(complete, message count per topic, first and last log_time in ns): from the summary, else from the
+    chunks' message indexes (:func:`cosim.log.recover.salvage_statistics`): no message is decoded."""
     counts: dict[str, int] = {}
     t0 = t1 = None
     with open(path, "rb") as fh:
@@ -174,11 +160,10 @@ def log_statistics(path: str | Path) -> tuple[bool, dict[str, int], int | None, 
                 for cid, n in st.channel_message_counts.items():
                     counts[summary.channels[cid].topic] = n
                 t0, t1 = st.message_start_time, st.message_end_time
-    if not counts:  # truncated: count by streaming
-        for topic, t, _ in iter_raw(path):
-            counts[topic] = counts.get(topic, 0) + 1
-            t0 = t if t0 is None else min(t0, t)
-            t1 = t if t1 is None else max(t1, t)
+    if not counts:  # cut short: from the message indexes of its complete chunks
+        from cosim.log.recover import salvage_statistics
+
+        counts, t0, t1 = salvage_statistics(path)
     return complete, counts, t0, t1
 
 
@@ -196,11 +181,86 @@ def read_table(path: str | Path, topic: str, mtype: MessageType | None = None) -
 
 def read_tables(path: str | Path, types: dict[str, MessageType]) -> dict[str, np.ndarray]:
     """Several fixed-layout channels in one pass over the file (see :func:`read_table`)."""
+    parts: dict[str, list[np.ndarray]] = {topic: [] for topic in types}
+    for batch in iter_table_batches(path, types):
+        for topic, arr in batch.items():
+            parts[topic].append(arr)
+    return {topic: np.concatenate(parts[topic]) if parts[topic] else np.zeros(0, types[topic].numpy_dtype())
+            for topic in types}
+
+
+_BATCH_MESSAGES = 50_000  # messages per batch when a file is read message by message (salvage)
+
+
+def iter_table_batches(path: str | Path, types: dict[str, MessageType]) -> Iterator[dict[str, np.ndarray]]:
+    """Fixed-layout channels as structured arrays, a batch at a time (one chunk, or 50,000 salvaged messages):
+    bounded memory for any length of log. Each channel's rows come in file order."""
     dtypes = {topic: mt.numpy_dtype() for topic, mt in types.items()}
-    parts: dict[str, list] = {topic: [] for topic in types}
+    with open(path, "rb") as fh:
+        if is_complete(fh):
+            summary = make_reader(fh).get_summary()
+            if summary is not None and summary.chunk_indexes:
+                yield from _indexed_batches(fh, summary, dtypes)
+                return
+    parts: dict[str, list[bytes]] = {topic: [] for topic in types}
+    n = 0
     for topic, _t, data in iter_raw(path, set(types)):
-        parts[topic].append(data[4:])  # after the CDR encapsulation header
-    return {topic: np.frombuffer(b"".join(parts[topic]), dtype=dtypes[topic]) for topic in types}
+        parts[topic].append(bytes(data[4:]))  # after the CDR encapsulation header
+        n += 1
+        if n >= _BATCH_MESSAGES:
+            yield {t: np.frombuffer(b"".join(parts[t]), dtype=dtypes[t]) for t in types}
+            parts, n = {topic: [] for topic in types}, 0
+    yield {t: np.frombuffer(b"".join(parts[t]), dtype=dtypes[t]) for t in types}
+
+
+def _indexed_batches(fh, summary, dtypes: dict[str, np.dtype]) -> Iterator[dict[str, np.ndarray]]:
+    """Per chunk: decompress once, find each wanted channel's messages through its MessageIndex record and
+    gather their fixed-size payloads with one numpy indexing (no Python object per message)."""
+    import zstandard
+
+    by_id = {cid: ch.topic for cid, ch in summary.channels.items() if ch.topic in dtypes}
+    dctx = zstandard.ZstdDecompressor()
+    for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+        wanted = [cid for cid in ci.message_index_offsets if cid in by_id]
+        if not wanted:
+            continue
+        fh.seek(ci.chunk_start_offset)
+        data = _chunk_data(fh.read(ci.chunk_length), dctx)
+        raw = np.frombuffer(data, np.uint8)
+        out: dict[str, list[np.ndarray]] = {}
+        for cid in wanted:
+            topic = by_id[cid]
+            fh.seek(ci.message_index_offsets[cid])
+            _op, _len, _cid, nbytes = struct.unpack("<BQHI", fh.read(15))
+            offsets = np.frombuffer(fh.read(nbytes), "<u8").reshape(-1, 2)[:, 1].astype(np.int64)
+            offsets.sort()  # file order
+            dt = dtypes[topic]
+            record_len = raw[offsets[:, None] + np.arange(1, 9)].copy().view("<u8").ravel()
+            if np.any(record_len != 22 + 4 + dt.itemsize):
+                raise LogFormatError(f"channel {topic}: a message is not of its schema's fixed size")
+            rows = raw[offsets[:, None] + (9 + 22 + 4) + np.arange(dt.itemsize)]
+            out.setdefault(topic, []).append(rows.view(dt).ravel())
+        yield {t: np.concatenate(v) for t, v in out.items()}
+
+
+def _chunk_data(rec: bytes, dctx) -> bytes:
+    """The records of a Chunk record (``rec`` from its opcode on), decompressed (MCAP spec layout)."""
+    body = memoryview(rec)[9:]
+    uncompressed_size = struct.unpack_from("<Q", body, 16)[0]
+    (clen,) = struct.unpack_from("<I", body, 28)
+    compression = bytes(body[32 : 32 + clen]).decode()
+    pos = 32 + clen
+    (rlen,) = struct.unpack_from("<Q", body, pos)
+    data = bytes(body[pos + 8 : pos + 8 + rlen])
+    if compression == "zstd":
+        return dctx.decompress(data, max_output_size=uncompressed_size)
+    if compression == "lz4":
+        import lz4.frame
+
+        return lz4.frame.decompress(data)
+    if compression:
+        raise LogFormatError(f"chunk compression {compression!r} is not supported")
+    return data
 
 
 def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:

@@ -106,8 +106,8 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
 class _Recovery:
     """The walk: chunks checked and copied into ``sink``; schemas and channels kept for the summary."""
 
-    def __init__(self, fh, size: int, sink: ChunkSink) -> None:
-        self.fh, self.size, self.sink = fh, size, sink
+    def __init__(self, fh, size: int, sink: ChunkSink, copy: bool = True) -> None:
+        self.fh, self.size, self.sink, self.copy = fh, size, sink, copy
         self.schemas: OrderedDict[int, Schema] = OrderedDict()
         self.channels: OrderedDict[int, Channel] = OrderedDict()
         self.chunks = self.dropped = 0
@@ -118,7 +118,7 @@ class _Recovery:
         pending = None  # a chunk waiting for the message index records that follow it
         for op, offset, length in records:
             if op == Opcode.MESSAGE_INDEX and pending is not None:
-                pending[1].append(self.fh.read(length))
+                pending[2].append(self.fh.read(length))
                 self.end = offset + 9 + length
                 continue
             if pending is not None:  # another record follows: the chunk's message indexes are all there
@@ -126,11 +126,12 @@ class _Recovery:
                 pending = None
             if op in (Opcode.DATA_END, Opcode.FOOTER):
                 break  # the summary follows: rebuilt, not copied
-            body = self.fh.read(length) if op != Opcode.HEADER else b""
             self.end = offset + 9 + length
             if op == Opcode.CHUNK:
-                pending = (body, [])
-            elif op == Opcode.METADATA:
+                pending = (offset, length, [])
+                continue
+            body = self.fh.read(length) if op != Opcode.HEADER else b""
+            if op == Opcode.METADATA:
                 md = _read(body, Metadata)
                 self.sink.run("metadata", md.name, dict(md.metadata))
             elif op == Opcode.ATTACHMENT:
@@ -151,9 +152,20 @@ class _Recovery:
     def _channel(self, c: Channel) -> None:
         self.channels.setdefault(c.id, c)
 
-    def _copy(self, body: bytes, index_bodies: list[bytes], whole: bool) -> None:
+    def _copy(self, offset: int, length: int, index_bodies: list[bytes], whole: bool) -> None:
         """Check one chunk and copy it with its message indexes (rebuilt unless the source's are ``whole``
-        and will do)."""
+        and will do). Counting only (``copy`` False), a chunk with such indexes is not even decompressed."""
+        self.fh.seek(offset + 9)
+        if not self.copy and whole:
+            head = self.fh.read(_CHUNK_FIXED.size + 4)
+            start, end, usize, _crc = _CHUNK_FIXED.unpack_from(head, 0)
+            indexes = self._source_indexes(index_bodies, usize)
+            if indexes is not None:
+                self.sink.run("raw_chunk", (b"",), indexes, start, end, "", 0, usize)
+                self.chunks += 1
+                return
+            self.fh.seek(offset + 9)
+        body = self.fh.read(length)
         try:
             start, end, usize, crc = _CHUNK_FIXED.unpack_from(body, 0)
             (clen,) = struct.unpack_from("<I", body, _CHUNK_FIXED.size)
@@ -213,6 +225,30 @@ class _Recovery:
                 self._channel(_read(data[i + 9: i + 9 + length], Channel))
             i += 9 + length
         return {cid: message_index(cid, a) for cid, a in flat.items()}
+
+
+class _Nowhere(io.RawIOBase):
+    """A stream that takes every byte and keeps none (counting without writing)."""
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, b) -> int:
+        return len(b)
+
+
+def salvage_statistics(path: str | Path) -> tuple[dict[str, int], int | None, int | None]:
+    """(messages per topic, first and last log_time in ns) of the complete chunks of a log cut short, from
+    the message indexes that follow each chunk (only a chunk without whole indexes is decompressed)."""
+    with open(path, "rb") as fh:
+        size = os.fstat(fh.fileno()).st_size
+        sink = ChunkSink(_Nowhere())
+        walk = _Recovery(fh, size, sink, copy=False)
+        walk.run()
+    counts = {walk.channels[cid].topic: n for cid, n in sink.counts.items() if cid in walk.channels}
+    if not sink.message_count:
+        return counts, None, None
+    return counts, sink.start, sink.end
 
 
 def recover_log(src: str | Path, dst: str | Path) -> RecoveryReport:

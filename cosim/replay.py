@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim.errors import UserError
+from cosim.log.digest import StreamedPlant, stream_plant
 from cosim.log.reader import (
     LogFormatError,
     check_log,
@@ -200,11 +201,10 @@ def measured_summary(path: str | Path) -> dict:
 
 @dataclass(frozen=True)
 class LogFigureData:
-    """What replay's figures show of one log, read once (reports.replay_plots.plot_log draws it)."""
+    """What replay's figures show of one log, read once in bounded memory (reports.replay_plots.plot_log draws it)."""
 
     name: str  # the log's file name (figure titles, output file stems)
-    columns: PlantColumns
-    cycle_wall_s: np.ndarray
+    plant: StreamedPlant  # envelopes, the last samples, the cycle-time histogram (cosim.log.digest)
     metadata: dict
     clearances: np.ndarray
     reference: dict | None
@@ -212,8 +212,8 @@ class LogFigureData:
     whirl_frequency_source: str
 
 
-def whirl_frequency(path: str | Path) -> tuple[float | None, str]:
-    """The run summary's whirl frequency (the .json beside the log), else the one measured from the log itself."""
+def stored_whirl_frequency(path: str | Path) -> float | None:
+    """The whirl frequency of the run summary beside the log (the .json), if any."""
     import json
 
     side = Path(path).with_suffix(".json")
@@ -223,17 +223,44 @@ def whirl_frequency(path: str | Path) -> tuple[float | None, str]:
         except (OSError, ValueError):
             f = None
         if f is not None:
-            return float(f), "run summary"
+            return float(f)
+    return None
+
+
+def whirl_frequency(path: str | Path) -> tuple[float | None, str]:
+    """The run summary's whirl frequency (the .json beside the log), else the one measured from the log itself."""
+    f = stored_whirl_frequency(path)
+    if f is not None:
+        return f, "run summary"
     return measured_summary(path).get("frequency_hz"), "measured from the log"
 
 
 def figure_data(path: str | Path) -> LogFigureData:
-    """Everything replay's figures need from the log at ``path`` (and its summary beside it)."""
-    cols, cyc = plant_and_timing(path)
+    """Everything replay's figures need from the log at ``path`` (and its summary beside it), in one streamed
+    pass of bounded memory whatever the log's length (:mod:`cosim.log.digest`)."""
+    from cosim.run.summary import motion_summary
+
+    path = open_log_checked(path)
     meta = read_metadata(path)
-    f, source = whirl_frequency(path)
-    return LogFigureData(Path(path).name, cols, cyc, meta, clearances(meta, cols.n_bearings), reference_orbit(path),
-                         f, source)
+    plant_t = log_plant_type(path)
+    eps = plant_t.float_slices()["eccentricity_ratio"]
+    n_b = eps.stop - eps.start
+    cs = clearances(meta, n_b)
+    f = stored_whirl_frequency(path)
+    source = "run summary"
+    try:
+        plant = stream_plant(path, plant_t, float(cs[0]), 1.0 / f if f else None)
+    except ValueError as exc:
+        raise ReplayError(str(exc)) from None
+    ref = reference_orbit(path)
+    if f is None:  # measured on the last samples (the whole log when it is short)
+        tail = PlantColumns(plant.tail_t, plant.tail_relative, np.zeros((n_b, 0)), np.zeros((1, 0)),
+                            plant.speed_rad_s)
+        r_e, _ = equilibrium_offset(path, meta, tail, ref)
+        f = motion_summary(plant.tail_t, plant.tail_relative[0], r_e, float(cs[0]))["frequency_hz"]
+        source = "measured from the log" if plant.tail_t.size == plant.samples else \
+            f"measured from the log's last {plant.tail_t[-1] - plant.tail_t[0]:.1f} s"
+    return LogFigureData(path.name, plant, meta, cs, ref, f, source)
 
 
 def compare_logs(a: str | Path, b: str | Path) -> dict:

@@ -42,6 +42,11 @@ def fill_envelope(ax, t, y, *, period_s: float | None = None, max_windows: int =
         kw.pop("alpha", None)
         return ax.plot(t, y, lw=0.7, ls="-" if fill else "--", **kw)[0]
     tm, lo, hi = envelope(t, y, period_s if many_periods else span / max_windows)
+    return draw_band(ax, tm, lo, hi, fill=fill, **kw)
+
+
+def draw_band(ax, tm, lo, hi, *, fill: bool = True, **kw):
+    """Draw a min/max band already computed (window mid-times ``tm``); ``fill`` and ``kw`` as in fill_envelope."""
     if fill:
         kw.setdefault("lw", 0.4)
         return ax.fill_between(tm, lo, hi, **kw)
@@ -50,3 +55,11 @@ def fill_envelope(ax, t, y, *, period_s: float | None = None, max_windows: int =
     (line,) = ax.plot(tm, hi, lw=0.9, ls="--", label=label, **kw)
     ax.plot(tm, lo, lw=0.9, ls="--", **kw)
     return line
+
+
+def draw_series(ax, env, k: int = 0, *, period_s: float | None = None, **kw):
+    """Series ``k`` of an envelope record (``t``, ``lo``, ``hi``, ``whole``: cosim.log.digest.Envelope): the samples
+    through :func:`fill_envelope` when it holds them, else its band."""
+    if env.whole:
+        return fill_envelope(ax, env.t, env.lo[k], period_s=period_s, **kw)
+    return draw_band(ax, env.t, env.lo[k], env.hi[k], **kw)

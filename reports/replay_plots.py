@@ -11,7 +11,7 @@ import numpy as np
 
 from reports._pyplot import pyplot, save_png
 from reports.case import case_label, titled
-from reports.envelope import fill_envelope
+from reports.envelope import draw_series
 from reports.orbit import MEASURED_COLOUR, REFERENCE_COLOUR, bearings_figure, orbit_figure
 from reports.run_plots import force_figure
 
@@ -35,8 +35,9 @@ def log_case(meta: dict) -> str:
 def plot_log(data, out_dir: str | Path, *, keep: list | None = None) -> list[str]:
     """Time history, orbit over the reference orbit, spectrum (whirl frequency), control force, timing histogram.
 
-    ``data``: a :class:`cosim.replay.LogFigureData` (the log's /plant columns, cycle times, metadata,
-    clearances, reference orbit and whirl frequency).
+    ``data``: a :class:`cosim.replay.LogFigureData`: envelopes of the whole log, its last samples (orbits and
+    spectrum), the cycle-time histogram, metadata, clearances, reference orbit and whirl frequency. Its size
+    does not grow with the log's length.
     """
     from scipy.signal import welch
 
@@ -45,7 +46,7 @@ def plot_log(data, out_dir: str | Path, *, keep: list | None = None) -> list[str
     out_dir.mkdir(parents=True, exist_ok=True)
     path = Path(data.name)
     stem = path.stem
-    cols, cyc = data.columns, data.cycle_wall_s
+    pl = data.plant
     cs = data.clearances
     c = float(cs[0])
     ref = data.reference
@@ -58,32 +59,37 @@ def plot_log(data, out_dir: str | Path, *, keep: list | None = None) -> list[str
     def save(fig, name):
         out.append(save_png(fig, out_dir / f"{stem}-{name}.png", keep=keep))
 
-    n = len(cols.t)
+    t_first, t_last = pl.t_span
     fig, ax = plt.subplots(figsize=(8, 3.8), layout="constrained")
-    fill_envelope(ax, cols.t, np.hypot(*cols.relative1) / c, period_s=period, color=MEASURED_COLOUR,
-                  label="measured (log /plant)")
+    draw_series(ax, pl.eccentricity1, period_s=period, color=MEASURED_COLOUR, label="measured (log /plant)")
     if has_ref:
         e_ref = float(ref["eccentricity_max_bearing1"])
         ax.axhline(e_ref, color=REFERENCE_COLOUR, lw=1, ls="--", label=f"CMR reference ε_max = {e_ref:.3f}")
     ax.set_xlabel("simulated time (s)")
     ax.set_ylabel("eccentricity ratio ε, bearing 1 (-)")
-    ax.set_xlim(cols.t[0], cols.t[-1])
+    ax.set_xlim(t_first, t_last)
     fig.legend(loc="outside lower center", ncols=2, fontsize=8, frameon=False)
     ax.set_title(titled(f"Bearing 1 eccentricity: {path.name}", case), fontsize=10)
     save(fig, "time")
 
-    k0 = max(0, n - n // 5)
+    n_orbit = pl.orbit_samples
+    last = pl.tail_relative[:, :, -n_orbit:]
+    shown = "last 20 %" if n_orbit >= pl.samples // 5 else f"last {n_orbit / pl.sample_rate_hz:.1f} s"
     ref_orbit = np.array([ref["orbit_y"], ref["orbit_z"]]) if has_ref else None
-    save(orbit_figure(cols.relative1[:, k0:], ref_orbit, c, titled(f"Bearing 1 orbit: {path.name}", case)), "orbit")
+    save(orbit_figure(last[0], ref_orbit, c, titled(f"Bearing 1 orbit: {path.name}", case),
+                      measured_label=f"measured, {shown}"), "orbit")
 
-    fs = 1.0 / (cols.t[1] - cols.t[0])
-    f, p = welch((cols.relative1[0] - cols.relative1[0].mean()) * 1e6, fs=fs, nperseg=min(n, 1 << 14))
-    spin_hz = cols.speed_rad_s / (2 * np.pi)
+    fs = pl.sample_rate_hz
+    ry = pl.tail_relative[0, 0]
+    n = len(ry)
+    f, p = welch((ry - ry.mean()) * 1e6, fs=fs, nperseg=min(n, 1 << 14))
+    spin_hz = pl.speed_rad_s / (2 * np.pi)
     fig, ax = plt.subplots(figsize=(8, 3.8), layout="constrained")
-    ax.semilogy(f, p, color=MEASURED_COLOUR, lw=0.9, label="measured r_y (Welch)")
+    span = "" if n == pl.samples else f", last {n / fs:.1f} s"
+    ax.semilogy(f, p, color=MEASURED_COLOUR, lw=0.9, label=f"measured r_y (Welch{span})")
     ax.set_xlim(0, min(fs / 2, 2.5 * spin_hz))
-    shown = p[f <= ax.get_xlim()[1]]
-    top = float(shown.max()) if shown.size else 1.0
+    in_view = p[f <= ax.get_xlim()[1]]
+    top = float(in_view.max()) if in_view.size else 1.0
     ax.set_ylim(top * 10.0 ** -PSD_DECADES, top * 3)
     if f_whirl:
         ax.axvline(f_whirl, color=REFERENCE_COLOUR, lw=0.9, label=f"whirl {f_whirl:.3f} Hz ({f_source})")
@@ -95,13 +101,21 @@ def plot_log(data, out_dir: str | Path, *, keep: list | None = None) -> list[str
     ax.set_title(titled("Spectrum of bearing 1's horizontal motion", case), fontsize=10)
     save(fig, "spectrum")
 
-    save(force_figure(plt, cols.t, cols.force, period, case, "commanded control force (N)"), "force")
+    save(force_figure(plt, None, None, period, case, "commanded control force (N)", envelope=pl.force), "force")
 
-    if len(cyc):
-        us = cyc * 1e6
+    median = pl.cycle_median_s
+    if median is not None:
         fig, ax = plt.subplots(figsize=(7, 3.6), layout="constrained")
-        ax.hist(us, bins=np.logspace(np.log10(max(us.min(), 1)), np.log10(us.max() + 1), 80), color="tab:blue")
-        ax.axvline(np.median(us), color="k", lw=0.9, label=f"median {np.median(us):.0f} µs")
+        counts, edges = pl.cycle_counts, pl.cycle_edges
+        lo = max(int(np.searchsorted(edges, pl.cycle_min_s, side="right")) - 1, 0)
+        hi = int(np.searchsorted(edges, pl.cycle_max_s, side="right"))
+        group = 5  # 20 bins per decade
+        lo -= lo % group
+        k = -(-(hi - lo) // group)
+        c_grouped = np.add.reduceat(counts[lo:lo + k * group], np.arange(0, k * group, group))
+        e_grouped = edges[lo: lo + k * group + 1: group] * 1e6
+        ax.stairs(c_grouped[: len(e_grouped) - 1], e_grouped, fill=True, color="tab:blue")
+        ax.axvline(median * 1e6, color="k", lw=0.9, label=f"median {median * 1e6:.0f} µs")
         ax.axvline(1e6 / fs, color="tab:red", ls="--", lw=0.9, label=f"real-time budget {1e6 / fs:.0f} µs")
         ax.set_xscale("log")
         ax.set_xlabel("controller cycle wall time (µs)")
@@ -109,6 +123,6 @@ def plot_log(data, out_dir: str | Path, *, keep: list | None = None) -> list[str
         fig.legend(loc="outside right upper", fontsize=8, frameon=False)
         ax.set_title(titled("Co-simulation cycle time", case), fontsize=10)
         save(fig, "timing")
-    save(bearings_figure(cols.relative[:, :, k0:], None, cs,
-                         titled(f"Orbits at the {cols.n_bearings} bearings: {path.name}", case)), "bearings")
+    save(bearings_figure(last, None, cs, titled(f"Orbits at the {last.shape[0]} bearings: {path.name}", case)),
+         "bearings")
     return out

@@ -8,7 +8,7 @@ import numpy as np
 
 from reports._pyplot import pyplot, save_png
 from reports.case import titled
-from reports.envelope import fill_envelope
+from reports.envelope import draw_series, fill_envelope
 from reports.orbit import MEASURED_COLOUR, REFERENCE_COLOUR, bearings_figure, orbit_figure
 
 
@@ -56,12 +56,21 @@ def plot_run(rec, ref, clearance: float, stem: Path, *, case: str = "", keep: li
     return out
 
 
-def force_figure(plt, t: np.ndarray, force: np.ndarray, period_s: float | None, case: str, ylabel: str):
-    """Each actuator's force over time as envelopes (run and replay draw the same figure)."""
+def force_figure(plt, t: np.ndarray, force: np.ndarray, period_s: float | None, case: str, ylabel: str,
+                 envelope=None):
+    """Each actuator's force over time as envelopes (run and replay draw the same figure).
+
+    ``envelope``: the forces as a computed envelope (cosim.log.digest.Envelope) instead of ``t``, ``force``.
+    """
     fig, ax = plt.subplots(figsize=(8, 3.4), layout="constrained")
-    for k, row in enumerate(force):  # actuator k on bus slot k
+    for k in range(len(force) if envelope is None else envelope.lo.shape[0]):  # actuator k on bus slot k
         style = {"alpha": 0.6} if k == 0 else {"fill": False}
-        fill_envelope(ax, t, row, period_s=period_s, color=f"C{k}", label=f"actuator {k + 1}", **style)
+        if envelope is None:
+            fill_envelope(ax, t, force[k], period_s=period_s, color=f"C{k}", label=f"actuator {k + 1}", **style)
+        else:
+            draw_series(ax, envelope, k, period_s=period_s, color=f"C{k}", label=f"actuator {k + 1}", **style)
+    if envelope is not None:
+        t, force = envelope.t, np.concatenate([envelope.lo, envelope.hi], axis=1)
     if not np.any(force):
         ax.text(0.5, 0.62, "no control force in this run (γ = 0 or the actuator off)", transform=ax.transAxes,
                 ha="center", va="bottom", fontsize=9)

@@ -41,7 +41,8 @@ from mcap.records import (
     SummaryOffset,
 )
 
-MAGIC = b"\x89MCAP0\r\n"
+from cosim.log.checks import MAGIC
+
 COMPRESSIONS = ("zstd", "lz4", "")  # "" writes chunks uncompressed
 _MESSAGE_INDEX_HEAD = struct.Struct("<BQHI")  # opcode, record length, channel, byte length of the entries
 _CHUNK_HEAD = struct.Struct("<BQQQQI")  # opcode, record length, start, end, uncompressed size, uncompressed CRC

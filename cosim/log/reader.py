@@ -16,13 +16,10 @@ import numpy as np
 from mcap.reader import NonSeekingReader, make_reader
 
 from cosim.log.cdr import MessageType, parse_schema
+from cosim.log.checks import MAGIC, LogFormatError, check_log, is_complete
 
-MAGIC = b"\x89MCAP0\r\n"
-
-
-class LogFormatError(ValueError):
-    """The file is not an MCAP run log (empty, another format, or no channel of that name)."""
-
+__all__ = ["MAGIC", "LogFormatError", "LogMessage", "check_log", "is_complete", "iter_raw", "iter_table_batches",
+           "log_statistics", "read_messages", "read_metadata", "read_table", "read_tables", "recover"]
 
 @dataclass(frozen=True)
 class LogMessage:
@@ -61,33 +58,6 @@ def _salvage(path, decode):
                 yield decode(schema, channel, message)
         except Exception:  # noqa: BLE001 - a truncated tail ends the salvage, by design
             return
-
-
-def is_complete(fh) -> bool:
-    """True when the file ends with the MCAP magic (the writer finished)."""
-    pos = fh.tell()
-    try:
-        fh.seek(0, 2)
-        size = fh.tell()
-        if size < 16:
-            return False
-        fh.seek(size - 8)
-        return fh.read(8) == MAGIC
-    finally:
-        fh.seek(pos)
-
-
-def check_log(path: str | Path) -> None:
-    """Raise :class:`LogFormatError` unless ``path`` is a non-empty file starting with the MCAP magic."""
-    path = Path(path)
-    if not path.is_file():
-        raise LogFormatError(f"log {str(path)!r} does not exist or is not a file")
-    with open(path, "rb") as fh:
-        head = fh.read(len(MAGIC))
-    if not head:
-        raise LogFormatError(f"log {str(path)!r} is empty")
-    if head != MAGIC:
-        raise LogFormatError(f"{str(path)!r} is not an MCAP file (it does not start with the MCAP magic)")
 
 
 def iter_raw(path: str | Path, topics: set[str] | None = None) -> Iterator[tuple[str, int, memoryview | bytes]]:
@@ -194,7 +164,7 @@ _BATCH_MESSAGES = 50_000  # messages per batch when a file is read message by me
 
 def iter_table_batches(path: str | Path, types: dict[str, MessageType]) -> Iterator[dict[str, np.ndarray]]:
     """Fixed-layout channels as structured arrays, a batch at a time (one chunk, or 50,000 salvaged messages):
-    bounded memory for any length of log. Each channel's rows come in file order."""
+    bounded memory for any length of log. Every batch has every channel (maybe no rows); rows come in file order."""
     dtypes = {topic: mt.numpy_dtype() for topic, mt in types.items()}
     with open(path, "rb") as fh:
         if is_complete(fh):
@@ -240,7 +210,7 @@ def _indexed_batches(fh, summary, dtypes: dict[str, np.dtype]) -> Iterator[dict[
                 raise LogFormatError(f"channel {topic}: a message is not of its schema's fixed size")
             rows = raw[offsets[:, None] + (9 + 22 + 4) + np.arange(dt.itemsize)]
             out.setdefault(topic, []).append(rows.view(dt).ravel())
-        yield {t: np.concatenate(v) for t, v in out.items()}
+        yield {t: np.concatenate(out[t]) if t in out else np.zeros(0, dt) for t, dt in dtypes.items()}
 
 
 def _chunk_data(rec: bytes, dctx) -> bytes:

@@ -28,8 +28,8 @@ from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import Attachment, Channel, Metadata, Schema
 
+from cosim.log.checks import LogFormatError, check_log
 from cosim.log.mcap_sink import MAGIC, ChunkSink, chunk_head, message_index
-from cosim.log.reader import LogFormatError, check_log
 
 _HEAD = struct.Struct("<BQ")
 _CHUNK_FIXED = struct.Struct("<QQQI")  # start, end, uncompressed size, uncompressed CRC

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import resource
 import statistics
 import subprocess
 import sys
@@ -42,23 +41,27 @@ def one(path: Path, seconds: float, rate: float) -> dict:
             "write_s_per_sim_s": sum(costs) / seconds, "wall_s": wall, "bytes_per_sim_s": size / seconds}
 
 
+def _peak_rss_run(cmd: list[str]) -> tuple[int, float, int]:
+    """(exit code, wall s, peak RSS in kB) of ``cmd`` in a fresh child (its own getrusage, via a wrapper)."""
+    wrapper = ("import resource, subprocess, sys, time; t = time.perf_counter(); "
+               "r = subprocess.run(sys.argv[1:], stdout=subprocess.DEVNULL); "
+               "print(r.returncode, time.perf_counter() - t, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)")
+    out = subprocess.run([sys.executable, "-c", wrapper, *cmd], capture_output=True, text=True, check=True).stdout
+    code, wall, rss = out.split()
+    return int(code), float(wall), int(rss)
+
+
 def hour(path: Path) -> None:
-    """A one-hour synthetic log, then replay --info and --plot on it with /usr/bin/time-like figures."""
+    """A one-hour synthetic log, then replay --info and --plot on it: wall time and peak RSS of each."""
     if not path.exists():
         t0 = time.perf_counter()
         synthetic_log(path, 3600.0, 5000.0)
-        print(f"wrote {path}: {path.stat().st_size / 1e9:.2f} GB in {time.perf_counter() - t0:.0f} s")
+        print(f"wrote {path}: {path.stat().st_size / 1e9:.2f} GB in {time.perf_counter() - t0:.0f} s", flush=True)
     exe = str(Path(sys.executable).parent / "rotor-cosim")
     with tempfile.TemporaryDirectory() as out:
         for mode in (["--info"], ["--plot", out]):
-            t0 = time.perf_counter()
-            before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-            r = subprocess.run([exe, "replay", str(path), *mode], capture_output=True, text=True)
-            rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-            print(f"replay {' '.join(mode[:1])}: exit {r.returncode}, {time.perf_counter() - t0:.1f} s, peak RSS "
-                  f"{rss / 1024:.0f} MB{'' if rss > before else ' (no higher than an earlier child)'}")
-            if r.returncode:
-                print(r.stderr[-2000:])
+            code, wall, rss = _peak_rss_run([exe, "replay", str(path), *mode])
+            print(f"replay {mode[0]}: exit {code}, {wall:.1f} s, peak RSS {rss / 1024:.0f} MB", flush=True)
 
 
 def main() -> None:

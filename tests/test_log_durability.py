@@ -372,3 +372,35 @@ def test_threaded_writer_writes_the_bytes_of_the_mcap_package_writer(background)
     _write_sample_file(ChunkedWriter(ours, chunk_size=1 << 16, background=background))
     _write_sample_file(Writer(theirs, chunk_size=1 << 16, compression=CompressionType.ZSTD))
     assert ours.getvalue() == theirs.getvalue()
+
+
+@pytest.mark.slow
+def test_run_over_a_file_size_limit_ends_log_write_failed_with_its_summary(tmp_path):
+    """Oracle: the run contract under RLIMIT_FSIZE (the child ignores SIGXFSZ, as Python does by default): exit 1,
+    end_reason log_write_failed with one line naming the log and the reason, the summary printed and its JSON
+    written, the log readable by replay --info up to the limit, no process left behind."""
+    import resource
+
+    log = tmp_path / "limited.mcap"
+    limit = 2_000_000  # above the bus ring's file, below the log of 4 s at 2 kHz
+
+    def limited() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    cmd = [*CLI, "run", "--set", "bearing.length=0.0175", "--speed-offset-rpm", "2", "--gamma", "-8e13",
+           "--duration", "4", "--sample-rate", "2000", "--no-plots", "--log", str(log)]
+    r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=300, preexec_fn=limited,
+                       env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert r.returncode == 1, r.stderr
+    assert "Traceback" not in r.stderr
+    outcome = [line for line in r.stdout.splitlines() if line.startswith("outcome")]
+    assert len(outcome) == 1 and "log_write_failed" in outcome[0] and "File too large" in outcome[0]
+    assert str(log) in outcome[0] and "measured" in r.stdout  # the summary is printed
+    summary = json.loads(log.with_suffix(".json").read_text())
+    assert summary["end_reason"] == "log_write_failed" and summary["timing"]["cycles"] < 8000
+    assert log.stat().st_size <= limit
+    info = _cli("replay", str(log), "--info", "--json")
+    assert info.returncode == 0, info.stderr
+    kept = json.loads(info.stdout)["simulated_s"]
+    assert 0.5 < kept < 4.0

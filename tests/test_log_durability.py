@@ -382,14 +382,14 @@ def test_run_over_a_file_size_limit_ends_log_write_failed_with_its_summary(tmp_p
     import resource
 
     log = tmp_path / "limited.mcap"
-    limit = 2_000_000  # above the bus ring's file, below the log of 4 s at 2 kHz
+    limit = 7_000_000  # above the bus ring's file (6.3 MB), below the log of 8 s at 5 kHz (12 MB)
 
     def limited() -> None:
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
 
     cmd = [*CLI, "run", "--set", "bearing.length=0.0175", "--speed-offset-rpm", "2", "--gamma", "-8e13",
-           "--duration", "4", "--sample-rate", "2000", "--no-plots", "--log", str(log)]
+           "--duration", "8", "--no-plots", "--log", str(log)]
     r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=300, preexec_fn=limited,
                        env=dict(os.environ, PYTHONPATH=str(ROOT)))
     assert r.returncode == 1, r.stderr
@@ -398,9 +398,9 @@ def test_run_over_a_file_size_limit_ends_log_write_failed_with_its_summary(tmp_p
     assert len(outcome) == 1 and "log_write_failed" in outcome[0] and "File too large" in outcome[0]
     assert str(log) in outcome[0] and "measured" in r.stdout  # the summary is printed
     summary = json.loads(log.with_suffix(".json").read_text())
-    assert summary["end_reason"] == "log_write_failed" and summary["timing"]["cycles"] < 8000
+    assert summary["end_reason"] == "log_write_failed" and summary["timing"]["cycles"] < 40000
     assert log.stat().st_size <= limit
     info = _cli("replay", str(log), "--info", "--json")
     assert info.returncode == 0, info.stderr
     kept = json.loads(info.stdout)["simulated_s"]
-    assert 0.5 < kept < 4.0
+    assert 2.0 < kept < 8.0

@@ -83,9 +83,10 @@ class RunLog:
             sid = self._w.register_schema(name=mtype.name, encoding="ros2msg", data=mtype.schema_text.encode())
             self._channels[topic] = self._w.register_channel(topic=topic, message_encoding="cdr", schema_id=sid)
         self._count = 0
-        self._since_flush = 0
         self._last_flush = time.monotonic()
         self._flush_every_messages = flush_every_messages or (1 << 62)
+        self._flush_at = self._flush_every_messages  # message count of the next flush by count
+        self._next_check = min(256, self._flush_at)
         self._flush_every_s = flush_every_s
         self._closed = False
         self._raised = False
@@ -113,14 +114,14 @@ class RunLog:
         if self._sink.error is not None:
             self._fail()
             return
-        t = ns(t_s)
-        self._w.add_message(self._channels[topic], log_time=t, data=payload, publish_time=t, sequence=self._count)
-        self._count += 1
-        self._since_flush += 1
-        if self._since_flush >= self._flush_every_messages or (
-            self._since_flush & 255 == 0 and time.monotonic() - self._last_flush > self._flush_every_s
-        ):
-            self.flush()
+        t = round(t_s * 1e9)  # ns(t_s), inline: the hot path
+        count = self._count
+        self._w.add_message(self._channels[topic], t, payload, t, count)
+        self._count = count = count + 1
+        if count >= self._next_check:  # every 256 messages: the wall-clock flush; or the message-count one
+            self._next_check = min(count + 256, self._flush_at)
+            if count >= self._flush_at or time.monotonic() - self._last_flush > self._flush_every_s:
+                self.flush()
 
     def _fail(self) -> None:
         if not self._raised:
@@ -132,7 +133,8 @@ class RunLog:
             self._fail()
             return
         self._w.flush()
-        self._since_flush = 0
+        self._flush_at = self._count + self._flush_every_messages
+        self._next_check = min(self._count + 256, self._flush_at)
         self._last_flush = time.monotonic()
 
     @property

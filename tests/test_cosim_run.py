@@ -171,6 +171,8 @@ def test_summary_json_written(base):
         d = json.load(fh)
     for key in ("amplitude_rms_bearing1", "reference_amplitude_rms_bearing1", "log_path", "timing", "bus"):
         assert key in d
+    size = os.path.getsize(r["log_path"])  # the log's bytes per simulated second (issue 26)
+    assert d["log_bytes"] == size and d["log_bytes_per_simulated_s"] == pytest.approx(size / d["simulated_s"])
 
 
 def test_realtime_mode_paces_to_the_wall_clock_and_counts_misses(base):

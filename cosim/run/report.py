@@ -98,4 +98,7 @@ def summarize(plan: RunPlan, rec: RunRecord, cfg: RunConfig, stats: dict, tap: T
         out["bus"] = {"frames_tx": tap.frames_tx, "frames_rx": tap.frames_rx,
                       "missed_commands": rec.missed_commands, "injected": tap.counts.to_dict()}
     out["controller"] = stats
+    if log_path is not None and Path(log_path).is_file() and out["simulated_s"] > 0:  # the closed log's size
+        size = Path(log_path).stat().st_size  # = RunLog.bytes_written
+        out["log_bytes"], out["log_bytes_per_simulated_s"] = size, size / out["simulated_s"]
     return out

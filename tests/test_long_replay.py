@@ -123,3 +123,23 @@ def test_envelope_band_holds_every_sample(short_and_long):
     for k in (0, 7, 31):
         sel = w == k
         assert env.lo[0, k] == y[sel].min() and env.hi[0, k] == y[sel].max()
+
+
+def test_info_of_a_cut_log_decodes_no_message(short_and_long, monkeypatch):
+    """Oracle: the complete log's metadata and statistics. --info on a cut log reads its top-level records and
+    message indexes only: streaming any record reader fails the test."""
+    import mcap.stream_reader
+
+    full = replay.log_info(short_and_long[0])
+    data = short_and_long[0].read_bytes()
+    cut = short_and_long[0].with_name("cut-info.mcap")
+    cut.write_bytes(data[: len(data) // 2])
+
+    def no(*_a, **_k):
+        raise AssertionError("--info streamed the records")
+
+    monkeypatch.setattr(reader, "iter_raw", no)
+    monkeypatch.setattr(mcap.stream_reader.StreamReader, "__init__", no)
+    info = replay.log_info(cut)
+    assert not info["complete"] and info["run"] == full["run"] and info["scenario"] == full["scenario"]
+    assert 0 < info["channels"]["/plant"] < full["channels"]["/plant"]

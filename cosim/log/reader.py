@@ -234,23 +234,17 @@ def _chunk_data(rec: bytes, dctx) -> bytes:
 
 
 def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:
-    """Metadata records: from the summary index of a complete file, else by streaming (salvaged files)."""
-    from mcap.records import Metadata
-    from mcap.stream_reader import StreamReader
-
+    """Metadata records: from the summary index of a complete file, else from the top-level records of a cut
+    one (:func:`cosim.log.recover.salvage_metadata`: no chunk is read)."""
     out: dict[str, dict[str, str]] = {}
     with open(path, "rb") as fh:
         if is_complete(fh):  # the summary indexes the metadata: no need to read the chunks
             for md in make_reader(fh).iter_metadata():
                 out[md.name] = dict(md.metadata)
             return out
-        try:
-            for rec in StreamReader(fh, skip_magic=False).records:
-                if isinstance(rec, Metadata):
-                    out[rec.name] = dict(rec.metadata)
-        except Exception:  # noqa: BLE001 - truncated tail
-            pass
-    return out
+    from cosim.log.recover import salvage_metadata
+
+    return salvage_metadata(path)
 
 
 def recover(src: str | Path, dst: str | Path) -> int:

@@ -251,6 +251,20 @@ def salvage_statistics(path: str | Path) -> tuple[dict[str, int], int | None, in
     return counts, sink.start, sink.end
 
 
+def salvage_metadata(path: str | Path) -> dict[str, dict[str, str]]:
+    """The metadata records of a log cut short, from its top-level records (no chunk is read)."""
+    out: dict[str, dict[str, str]] = {}
+    with open(path, "rb") as fh:
+        size = os.fstat(fh.fileno()).st_size
+        for op, _offset, length in scan(fh, size):
+            if op == Opcode.METADATA:
+                md = _read(fh.read(length), Metadata)
+                out[md.name] = dict(md.metadata)
+            elif op in (Opcode.DATA_END, Opcode.FOOTER):
+                break
+    return out
+
+
 def recover_log(src: str | Path, dst: str | Path) -> RecoveryReport:
     """Rewrite the log ``src`` (cut short or not) as a complete MCAP file ``dst``; see the module docstring."""
     check_log(src)

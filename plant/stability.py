@@ -1,4 +1,7 @@
-"""Stability analysis of a scenario: equilibrium, instability speed, Campbell data with tracked modes."""
+"""Stability analysis of a scenario: equilibrium, instability speed, Campbell data with tracked modes.
+
+Layer 3 (model): may import layers 0-3 (jets, reduction core, actuator, model).
+"""
 
 from __future__ import annotations
 
@@ -10,8 +13,6 @@ from plant.equilibrium import Equilibrium, solve_equilibrium
 from plant.linear import InstabilityResult, instability_speed
 from plant.model import RotorModel, build_model
 from plant.scenario import Scenario
-
-RPM_PER_RAD_S = 30.0 / np.pi
 
 
 @dataclass(frozen=True)

@@ -6,10 +6,10 @@ import pytest
 
 from buscontract.messages import ControllerState, Measurement
 from controller.core import ControllerCore, CoreConfig, Mode
-from controller.law import CubicLaw, LawParams
-from controller.watchdog import TickScheduler, Watchdog, WatchdogState
+from controller.law import ControlLaw, CubicLaw
+from controller.watchdog import Watchdog, WatchdogState
 
-PARAMS = LawParams(-8e13, 50.0, 1)
+PARAMS = ControlLaw.uniform(-8e13, 50.0, 1, 1000.0)
 
 
 def meas(k: int, u: float = 1e-5) -> Measurement:
@@ -28,20 +28,10 @@ def test_watchdog_trips_after_timeout_and_recovers() -> None:
     assert wd.feed(0.6) and wd.healthy and (wd.trips, wd.recoveries) == (1, 1)
 
 
-def test_tick_scheduler_counts_skipped_and_late_ticks() -> None:
-    """Oracle: tick k due at k*T, deadline (k+1)*T; skipped and late ticks are misses."""
-    s = TickScheduler(0.001, 0.0)
-    assert s.on_wake(0.0) == 0 and not s.complete(0.0005)
-    assert s.on_wake(0.0009) == -1
-    assert s.on_wake(0.0035) == 3 and s.misses == 2  # ticks 1 and 2 skipped
-    assert s.complete(0.0041) and s.misses == 3  # deadline of tick 3 was 0.004
-    assert s.next_release == pytest.approx(0.004)
-
-
 def test_lockstep_failsafe_frame_keeps_the_answers_reproducible() -> None:
     """Oracle: lock-step contract — a watchdog trip sends one zero-force failsafe command and
     leaves the law untouched, so the answers equal an uninterrupted run bit for bit."""
-    core = ControllerCore(CoreConfig(PARAMS, Mode.LOCKSTEP, 1000.0, watchdog_timeout=1.0))
+    core = ControllerCore(CoreConfig(PARAMS, Mode.LOCKSTEP, watchdog_timeout=1.0))
     ref = CubicLaw(PARAMS)
     us = [1e-5, 3e-5, 1e-4, -2e-5]
     got = [core.on_measurement(meas(0, us[0]), 0.0), core.on_measurement(meas(1, us[1]), 0.5)]
@@ -58,46 +48,35 @@ def test_lockstep_failsafe_frame_keeps_the_answers_reproducible() -> None:
     assert s.commands_sent == 5 and s.control_samples == 4
 
 
-def test_realtime_ticks_hold_latest_sample_and_fail_safe() -> None:
-    """Oracle: real-time contract — zero-order hold of the latest sample, failsafe before the
-    first sample and after the timeout, delay line emptied on a trip."""
-    core = ControllerCore(CoreConfig(LawParams(-8e13, 50.0, 0), Mode.REALTIME, 1000.0,
-                                     watchdog_timeout=0.01))
-    first = core.on_tick(0.000)
-    assert first.failsafe and first.force == (0.0, 0.0)
-    assert core.state is ControllerState.INIT
-    assert core.on_measurement(meas(7, 5e-5), 0.0005) is None
-    a, b = core.on_tick(0.001), core.on_tick(0.002)
-    assert not a.failsafe and a.force == b.force == pytest.approx((-10.0, 10.0))
-    assert a.sample_index == b.sample_index == 7
-    tripped = core.on_tick(0.0106)
-    assert tripped.failsafe and tripped.force == (0.0, 0.0) and tripped.sample_index == 7
+def test_realtime_answers_each_measurement_and_fails_safe() -> None:
+    """Oracle: the real-time contract (docs/controller-contract.md, section 6) -- every measurement is
+    answered at once with the law of sample k - N, exactly as in lock-step (the master applies it at
+    k + L); a trip sends one zero-force failsafe command echoing the last sample and empties the line."""
+    law = ControlLaw.uniform(-8e13, 50.0, 2, 1000.0)
+    core = ControllerCore(CoreConfig(law, Mode.REALTIME, watchdog_timeout=0.01))
+    lock = ControllerCore(CoreConfig(law, Mode.LOCKSTEP, watchdog_timeout=0.01))
+    us = [5e-5, 1e-4, -3e-5, 2e-5]
+    rt = [core.on_measurement(meas(k, u), 0.001 * k) for k, u in enumerate(us)]
+    assert rt == [lock.on_measurement(meas(k, u), 0.001 * k) for k, u in enumerate(us)]
+    assert [c.force[0] for c in rt] == [0.0, 0.0, -10.0, -50.0] and rt[3].saturated == (True, True)
+    assert core.state is ControllerState.RUNNING and core.poll_watchdog(0.012) is None
+    tripped = core.poll_watchdog(0.0131)
+    assert tripped.failsafe and tripped.force == (0.0, 0.0) and tripped.sample_index == 3
     assert core.state is ControllerState.FAILSAFE and core.stats.watchdog_trips == 1
-    core.on_measurement(meas(8, 1e-4), 0.02)
-    back = core.on_tick(0.021)
-    assert not back.failsafe and back.force == (-50.0, 50.0) and back.saturated == (True, True)
-
-
-def test_realtime_trip_clears_delayed_forces() -> None:
-    """Oracle: after a trip with N = 2, the first two ticks after recovery send zero force."""
-    core = ControllerCore(CoreConfig(LawParams(-8e13, 50.0, 2), Mode.REALTIME, 1000.0,
-                                     watchdog_timeout=0.01))
-    core.on_measurement(meas(1, 1e-4), 0.0)
-    for t in (0.001, 0.002, 0.003):
-        core.on_tick(t)
-    assert core.on_tick(0.004).force == (-50.0, 50.0)
-    assert core.on_tick(0.02).failsafe
-    core.on_measurement(meas(2, 1e-4), 0.03)
-    assert [core.on_tick(t).force for t in (0.031, 0.032, 0.033)] == [
-        (0.0, 0.0), (0.0, 0.0), (-50.0, 50.0)]
+    assert core.poll_watchdog(0.5) is None  # one failsafe command per trip
+    back = [core.on_measurement(meas(10 + k, 1e-4), 0.02 + 0.001 * k).force for k in range(3)]
+    assert back == [(0.0, 0.0), (0.0, 0.0), (-50.0, 50.0)]  # the line was emptied: no stale force returns
+    core.answered_late(1.0, 1.0 + 0.0011)  # answered more than one period after it arrived
+    core.answered_late(2.0, 2.0 + 0.0009)
+    assert core.stats.deadline_misses == 1
 
 
 def test_core_config_validation() -> None:
     """Oracle: parameter ranges — sample rate (0, 1e5] Hz, watchdog (0, 3600] s."""
     with pytest.raises(ValueError, match="sample_rate must be in"):
-        CoreConfig(PARAMS, sample_rate=0.0)
+        PARAMS.with_sample_rate(0.0)
     with pytest.raises(ValueError, match="watchdog_timeout must be in"):
         CoreConfig(PARAMS, watchdog_timeout=-1.0)
-    assert CoreConfig(PARAMS, Mode.REALTIME, 5000.0).timeout == pytest.approx(0.05)
-    assert CoreConfig(PARAMS, Mode.REALTIME, 100.0).timeout == pytest.approx(0.2)
-    assert CoreConfig(PARAMS, Mode.LOCKSTEP, 100.0).timeout == 1.0
+    assert CoreConfig(PARAMS.with_sample_rate(5000.0), Mode.REALTIME).timeout == pytest.approx(0.05)
+    assert CoreConfig(PARAMS.with_sample_rate(100.0), Mode.REALTIME).timeout == pytest.approx(0.2)
+    assert CoreConfig(PARAMS.with_sample_rate(100.0), Mode.LOCKSTEP).timeout == 1.0

@@ -15,5 +15,6 @@ the rest, and :func:`.recover.recover_log` copies every complete chunk into a ne
 over its input). A write that fails raises :class:`.writer.LogWriteError` once and leaves the file
 readable up to its last complete chunk.
 
-May import: nothing of the project but cosim.errors (it is the bottom room of cosim/).
+May import: nothing of the project but cosim.errors and fmu_export.sample_layout (the one per-sample layout,
+which /plant stores in the FMU's own order); it is the bottom room of cosim/.
 """

@@ -16,14 +16,10 @@ import numpy as np
 from mcap.reader import NonSeekingReader, make_reader
 
 from cosim.log.cdr import MessageType, parse_schema
-from cosim.log.mcap_writer import ChunkedWriter
+from cosim.log.checks import MAGIC, LogFormatError, check_log, is_complete
 
-MAGIC = b"\x89MCAP0\r\n"
-
-
-class LogFormatError(ValueError):
-    """The file is not an MCAP run log (empty, another format, or no channel of that name)."""
-
+__all__ = ["MAGIC", "LogFormatError", "LogMessage", "check_log", "is_complete", "iter_raw", "iter_table_batches",
+           "log_statistics", "read_messages", "read_metadata", "read_table", "read_tables", "recover"]
 
 @dataclass(frozen=True)
 class LogMessage:
@@ -62,33 +58,6 @@ def _salvage(path, decode):
                 yield decode(schema, channel, message)
         except Exception:  # noqa: BLE001 - a truncated tail ends the salvage, by design
             return
-
-
-def is_complete(fh) -> bool:
-    """True when the file ends with the MCAP magic (the writer finished)."""
-    pos = fh.tell()
-    try:
-        fh.seek(0, 2)
-        size = fh.tell()
-        if size < 16:
-            return False
-        fh.seek(size - 8)
-        return fh.read(8) == MAGIC
-    finally:
-        fh.seek(pos)
-
-
-def check_log(path: str | Path) -> None:
-    """Raise :class:`LogFormatError` unless ``path`` is a non-empty file starting with the MCAP magic."""
-    path = Path(path)
-    if not path.is_file():
-        raise LogFormatError(f"log {str(path)!r} does not exist or is not a file")
-    with open(path, "rb") as fh:
-        head = fh.read(len(MAGIC))
-    if not head:
-        raise LogFormatError(f"log {str(path)!r} is empty")
-    if head != MAGIC:
-        raise LogFormatError(f"{str(path)!r} is not an MCAP file (it does not start with the MCAP magic)")
 
 
 def iter_raw(path: str | Path, topics: set[str] | None = None) -> Iterator[tuple[str, int, memoryview | bytes]]:
@@ -134,22 +103,7 @@ def _chunk_messages(fh, topics: set[str] | None):
         if ci.message_index_offsets and not (set(ci.message_index_offsets) & wanted):
             continue
         fh.seek(ci.chunk_start_offset)
-        rec = fh.read(ci.chunk_length)
-        body = memoryview(rec)[9:]  # opcode (1) + record length (8)
-        uncompressed_size = struct.unpack_from("<Q", body, 16)[0]
-        (clen,) = struct.unpack_from("<I", body, 28)
-        compression = bytes(body[32 : 32 + clen]).decode()
-        pos = 32 + clen
-        (rlen,) = struct.unpack_from("<Q", body, pos)
-        data = bytes(body[pos + 8 : pos + 8 + rlen])
-        if compression == "zstd":
-            data = dctx.decompress(data, max_output_size=uncompressed_size)
-        elif compression == "lz4":
-            import lz4.frame
-
-            data = lz4.frame.decompress(data)
-        elif compression:
-            raise LogFormatError(f"chunk compression {compression!r} is not supported")
+        data = _chunk_data(fh.read(ci.chunk_length), dctx)
         mv = memoryview(data)
         i, end = 0, len(data)
         while i < end:
@@ -163,7 +117,8 @@ def _chunk_messages(fh, topics: set[str] | None):
 
 
 def log_statistics(path: str | Path) -> tuple[bool, dict[str, int], int | None, int | None]:
-    """(complete, message count per topic, first and last log_time in ns): from the summary, else by streaming."""
+    """(complete, message count per topic, first and last log_time in ns): from the summary, else from the
+    chunks' message indexes (:func:`cosim.log.recover.salvage_statistics`): no message is decoded."""
     counts: dict[str, int] = {}
     t0 = t1 = None
     with open(path, "rb") as fh:
@@ -175,11 +130,10 @@ def log_statistics(path: str | Path) -> tuple[bool, dict[str, int], int | None, 
                 for cid, n in st.channel_message_counts.items():
                     counts[summary.channels[cid].topic] = n
                 t0, t1 = st.message_start_time, st.message_end_time
-    if not counts:  # truncated: count by streaming
-        for topic, t, _ in iter_raw(path):
-            counts[topic] = counts.get(topic, 0) + 1
-            t0 = t if t0 is None else min(t0, t)
-            t1 = t if t1 is None else max(t1, t)
+    if not counts:  # cut short: from the message indexes of its complete chunks
+        from cosim.log.recover import salvage_statistics
+
+        counts, t0, t1 = salvage_statistics(path)
     return complete, counts, t0, t1
 
 
@@ -197,72 +151,107 @@ def read_table(path: str | Path, topic: str, mtype: MessageType | None = None) -
 
 def read_tables(path: str | Path, types: dict[str, MessageType]) -> dict[str, np.ndarray]:
     """Several fixed-layout channels in one pass over the file (see :func:`read_table`)."""
+    parts: dict[str, list[np.ndarray]] = {topic: [] for topic in types}
+    for batch in iter_table_batches(path, types):
+        for topic, arr in batch.items():
+            parts[topic].append(arr)
+    return {topic: np.concatenate(parts[topic]) if parts[topic] else np.zeros(0, types[topic].numpy_dtype())
+            for topic in types}
+
+
+_BATCH_MESSAGES = 50_000  # messages per batch when a file is read message by message (salvage)
+
+
+def iter_table_batches(path: str | Path, types: dict[str, MessageType]) -> Iterator[dict[str, np.ndarray]]:
+    """Fixed-layout channels as structured arrays, a batch at a time (one chunk, or 50,000 salvaged messages):
+    bounded memory for any length of log. Every batch has every channel (maybe no rows); rows come in file order."""
     dtypes = {topic: mt.numpy_dtype() for topic, mt in types.items()}
-    parts: dict[str, list] = {topic: [] for topic in types}
+    with open(path, "rb") as fh:
+        if is_complete(fh):
+            summary = make_reader(fh).get_summary()
+            if summary is not None and summary.chunk_indexes:
+                yield from _indexed_batches(fh, summary, dtypes)
+                return
+    parts: dict[str, list[bytes]] = {topic: [] for topic in types}
+    n = 0
     for topic, _t, data in iter_raw(path, set(types)):
-        parts[topic].append(data[4:])  # after the CDR encapsulation header
-    return {topic: np.frombuffer(b"".join(parts[topic]), dtype=dtypes[topic]) for topic in types}
+        parts[topic].append(bytes(data[4:]))  # after the CDR encapsulation header
+        n += 1
+        if n >= _BATCH_MESSAGES:
+            yield {t: np.frombuffer(b"".join(parts[t]), dtype=dtypes[t]) for t in types}
+            parts, n = {topic: [] for topic in types}, 0
+    yield {t: np.frombuffer(b"".join(parts[t]), dtype=dtypes[t]) for t in types}
+
+
+def _indexed_batches(fh, summary, dtypes: dict[str, np.dtype]) -> Iterator[dict[str, np.ndarray]]:
+    """Per chunk: decompress once, find each wanted channel's messages through its MessageIndex record and
+    gather their fixed-size payloads with one numpy indexing (no Python object per message)."""
+    import zstandard
+
+    by_id = {cid: ch.topic for cid, ch in summary.channels.items() if ch.topic in dtypes}
+    dctx = zstandard.ZstdDecompressor()
+    for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+        wanted = [cid for cid in ci.message_index_offsets if cid in by_id]
+        if not wanted:
+            continue
+        fh.seek(ci.chunk_start_offset)
+        data = _chunk_data(fh.read(ci.chunk_length), dctx)
+        raw = np.frombuffer(data, np.uint8)
+        out: dict[str, list[np.ndarray]] = {}
+        for cid in wanted:
+            topic = by_id[cid]
+            fh.seek(ci.message_index_offsets[cid])
+            _op, _len, _cid, nbytes = struct.unpack("<BQHI", fh.read(15))
+            offsets = np.frombuffer(fh.read(nbytes), "<u8").reshape(-1, 2)[:, 1].astype(np.int64)
+            offsets.sort()  # file order
+            dt = dtypes[topic]
+            record_len = raw[offsets[:, None] + np.arange(1, 9)].copy().view("<u8").ravel()
+            if np.any(record_len != 22 + 4 + dt.itemsize):
+                raise LogFormatError(f"channel {topic}: a message is not of its schema's fixed size")
+            rows = raw[offsets[:, None] + (9 + 22 + 4) + np.arange(dt.itemsize)]
+            out.setdefault(topic, []).append(rows.view(dt).ravel())
+        yield {t: np.concatenate(out[t]) if t in out else np.zeros(0, dt) for t, dt in dtypes.items()}
+
+
+def _chunk_data(rec: bytes, dctx) -> bytes:
+    """The records of a Chunk record (``rec`` from its opcode on), decompressed (MCAP spec layout)."""
+    body = memoryview(rec)[9:]
+    uncompressed_size = struct.unpack_from("<Q", body, 16)[0]
+    (clen,) = struct.unpack_from("<I", body, 28)
+    compression = bytes(body[32 : 32 + clen]).decode()
+    pos = 32 + clen
+    (rlen,) = struct.unpack_from("<Q", body, pos)
+    data = bytes(body[pos + 8 : pos + 8 + rlen])
+    if compression == "zstd":
+        return dctx.decompress(data, max_output_size=uncompressed_size)
+    if compression == "lz4":
+        import lz4.frame
+
+        return lz4.frame.decompress(data)
+    if compression:
+        raise LogFormatError(f"chunk compression {compression!r} is not supported")
+    return data
 
 
 def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:
-    """Metadata records: from the summary index of a complete file, else by streaming (salvaged files)."""
-    from mcap.records import Metadata
-    from mcap.stream_reader import StreamReader
-
+    """Metadata records: from the summary index of a complete file, else from the top-level records of a cut
+    one (:func:`cosim.log.recover.salvage_metadata`: no chunk is read)."""
     out: dict[str, dict[str, str]] = {}
     with open(path, "rb") as fh:
         if is_complete(fh):  # the summary indexes the metadata: no need to read the chunks
             for md in make_reader(fh).iter_metadata():
                 out[md.name] = dict(md.metadata)
             return out
-        try:
-            for rec in StreamReader(fh, skip_magic=False).records:
-                if isinstance(rec, Metadata):
-                    out[rec.name] = dict(rec.metadata)
-        except Exception:  # noqa: BLE001 - truncated tail
-            pass
-    return out
+    from cosim.log.recover import salvage_metadata
+
+    return salvage_metadata(path)
 
 
 def recover(src: str | Path, dst: str | Path) -> int:
-    """Rewrite a log cut short (no footer) into a complete MCAP file; returns the messages kept."""
-    check_log(src)
-    from mcap.records import Attachment, Channel, Metadata, Schema
-    from mcap.stream_reader import StreamReader
+    """Rewrite the log ``src`` (cut short or not) as a complete file ``dst``; returns the messages kept.
 
-    schemas, channels, metadata, attachments = {}, {}, {}, []
-    count = 0
-    with open(dst, "wb") as out_fh:
-        w = ChunkedWriter(out_fh)
-        w.start(profile="ros2", library="rotor-cosim log-recover")
-        id_map: dict[int, int] = {}
-        schema_map: dict[int, int] = {}
-        with open(src, "rb") as fh:
-            try:
-                for rec in StreamReader(fh, skip_magic=False).records:
-                    if isinstance(rec, Metadata):
-                        metadata[rec.name] = dict(rec.metadata)
-                        w.add_metadata(rec.name, dict(rec.metadata))
-                    elif isinstance(rec, Attachment):
-                        attachments.append(rec.name)
-                        w.add_attachment(rec.create_time, rec.log_time, rec.name, rec.media_type, rec.data)
-                    elif isinstance(rec, Schema) and rec.id not in schema_map:
-                        schemas[rec.id] = rec
-                        schema_map[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
-                    elif isinstance(rec, Channel) and rec.id not in id_map:
-                        channels[rec.id] = rec
-                        id_map[rec.id] = w.register_channel(rec.topic, rec.message_encoding,
-                                                            schema_map.get(rec.schema_id, 0), dict(rec.metadata))
-            except Exception:  # noqa: BLE001 - truncated tail
-                pass
-        with open(src, "rb") as fh:
-            try:
-                for _schema, channel, message in NonSeekingReader(fh).iter_messages(log_time_order=False):
-                    w.add_message(id_map[channel.id], message.log_time, message.data, message.publish_time,
-                                  message.sequence)
-                    count += 1
-            except Exception:  # noqa: BLE001 - truncated tail
-                pass
-        w.add_metadata("recovery", {"source": str(src), "messages": str(count)})
-        w.finish()
-    return count
+    See :func:`cosim.log.recover.recover_log` (which also reports the simulated time saved).
+    """
+    from cosim.log.recover import recover_log
+
+    return recover_log(src, dst).messages

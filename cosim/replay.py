@@ -16,11 +16,10 @@ from pathlib import Path
 import numpy as np
 
 from cosim.errors import UserError
-from cosim.log.digest import StreamedPlant, stream_plant
 from cosim.log.reader import (
     LogFormatError,
     check_log,
-    iter_raw,
+    iter_table_batches,
     log_statistics,
     read_messages,
     read_metadata,
@@ -171,65 +170,62 @@ def _ended_in_contact(path: str | Path) -> bool:
     return any(m.data["kind"] == "contact" for m in read_messages(path, ["/events"]))
 
 
-def log_digest(path: str | Path, r_e: np.ndarray, clearances_m: np.ndarray, batch: int = 8192):
-    """The run's digest (cosim.run.digest.RunDigest) rebuilt from its log, streaming: /plant and /timing read
-    ``batch`` messages at a time, so a log of any length costs the memory of a short one."""
-    from cosim.run.digest import RunDigest
+def log_digest(path: str | Path, r_e: np.ndarray, clearances_m: np.ndarray, *, window: int | None = None):
+    """The run's digest (cosim.run.digest.RunDigest) rebuilt from its log in one streamed pass, a chunk at a time
+    (:func:`cosim.log.reader.iter_table_batches`): a log of any length costs the memory of a short one.
 
-    plant_t, timing_t = log_plant_type(path), TIMING
-    pd, td = plant_t.numpy_dtype(), timing_t.numpy_dtype()
-    nb = len(clearances_m)
+    ``window``: the last samples kept at full resolution (default the run's own, 2^17)."""
+    from cosim.run.digest import WINDOW_SAMPLES, RunDigest
+
     digest = None
-    parts: dict[str, list] = {"/plant": [], "/timing": []}
-
-    def fold(final: bool = False) -> None:
-        nonlocal digest
-        p = np.frombuffer(b"".join(parts["/plant"]), dtype=pd)
-        parts["/plant"].clear()
-        tm = np.frombuffer(b"".join(parts["/timing"]), dtype=td)
-        parts["/timing"].clear()
-        if not len(p):
-            return
-        rel = (p["journal_displacement"] - p["foundation_displacement"]).reshape(len(p), -1, 2).transpose(1, 2, 0)
-        force = p["command_force"].reshape(len(p), -1).T
-        if digest is None:
-            digest = RunDigest(nb, r_e, clearances_m, slots=force.shape[0])
-        walls = np.zeros((4, len(p)))
-        k = min(len(tm), len(p))  # /timing rows pair with /plant rows in order
-        walls[0, :k], walls[1, :k], walls[2, :k] = tm["cycle_wall_s"][:k], tm["fmu_step_wall_s"][:k], \
-            tm["bus_wall_s"][:k]
-        digest.add_block(np.ascontiguousarray(p["t"]), np.ascontiguousarray(rel), np.ascontiguousarray(force), walls)
-
-    for topic, _t, data in iter_raw(open_log_checked(path), {"/plant", "/timing"}):
-        parts[topic].append(bytes(data[4:]))  # after the CDR encapsulation header
-        if len(parts["/plant"]) >= batch and len(parts["/timing"]) >= batch:
-            fold()
-    fold(final=True)
+    for batch in iter_table_batches(open_log_checked(path), {"/plant": log_plant_type(path), "/timing": TIMING}):
+        p, tm = batch["/plant"], batch["/timing"]
+        if len(p):
+            rel = (p["journal_displacement"] - p["foundation_displacement"]).reshape(len(p), -1, 2).transpose(1, 2, 0)
+            force = p["command_force"].reshape(len(p), -1).T
+            if digest is None:
+                digest = RunDigest(len(clearances_m), r_e, clearances_m, slots=force.shape[0],
+                                   window=window or WINDOW_SAMPLES)
+                digest.speed_rad_s = float(p["speed_rad_s"][0])
+            digest.add_block(np.ascontiguousarray(p["t"]), np.ascontiguousarray(rel), np.ascontiguousarray(force))
+        if len(tm) and digest is not None:
+            digest.add_walls(tm["cycle_wall_s"], tm["fmu_step_wall_s"], tm["bus_wall_s"])
     if digest is None:
         raise ReplayError(f"{path}: no /plant messages")
     return digest.finish()
 
 
+def _offsets(path: str | Path, meta: dict, ref: dict | None) -> tuple[np.ndarray, np.ndarray, str]:
+    """Each bearing's equilibrium relative displacement (as the run recorded it), the clearances, the source."""
+    run = meta.get("run", {})
+    n_b = int(run.get("n_bearings", 2))
+    cs = clearances(meta, n_b)
+    r_e = np.zeros((n_b, 2))
+    if run.get("equilibrium_relative_m"):
+        r_e = np.array([float(v) for v in run["equilibrium_relative_m"].split()]).reshape(-1, 2)
+    if "equilibrium_relative_y_m" in run:
+        r_e[0] = [float(run["equilibrium_relative_y_m"]), float(run["equilibrium_relative_z_m"])]
+        return r_e, cs, "recorded"
+    r_e[0], source = equilibrium_offset(path, meta, plant_columns(path), ref)  # an older log: estimated
+    return r_e, cs, source
+
+
 def measured_summary(path: str | Path) -> dict:
     """Amplitude, frequency, growth, outcome and force recomputed from the log by the run's own definitions,
     from the run's digest rebuilt by streaming the log (bounded memory, whatever the log's length)."""
-    from cosim.run.summary import digest_bearings, digest_summary
+    return _summary_of(path, *_digest_of(path))
 
+
+def _digest_of(path: str | Path, window: int | None = None):
     meta = read_metadata(path)
     ref = reference_orbit(path)
-    n_b = int(meta.get("run", {}).get("n_bearings", 2))
-    cs = clearances(meta, n_b)
-    run = meta.get("run", {})
-    eq = run.get("equilibrium_relative_m")
-    r_e = np.zeros((n_b, 2))
-    if eq:
-        r_e = np.array([float(v) for v in eq.split()]).reshape(-1, 2)
-    if "equilibrium_relative_y_m" in run:
-        r_e[0] = [float(run["equilibrium_relative_y_m"]), float(run["equilibrium_relative_z_m"])]
-        source = "recorded"
-    else:  # an older log: bearing 1's offset estimated (from the whole columns)
-        r_e[0], source = equilibrium_offset(path, meta, plant_columns(path), ref)
-    digest = log_digest(path, r_e, cs)
+    r_e, _cs, source = _offsets(path, meta, ref)
+    return log_digest(path, r_e, _cs, window=window), meta, ref, source
+
+
+def _summary_of(path, digest, meta: dict, ref: dict | None, source: str) -> dict:
+    from cosim.run.summary import digest_bearings, digest_summary
+
     reference = None
     if ref is not None and ref["amplitude_rms_bearing1"] > 0:
         reference = {k: ref[k] for k in ("amplitude_rms_bearing1", "frequency_hz", "stable")}
@@ -237,7 +233,7 @@ def measured_summary(path: str | Path) -> dict:
            # the run's own reference (its /reference message), and what it includes
            "reference_model": meta.get("reference", {}).get("reference_model", "continuous cubic force (older log)")}
     out.update(digest_summary(digest, contact=_ended_in_contact(path), reference=reference))
-    if eq:
+    if meta.get("run", {}).get("equilibrium_relative_m"):
         out["bearings"] = digest_bearings(digest)
     if digest.wall[0].n and digest.wall[0].max > 0:
         out["cycle_median_us"] = digest.wall_quantile_us(0, 0.5)
@@ -251,7 +247,14 @@ class LogFigureData:
 
     name: str  # the log's file name (figure titles, output file stems)
     case: dict  # reports.case.case_label's arguments: bearing_length_m, speed_rad_s, omega_w_rad_s, gamma
-    plant: StreamedPlant  # envelopes, the last samples, the cycle-time histogram (cosim.log.digest)
+    plant: object  # cosim.run.digest.FigureData: envelope bins, the last samples (orbits, spectrum)
+    samples: int
+    sample_rate_hz: float
+    speed_rad_s: float
+    cycle_counts: np.ndarray  # cycle wall times per bin of cycle_edges (s)
+    cycle_edges: np.ndarray
+    cycle_max_s: float
+    cycle_median_s: float | None
     metadata: dict
     clearances: np.ndarray
     reference: dict | None
@@ -282,31 +285,16 @@ def whirl_frequency(path: str | Path) -> tuple[float | None, str]:
     return measured_summary(path).get("frequency_hz"), "measured from the log"
 
 
-def figure_data(path: str | Path) -> LogFigureData:
+def figure_data(path: str | Path, *, window: int | None = None) -> LogFigureData:
     """Everything replay's figures need from the log at ``path`` (and its summary beside it), in one streamed
-    pass of bounded memory whatever the log's length (:mod:`cosim.log.digest`)."""
-    from cosim.run.summary import motion_summary
-
+    pass of bounded memory whatever the log's length (the run's digest, rebuilt: cosim.run.digest)."""
     path = open_log_checked(path)
-    meta = read_metadata(path)
-    plant_t = log_plant_type(path)
-    eps = plant_t.float_slices()["eccentricity_ratio"]
-    n_b = eps.stop - eps.start
-    cs = clearances(meta, n_b)
+    digest, meta, ref, _source = _digest_of(path, window)
     f = stored_whirl_frequency(path)
     source = "run summary"
-    try:
-        plant = stream_plant(path, plant_t, float(cs[0]), 1.0 / f if f else None)
-    except ValueError as exc:
-        raise ReplayError(str(exc)) from None
-    ref = reference_orbit(path)
-    if f is None:  # measured on the last samples (the whole log when it is short)
-        tail = PlantColumns(plant.tail_t, plant.tail_relative, np.zeros((n_b, 0)), np.zeros((1, 0)),
-                            plant.speed_rad_s)
-        r_e, _ = equilibrium_offset(path, meta, tail, ref)
-        f = motion_summary(plant.tail_t, plant.tail_relative[0], r_e, float(cs[0]))["frequency_hz"]
-        source = "measured from the log" if plant.tail_t.size == plant.samples else \
-            f"measured from the log's last {plant.tail_t[-1] - plant.tail_t[0]:.1f} s"
+    if f is None:
+        m = digest.cycle(0)
+        f, source = (m.frequency_hz if m else None), "measured from the log"
     run, sc = meta.get("run", {}), meta.get("scenario", {})
     law = log_law(run)
 
@@ -318,7 +306,11 @@ def figure_data(path: str | Path) -> LogFigureData:
 
     case = {"bearing_length_m": num(sc, "bearing.length"), "speed_rad_s": num(run, "speed_rad_s"),
             "omega_w_rad_s": num(run, "instability_speed_rad_s"), "gamma": None if law is None else law.gammas[0]}
-    return LogFigureData(path.name, case, plant, meta, cs, ref, f, source)
+    counts, edges, cmax = digest.wall_histogram(0)
+    median = digest.wall_quantile_us(0, 0.5) * 1e-6 if counts.sum() else None
+    rate = 1.0 / digest.dt if digest.dt else 0.0
+    return LogFigureData(path.name, case, digest.figure_data(), digest.n, rate, digest.speed_rad_s or 0.0,
+                         counts, edges, cmax, median, meta, digest.c.copy(), ref, f, source)
 
 
 def compare_logs(a: str | Path, b: str | Path) -> dict:

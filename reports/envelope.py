@@ -57,14 +57,6 @@ def draw_band(ax, tm, lo, hi, *, fill: bool = True, **kw):
     return line
 
 
-def draw_series(ax, env, k: int = 0, *, period_s: float | None = None, **kw):
-    """Series ``k`` of an envelope record (``t``, ``lo``, ``hi``, ``whole``: cosim.log.digest.Envelope): the samples
-    through :func:`fill_envelope` when it holds them, else its band."""
-    if env.whole:
-        return fill_envelope(ax, env.t, env.lo[k], period_s=period_s, **kw)
-    return draw_band(ax, env.t, env.lo[k], env.hi[k], **kw)
-
-
 def merge_bins(t0: np.ndarray, t1: np.ndarray, lo: np.ndarray, hi: np.ndarray, window_s: float):
     """Envelope bins (start, end, min, max) merged into consecutive windows of at least ``window_s``: (window
     mid-time, min, max). Exact: the min of mins and the max of maxes."""

@@ -11,19 +11,19 @@ import numpy as np
 
 from reports._pyplot import pyplot, save_png
 from reports.case import case_label, titled
-from reports.envelope import draw_series
 from reports.orbit import MEASURED_COLOUR, REFERENCE_COLOUR, bearings_figure, orbit_figure
-from reports.run_plots import force_figure
+from reports.run_plots import eccentricity_figure, force_figure, tail_label
 
 PSD_DECADES = 7  # the spectrum shows this many decades below its peak
 
 
 def plot_log(data, out_dir: str | Path, *, keep: list | None = None) -> list[str]:
-    """Time history, orbit over the reference orbit, spectrum (whirl frequency), control force, timing histogram.
+    """Time history, orbit over the reference orbit, spectrum (whirl frequency), control force, timing histogram,
+    every bearing's orbit.
 
-    ``data``: a :class:`cosim.replay.LogFigureData`: envelopes of the whole log, its last samples (orbits and
-    spectrum), the cycle-time histogram, metadata, clearances, reference orbit and whirl frequency. Its size
-    does not grow with the log's length.
+    ``data``: a :class:`cosim.replay.LogFigureData`: the run's digest rebuilt from the log (envelope bins of the
+    whole log, its last samples for orbits and spectrum), the cycle-time histogram, metadata, clearances,
+    reference orbit and whirl frequency. Its size does not grow with the log's length.
     """
     from scipy.signal import welch
 
@@ -45,33 +45,20 @@ def plot_log(data, out_dir: str | Path, *, keep: list | None = None) -> list[str
     def save(fig, name):
         out.append(save_png(fig, out_dir / f"{stem}-{name}.png", keep=keep))
 
-    t_first, t_last = pl.t_span
-    fig, ax = plt.subplots(figsize=(8, 3.8), layout="constrained")
-    draw_series(ax, pl.eccentricity1, period_s=period, color=MEASURED_COLOUR, label="measured (log /plant)")
-    if has_ref:
-        e_ref = float(ref["eccentricity_max_bearing1"])
-        ax.axhline(e_ref, color=REFERENCE_COLOUR, lw=1, ls="--", label=f"CMR reference ε_max = {e_ref:.3f}")
-    ax.set_xlabel("simulated time (s)")
-    ax.set_ylabel("eccentricity ratio ε, bearing 1 (-)")
-    ax.set_xlim(t_first, t_last)
-    fig.legend(loc="outside lower center", ncols=2, fontsize=8, frameon=False)
-    ax.set_title(titled(f"Bearing 1 eccentricity: {path.name}", case), fontsize=10)
-    save(fig, "time")
-
-    n_orbit = pl.orbit_samples
-    last = pl.tail_relative[:, :, -n_orbit:]
-    shown = "last 20 %" if n_orbit >= pl.samples // 5 else f"last {n_orbit / pl.sample_rate_hz:.1f} s"
+    save(eccentricity_figure(plt, pl, c, period, titled(f"Bearing 1 eccentricity: {path.name}", case),
+                             "measured (log /plant)", float(ref["eccentricity_max_bearing1"]) if has_ref else None),
+         "time")
     ref_orbit = np.array([ref["orbit_y"], ref["orbit_z"]]) if has_ref else None
-    save(orbit_figure(last[0], ref_orbit, c, titled(f"Bearing 1 orbit: {path.name}", case),
-                      measured_label=f"measured, {shown}"), "orbit")
+    save(orbit_figure(pl.tail_relative[0], ref_orbit, c, titled(f"Bearing 1 orbit: {path.name}", case),
+                      measured_label=f"measured, {tail_label(pl)}"), "orbit")
 
-    fs = pl.sample_rate_hz
-    ry = pl.tail_relative[0, 0]
+    fs = data.sample_rate_hz
+    ry = pl.relative[0, 0]
     n = len(ry)
     f, p = welch((ry - ry.mean()) * 1e6, fs=fs, nperseg=min(n, 1 << 14))
-    spin_hz = pl.speed_rad_s / (2 * np.pi)
+    spin_hz = data.speed_rad_s / (2 * np.pi)
     fig, ax = plt.subplots(figsize=(8, 3.8), layout="constrained")
-    span = "" if n == pl.samples else f", last {n / fs:.1f} s"
+    span = "" if pl.whole else f", last {n / fs:.1f} s"
     ax.semilogy(f, p, color=MEASURED_COLOUR, lw=0.9, label=f"measured r_y (Welch{span})")
     ax.set_xlim(0, min(fs / 2, 2.5 * spin_hz))
     in_view = p[f <= ax.get_xlim()[1]]
@@ -87,21 +74,21 @@ def plot_log(data, out_dir: str | Path, *, keep: list | None = None) -> list[str
     ax.set_title(titled("Spectrum of bearing 1's horizontal motion", case), fontsize=10)
     save(fig, "spectrum")
 
-    save(force_figure(plt, None, None, period, case, "commanded control force (N)", envelope=pl.force), "force")
+    save(force_figure(plt, pl, period, case, "commanded control force (N)"), "force")
 
-    median = pl.cycle_median_s
-    if median is not None:
+    if data.cycle_median_s is not None:
         fig, ax = plt.subplots(figsize=(7, 3.6), layout="constrained")
-        counts, edges = pl.cycle_counts, pl.cycle_edges
-        lo = max(int(np.searchsorted(edges, pl.cycle_min_s, side="right")) - 1, 0)
-        hi = int(np.searchsorted(edges, pl.cycle_max_s, side="right"))
+        counts, edges = data.cycle_counts, data.cycle_edges
+        used = np.flatnonzero(counts)
+        lo, hi = int(used[0]), int(used[-1]) + 1
         group = 5  # 20 bins per decade
         lo -= lo % group
         k = -(-(hi - lo) // group)
-        c_grouped = np.add.reduceat(counts[lo:lo + k * group], np.arange(0, k * group, group))
-        e_grouped = edges[lo: lo + k * group + 1: group] * 1e6
-        ax.stairs(c_grouped[: len(e_grouped) - 1], e_grouped, fill=True, color="tab:blue")
-        ax.axvline(median * 1e6, color="k", lw=0.9, label=f"median {median * 1e6:.0f} µs")
+        grouped = np.add.reduceat(np.r_[counts, np.zeros(group, counts.dtype)][lo:lo + k * group],
+                                  np.arange(0, k * group, group))
+        e = edges[lo: lo + k * group + 1: group] * 1e6
+        ax.stairs(grouped[: len(e) - 1], e, fill=True, color="tab:blue")
+        ax.axvline(data.cycle_median_s * 1e6, color="k", lw=0.9, label=f"median {data.cycle_median_s * 1e6:.0f} µs")
         ax.axvline(1e6 / fs, color="tab:red", ls="--", lw=0.9, label=f"real-time budget {1e6 / fs:.0f} µs")
         ax.set_xscale("log")
         ax.set_xlabel("controller cycle wall time (µs)")
@@ -109,6 +96,6 @@ def plot_log(data, out_dir: str | Path, *, keep: list | None = None) -> list[str
         fig.legend(loc="outside right upper", fontsize=8, frameon=False)
         ax.set_title(titled("Co-simulation cycle time", case), fontsize=10)
         save(fig, "timing")
-    save(bearings_figure(last, None, cs, titled(f"Orbits at the {last.shape[0]} bearings: {path.name}", case)),
-         "bearings")
+    save(bearings_figure(pl.tail_relative, None, cs,
+                         titled(f"Orbits at the {pl.n_bearings} bearings: {path.name}", case)), "bearings")
     return out

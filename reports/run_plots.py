@@ -8,8 +8,61 @@ import numpy as np
 
 from reports._pyplot import pyplot, save_png
 from reports.case import titled
-from reports.envelope import draw_series, fill_bins, fill_envelope
+from reports.envelope import fill_bins, fill_envelope
 from reports.orbit import MEASURED_COLOUR, REFERENCE_COLOUR, bearings_figure, orbit_figure
+
+
+def eccentricity_figure(plt, data, clearance: float, period_s: float | None, title: str, label: str,
+                        reference_eps: float | None = None):
+    """Bearing 1's eccentricity ratio over time: the trace of a short record, the envelope bins of a long one
+    (``data``: cosim.run.digest.FigureData)."""
+    fig, ax = plt.subplots(figsize=(8, 3.8), layout="constrained")
+    if data.whole:
+        fill_envelope(ax, data.t, np.hypot(*data.relative[0]) / clearance, period_s=period_s, color=MEASURED_COLOUR,
+                      label=label)
+        span = (data.t[0], data.t[-1])
+    else:
+        fill_bins(ax, data.bin_t0, data.bin_t1, data.bin_lo[:, 0], data.bin_hi[:, 0], period_s=period_s,
+                  color=MEASURED_COLOUR, label=label)
+        span = (data.bin_t0[0], data.bin_t1[-1])
+    if reference_eps is not None:
+        ax.axhline(reference_eps, color=REFERENCE_COLOUR, lw=1, ls="--",
+                   label=f"CMR reference ε_max = {reference_eps:.3f}")
+    ax.set_xlabel("simulated time (s)")
+    ax.set_ylabel("eccentricity ratio ε, bearing 1 (-)")
+    ax.set_xlim(*span)
+    fig.legend(loc="outside lower center", ncols=2, fontsize=8, frameon=False)
+    ax.set_title(title, fontsize=10)
+    return fig
+
+
+def tail_label(data) -> str:
+    """What the orbit figures show of the record: its last fifth, or (a long one) its last seconds."""
+    return "last 20 %" if data.whole else f"last {data.tail_t[-1] - data.tail_t[0]:.3g} s"
+
+
+def force_figure(plt, data, period_s: float | None, case: str, ylabel: str):
+    """Each actuator's force over time, as envelopes (run and replay draw the same figure; ``data``:
+    cosim.run.digest.FigureData, columns 1.. of its envelope bins)."""
+    fig, ax = plt.subplots(figsize=(8, 3.4), layout="constrained")
+    slots = data.force.shape[0]
+    for k in range(slots):  # actuator k on bus slot k
+        style = {"alpha": 0.6} if k == 0 else {"fill": False}
+        if data.whole:
+            fill_envelope(ax, data.t, data.force[k], period_s=period_s, color=f"C{k}", label=f"actuator {k + 1}",
+                          **style)
+        else:
+            fill_bins(ax, data.bin_t0, data.bin_t1, data.bin_lo[:, 1 + k], data.bin_hi[:, 1 + k], period_s=period_s,
+                      color=f"C{k}", label=f"actuator {k + 1}", **style)
+    if not (np.any(data.force) or np.any(data.bin_lo[:, 1:]) or np.any(data.bin_hi[:, 1:])):
+        ax.text(0.5, 0.62, "no control force in this run (γ = 0 or the actuator off)", transform=ax.transAxes,
+                ha="center", va="bottom", fontsize=9)
+    ax.set_xlabel("simulated time (s)")
+    ax.set_ylabel(ylabel)
+    ax.set_xlim(*((data.t[0], data.t[-1]) if data.whole else (data.bin_t0[0], data.bin_t1[-1])))
+    fig.legend(loc="outside lower center", ncols=2, fontsize=8, frameon=False)
+    ax.set_title(titled("Actuator force", case), fontsize=10)
+    return fig
 
 
 def plot_run(data, ref, clearance: float, stem: Path, *, case: str = "", keep: list | None = None,
@@ -19,7 +72,6 @@ def plot_run(data, ref, clearance: float, stem: Path, *, case: str = "", keep: l
     envelope bins and the last samples of a long one); ``case`` (see reports.case) goes in titles;
     ``clearances``: each bearing's c_r (default: ``clearance`` for all)."""
     plt = pyplot()
-    c = clearance
     cycle = ref.cycle if ref is not None else None
     out = []
 
@@ -27,85 +79,16 @@ def plot_run(data, ref, clearance: float, stem: Path, *, case: str = "", keep: l
         out.append(save_png(fig, Path(f"{stem}-{suffix}.png"), keep=keep))
 
     period = 1.0 / cycle.frequency_hz if cycle is not None else None
-    fig, ax = plt.subplots(figsize=(8, 3.8), layout="constrained")
-    if data.whole:
-        fill_envelope(ax, data.t, np.hypot(*data.relative[0]) / c, period_s=period, color=MEASURED_COLOUR,
-                      label="measured (FMU)")
-        t_first, t_last = data.t[0], data.t[-1]
-    else:
-        fill_bins(ax, data.bin_t0, data.bin_t1, data.bin_lo[:, 0], data.bin_hi[:, 0], period_s=period,
-                  color=MEASURED_COLOUR, label="measured (FMU)")
-        t_first, t_last = data.bin_t0[0], data.bin_t1[-1]
-    if cycle is not None:
-        ax.axhline(cycle.eccentricity_max(0), color=REFERENCE_COLOUR, lw=1, ls="--",
-                   label=f"CMR reference ε_max = {cycle.eccentricity_max(0):.3f}")
-    ax.set_xlabel("simulated time (s)")
-    ax.set_ylabel("eccentricity ratio ε, bearing 1 (-)")
-    ax.set_xlim(t_first, t_last)
-    fig.legend(loc="outside lower center", ncols=2, fontsize=8, frameon=False)
-    ax.set_title(titled("Bearing 1 eccentricity", case), fontsize=10)
-    save(fig, "time")
-
+    save(eccentricity_figure(plt, data, clearance, period, titled("Bearing 1 eccentricity", case), "measured (FMU)",
+                             None if cycle is None else cycle.eccentricity_max(0)), "time")
     kind = "" if cycle is None else (" (stable)" if cycle.stable else " (unstable)")
-    shown = "last 20 %" if data.whole else f"last {data.tail_t[-1] - data.tail_t[0]:.3g} s"
-    fig = orbit_figure(data.tail_relative[0], None if cycle is None else cycle.relative[0], c,
-                       titled("Bearing 1 orbit (journal minus foundation)", case),
-                       reference_label="CMR reference" + kind, measured_label=f"measured, {shown}")
-    save(fig, "orbit")
-
-    if data.whole:
-        save(force_figure(plt, data.t, data.force, period, case, "control force (N)"), "force")
-    else:
-        save(force_bins_figure(plt, data, period, case, "control force (N)"), "force")
-
+    save(orbit_figure(data.tail_relative[0], None if cycle is None else cycle.relative[0], clearance,
+                      titled("Bearing 1 orbit (journal minus foundation)", case),
+                      reference_label="CMR reference" + kind, measured_label=f"measured, {tail_label(data)}"),
+         "orbit")
+    save(force_figure(plt, data, period, case, "control force (N)"), "force")
     cs = [clearance] * data.n_bearings if clearances is None else clearances
     refs = None if cycle is None else cycle.relative
-    fig = bearings_figure(data.tail_relative, refs, cs, titled(f"Orbits at the {data.n_bearings} bearings", case),
-                          reference_label="CMR reference" + kind)
-    save(fig, "bearings")
+    save(bearings_figure(data.tail_relative, refs, cs, titled(f"Orbits at the {data.n_bearings} bearings", case),
+                         reference_label="CMR reference" + kind), "bearings")
     return out
-
-
-def force_bins_figure(plt, data, period_s: float | None, case: str, ylabel: str):
-    """:func:`force_figure` of a long run, from its envelope bins (columns 1..: each slot's force)."""
-    fig, ax = plt.subplots(figsize=(8, 3.4), layout="constrained")
-    slots = data.bin_lo.shape[1] - 1
-    for k in range(slots):
-        style = {"alpha": 0.6} if k == 0 else {"fill": False}
-        fill_bins(ax, data.bin_t0, data.bin_t1, data.bin_lo[:, 1 + k], data.bin_hi[:, 1 + k], period_s=period_s,
-                  color=f"C{k}", label=f"actuator {k + 1}", **style)
-    if not (np.any(data.bin_lo[:, 1:]) or np.any(data.bin_hi[:, 1:])):
-        ax.text(0.5, 0.62, "no control force in this run (γ = 0 or the actuator off)", transform=ax.transAxes,
-                ha="center", va="bottom", fontsize=9)
-    ax.set_xlabel("simulated time (s)")
-    ax.set_ylabel(ylabel)
-    ax.set_xlim(data.bin_t0[0], data.bin_t1[-1])
-    fig.legend(loc="outside lower center", ncols=2, fontsize=8, frameon=False)
-    ax.set_title(titled("Actuator force", case), fontsize=10)
-    return fig
-
-
-def force_figure(plt, t: np.ndarray, force: np.ndarray, period_s: float | None, case: str, ylabel: str,
-                 envelope=None):
-    """Each actuator's force over time as envelopes (run and replay draw the same figure).
-
-    ``envelope``: the forces as a computed envelope (cosim.log.digest.Envelope) instead of ``t``, ``force``.
-    """
-    fig, ax = plt.subplots(figsize=(8, 3.4), layout="constrained")
-    for k in range(len(force) if envelope is None else envelope.lo.shape[0]):  # actuator k on bus slot k
-        style = {"alpha": 0.6} if k == 0 else {"fill": False}
-        if envelope is None:
-            fill_envelope(ax, t, force[k], period_s=period_s, color=f"C{k}", label=f"actuator {k + 1}", **style)
-        else:
-            draw_series(ax, envelope, k, period_s=period_s, color=f"C{k}", label=f"actuator {k + 1}", **style)
-    if envelope is not None:
-        t, force = envelope.t, np.concatenate([envelope.lo, envelope.hi], axis=1)
-    if not np.any(force):
-        ax.text(0.5, 0.62, "no control force in this run (γ = 0 or the actuator off)", transform=ax.transAxes,
-                ha="center", va="bottom", fontsize=9)
-    ax.set_xlabel("simulated time (s)")
-    ax.set_ylabel(ylabel)
-    ax.set_xlim(t[0], t[-1])
-    fig.legend(loc="outside lower center", ncols=2, fontsize=8, frameon=False)
-    ax.set_title(titled("Actuator force", case), fontsize=10)
-    return fig

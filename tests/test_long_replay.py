@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import cosim.log.digest as digest
 import cosim.log.reader as reader
+import cosim.run.digest as digest
 from cosim import replay
 from cosim.log.reader import iter_raw, iter_table_batches, log_statistics, read_messages
 from cosim.log.schemas import CHANNELS, TIMING
@@ -72,32 +72,28 @@ def test_info_of_a_cut_log_counts_from_the_message_indexes(short_and_long):
         assert not complete and counts == expect and (t0, t1) == (min(times), max(times))
 
 
-def _peak_bytes(path: Path) -> tuple[int, replay.LogFigureData]:
+def _peak_bytes(path: Path, window: int | None = None) -> tuple[int, replay.LogFigureData]:
     tracemalloc.start()
     try:
-        data = replay.figure_data(path)
+        data = replay.figure_data(path, window=window)
         return tracemalloc.get_traced_memory()[1], data
     finally:
         tracemalloc.stop()
 
 
 def test_plot_data_do_not_grow_with_the_log(short_and_long, monkeypatch, tmp_path):
-    """Oracle: the figure data of a 3 s and a 12 s log (the limits scaled down so both exceed them): the same
-    number of points, and the peak memory of reading the 4x longer log within 25 % of the shorter's."""
-    monkeypatch.setattr(digest, "TAIL_SAMPLES", 4096)
-    monkeypatch.setattr(digest, "ORBIT_SAMPLES", 1000)
-    monkeypatch.setattr(digest, "MAX_WINDOWS", 100)
-    monkeypatch.setattr(digest, "WHOLE_SAMPLES", 500)
+    """Oracle: the figure data of a 3 s and a 12 s log (the run digest's limits scaled down so both exceed them):
+    the same number of points, and the peak memory of reading the 4x longer log within 25 % of the shorter's."""
+    monkeypatch.setattr(digest, "ENVELOPE_BINS", 128)
     short, long_ = short_and_long
-    _peak_bytes(short)  # imports and caches first
-    peak_short, d_short = _peak_bytes(short)
-    peak_long, d_long = _peak_bytes(long_)
+    _peak_bytes(short, 4096)  # imports and caches first
+    peak_short, d_short = _peak_bytes(short, 4096)
+    peak_long, d_long = _peak_bytes(long_, 4096)
     for d, seconds in ((d_short, 3.0), (d_long, 12.0)):
         p = d.plant
-        assert p.samples == seconds * 5000 and p.t_span[1] == pytest.approx(seconds)
-        assert p.tail_t.size == 4096 and p.orbit_samples == 1000
-        assert not p.eccentricity1.whole and p.eccentricity1.t.size <= 100
-        assert p.force.lo.shape[0] == 2 and int(p.cycle_counts.sum()) == seconds * 5000
+        assert d.samples == seconds * 5000 and p.bin_t1[-1] == pytest.approx(seconds)
+        assert p.t.size == 4096 and not p.whole and len(p.bin_t0) <= 128
+        assert p.force.shape[0] == 2 and int(d.cycle_counts.sum()) == seconds * 5000
     assert peak_long < 1.25 * peak_short, (peak_short, peak_long)
     assert d_short.whirl_frequency_hz == pytest.approx(19.7, rel=1e-3)
     from reports.replay_plots import plot_log
@@ -107,22 +103,22 @@ def test_plot_data_do_not_grow_with_the_log(short_and_long, monkeypatch, tmp_pat
 
 
 def test_envelope_band_holds_every_sample(short_and_long):
-    """Oracle: the raw /plant rows. Each window's band spans exactly its samples' min and max (bearing 1's
-    eccentricity), and the windows cover the whole log."""
+    """Oracle: the raw /plant rows. Every bin of the digest's envelope spans exactly its samples' min and max
+    (bearing 1's eccentricity), bins merge exactly when there would be too many, and they cover the whole log."""
     path = short_and_long[0]
     rows = reader.read_table(path, "/plant")
     c = 9e-05
     y = np.hypot(*(rows["journal_displacement"] - rows["foundation_displacement"])[:, :2].T) / c
-    b = digest.EnvelopeBuilder(float(rows["t"][0]), 0.05, 1, keep_whole=0)
-    for k in range(0, len(rows), 777):  # batches that cut windows anywhere
-        b.add(rows["t"][k:k + 777], y[None, k:k + 777])
-    env = b.result()
-    assert env.lo.min() == y.min() and env.hi.max() == y.max()
-    w = np.floor((rows["t"] - rows["t"][0]) / 0.05).astype(int)
-    assert len(env.t) in (w.max(), w.max() + 1)  # a short last window joins the one before
+    env = digest.Envelope(1)
+    for k in range(0, len(rows), 777):  # batches that cut bins anywhere
+        env.feed(rows["t"][k:k + 777], y[None, k:k + 777])
+    t0, t1, lo, hi = env.bands()
+    assert lo.min() == y.min() and hi.max() == y.max() and len(t0) <= digest.ENVELOPE_BINS
+    assert t0[0] == rows["t"][0] and t1[-1] == rows["t"][-1]
+    per = env.per_bin
     for k in (0, 7, 31):
-        sel = w == k
-        assert env.lo[0, k] == y[sel].min() and env.hi[0, k] == y[sel].max()
+        seg = y[k * per:(k + 1) * per]
+        assert lo[k, 0] == seg.min() and hi[k, 0] == seg.max()
 
 
 def test_info_of_a_cut_log_decodes_no_message(short_and_long, monkeypatch):

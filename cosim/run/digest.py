@@ -146,6 +146,7 @@ class _Histogram:
         self.n = 0
 
     def feed(self, x: np.ndarray) -> None:
+        x = x[~np.isnan(x)]
         if len(x):
             self.counts += np.bincount(np.searchsorted(HIST_EDGES_S, x), minlength=len(self.counts))
             self.max = max(self.max, float(x.max()))
@@ -173,6 +174,7 @@ class RunDigest:
         self.r_e = np.asarray(r_e, dtype=float).reshape(n_bearings, 2)
         self.c = np.asarray(clearances, dtype=float).reshape(n_bearings)
         self.n = 0
+        self.speed_rad_s: float | None = None  # the run's speed, when the digest is rebuilt from a log
         self.t_first: float | None = None
         self.t_last = 0.0
         self.dt: float | None = None
@@ -228,11 +230,22 @@ class RunDigest:
             self._force[:, i:i + k] = force[:, sl]
             self._sat[:, i:i + k] = False if saturated is None else saturated[:, sl]
             self._fs[i:i + k] = False if failsafe is None else failsafe[sl]
-            self._wall[:, i:i + k] = 0.0 if walls is None else walls[:, sl]
+            self._wall[:, i:i + k] = np.nan if walls is None else walls[:, sl]  # NaN: not counted
             self._i = i + k
             at += k
             if self._i == BLOCK:
                 self._fold()
+
+    def add_walls(self, cycle_s: np.ndarray, fmu_s: np.ndarray, bus_s: np.ndarray) -> None:
+        """Wall times read back from a log (its /timing), into the histograms directly."""
+        for h, x in zip(self.wall, (cycle_s, fmu_s, bus_s), strict=False):
+            h.feed(np.asarray(x, dtype=float))
+
+    def wall_histogram(self, which: int = 0) -> tuple[np.ndarray, np.ndarray, float]:
+        """(counts per bin of :data:`HIST_EDGES_S` (below-the-first and above-the-last bins dropped), the edges,
+        the largest value) of the cycle (0), FMU (1), bus (2) or log (3) wall time."""
+        h = self.wall[which]
+        return h.counts[1:-1].copy(), HIST_EDGES_S.copy(), h.max
 
     def _fold(self) -> None:
         m = self._i

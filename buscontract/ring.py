@@ -1,15 +1,33 @@
 """A channel of the embedded bus: one shared-memory ring of CAN frames, woken by a futex.
 
 The ring is a file ``<channel>.ring`` in the private (0700) bus directory, mapped by every
-bus on the channel. Writers append under an open-file-description lock (released by the
-kernel if a writer dies); each reader keeps its own position, so every frame reaches every
-reader in one total order. A reader that falls a whole ring behind loses the oldest frames
-and learns exactly how many (each slot carries its sequence number). Readers sleep on a
-futex on the ring's write counter; a writer wakes them after each frame.
+bus on the channel. Writers append under the ring's writers' lock; each reader keeps its own
+position, so every frame reaches every reader in one total order. A reader that falls a whole
+ring behind loses the oldest frames and learns exactly how many (each slot carries its
+sequence number). Readers sleep on a futex on the ring's write counter; a writer wakes them
+after each frame.
+
+The writers' lock is a robust, process-shared pthread mutex in the ring's header: taken and
+released in user space (no system call) when uncontended, and released by the kernel if its
+holder dies (the next writer gets ``EOWNERDEAD``, marks it consistent and goes on). A writer
+that dies mid-frame leaves its slot marked invalid and the write counter where it was, so the
+next writer overwrites that slot. This module reaches the mutex through ctypes; the compiled
+path (``buscontract/fast/port.c``) uses the same one.
+
+Waking is skipped when no reader can be asleep: a compiled reader counts itself in the
+header's ``sleepers`` word around its futex wait; a reader that does not count itself (this
+module's) sets the sticky ``uncounted readers`` flag when it attaches, after which every
+writer always wakes. A counted reader that dies asleep leaves the count up: writers then wake
+needlessly, never too little.
 
 Membership is a shared ``flock`` on the ring file, so a crashed process leaves nothing
 that blocks the channel: the kernel drops its locks, the next bus to open or close a
 channel of the directory removes rings that nobody holds.
+
+Layout (version 2, ``RBRING02``): header of 128 bytes -- magic, slot count (u32), slot size
+(u32), the writers' mutex (40 bytes at 16), ``sleepers`` (u32 at 56), flags (u32 at 60), the
+write counter (u64 at 64) -- then the slots: sequence (u64), ``SLOT_BODY``, data. A bus of
+another version refuses to join the ring.
 
 Memory ordering: the counters are aligned 8-byte words read and written whole (a
 ``memoryview`` of unsigned 64-bit words), in program order, which x86-64 (TSO) keeps
@@ -31,15 +49,20 @@ from pathlib import Path
 
 from buscontract import paths
 
-MAGIC = b"RBRING01"
+MAGIC = b"RBRING02"
 SLOT_SIZE = 96
 HEADER_SIZE = 128
 DEFAULT_SLOTS = 1 << 16  # 6 MiB per channel: 65,536 frames a late reader can still catch up on
 MIN_SLOTS, MAX_SLOTS = 16, 1 << 22
 MAX_DATA = 64
 _INVALID = (1 << 64) - 1  # slot sequence while a writer fills it
-# header: magic, slot count, slot size; the write counter is the u64 word at byte 64
+# header: magic, slot count, slot size; the writers' mutex at 16, sleepers and flags (u32) at 56 and 60,
+# the write counter is the u64 word at byte 64
 _GEOMETRY = struct.Struct("<8sII")
+_SIZES = struct.Struct("<II")  # slot count, slot size (after the magic)
+MUTEX_OFFSET, MUTEX_SIZE = 16, 40  # glibc/musl x86-64 sizeof(pthread_mutex_t)
+SLEEPERS_OFFSET, FLAGS_OFFSET = 56, 60
+FLAG_UNCOUNTED_READERS = 0x1  # a reader that does not count itself in ``sleepers`` may sleep: always wake
 _WRITE_WORD = 64 // 8
 # slot after its u64 sequence: timestamp [s], source bus id, arbitration id, flags, dlc, data length
 SLOT_BODY = struct.Struct("<dQIBBBx")
@@ -48,8 +71,7 @@ SLOT_DATA = 8 + SLOT_BODY.size  # 32
 _SYS_FUTEX = 202  # x86-64
 _FUTEX_WAIT, _FUTEX_WAKE = 0, 1
 _INT_MAX = 0x7FFFFFFF
-_OFD_WRLCK = struct.pack("@hhqqi4x", fcntl.F_WRLCK, os.SEEK_SET, 0, 1, 0)
-_OFD_UNLCK = struct.pack("@hhqqi4x", fcntl.F_UNLCK, os.SEEK_SET, 0, 1, 0)
+_PTHREAD_MUTEX_ROBUST, _PTHREAD_PROCESS_SHARED = 1, 1
 
 
 class _Timespec(ctypes.Structure):
@@ -59,7 +81,21 @@ class _Timespec(ctypes.Structure):
 def _libc() -> ctypes.CDLL:
     lib = ctypes.CDLL(None, use_errno=True)
     lib.syscall.restype = ctypes.c_long
+    for name in ("pthread_mutex_lock", "pthread_mutex_unlock", "pthread_mutex_consistent",
+                 "pthread_mutexattr_init", "pthread_mutexattr_destroy"):
+        getattr(lib, name).argtypes = [ctypes.c_void_p]
+        getattr(lib, name).restype = ctypes.c_int
+    for name in ("pthread_mutexattr_setpshared", "pthread_mutexattr_setrobust"):
+        getattr(lib, name).argtypes = [ctypes.c_void_p, ctypes.c_int]
+        getattr(lib, name).restype = ctypes.c_int
+    lib.pthread_mutex_init.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+    lib.pthread_mutex_init.restype = ctypes.c_int
     return lib
+
+
+def _check(rc: int, what: str) -> None:
+    if rc != 0:
+        raise OSError(rc, f"{what}: {os.strerror(rc)}")
 
 
 def supported() -> str | None:
@@ -117,26 +153,43 @@ class Ring:
     mapping after it is gone (those calls raise ``OSError(EBADF)`` instead).
     """
 
-    def __init__(self, path: Path, slots: int = DEFAULT_SLOTS, lock_timeout: float = 10.0) -> None:
+    def __init__(self, path: Path, slots: int = DEFAULT_SLOTS, lock_timeout: float = 10.0,
+                 counted_reader: bool = False) -> None:
+        """Attach to (or create) the ring at ``path``.
+
+        ``counted_reader``: the caller's reads go through a reader that counts itself in ``sleepers``
+        (the compiled port); otherwise this ring flags the channel as having uncounted readers.
+        """
         reason = supported()
         if reason:
             raise OSError(errno.ENOSYS, reason)
         self.path = path
+        self._libc = _libc()
         with paths.dir_lock(path.parent, lock_timeout):
             prune_stale(path.parent)
             fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o600)
             try:
-                self.slots = self._attach(fd, slots)
+                self.slots, first = self._attach(fd, slots)
+                size = HEADER_SIZE + self.slots * SLOT_SIZE
+                self._mm = mmap.mmap(fd, size, mmap.MAP_SHARED, mmap.PROT_READ | mmap.PROT_WRITE)
+                self._anchor = ctypes.c_char.from_buffer(self._mm)
+                self._mutex = ctypes.c_void_p(ctypes.addressof(self._anchor) + MUTEX_OFFSET)
+                if first:  # initialized, then marked as a ring, then shared: no one joins a half-made ring
+                    self._init_writers_lock()
+                    self._mm[0:len(MAGIC)] = MAGIC
+                    fcntl.flock(fd, fcntl.LOCK_SH)
             except BaseException:
+                if getattr(self, "_anchor", None) is not None:
+                    del self._anchor
+                if getattr(self, "_mm", None) is not None:
+                    self._mm.close()
                 os.close(fd)
                 raise
         self._fd = fd
-        size = HEADER_SIZE + self.slots * SLOT_SIZE
-        self._mm = mmap.mmap(fd, size, mmap.MAP_SHARED, mmap.PROT_READ | mmap.PROT_WRITE)
         self._words = memoryview(self._mm).cast("Q")
-        self._anchor = ctypes.c_char.from_buffer(self._mm)
         self._futex = ctypes.c_void_p(ctypes.addressof(self._anchor) + _WRITE_WORD * 8)
-        self._libc = _libc()
+        if not counted_reader:
+            memoryview(self._mm).cast("I")[FLAGS_OFFSET // 4] = FLAG_UNCOUNTED_READERS  # sticky, only ever set
         self._tx_lock = threading.Lock()
         self._rx_lock = threading.Lock()
         self._timespec = _Timespec()
@@ -146,8 +199,11 @@ class Ring:
         self._owner_pid = os.getpid()  # a forked child shares our lock: it must not remove the ring
 
     @staticmethod
-    def _attach(fd: int, slots: int) -> int:
-        """Take a share of the ring; the first holder (re)initializes it. Returns its slot count."""
+    def _attach(fd: int, slots: int) -> tuple[int, bool]:
+        """Take a share of the ring, or hold it alone to (re)initialize it: (slot count, first).
+
+        The first holder keeps its exclusive lock; the caller initializes the header and then shares it.
+        """
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             first = True
@@ -160,12 +216,33 @@ class Ring:
             if magic != MAGIC or slot_size != SLOT_SIZE or n <= 0 or \
                     os.fstat(fd).st_size < HEADER_SIZE + n * SLOT_SIZE:
                 raise OSError(errno.EINVAL, "not a rotorbus ring (or one of another version)")
-            return n
-        os.ftruncate(fd, 0)  # nobody holds it: a fresh ring (zeros), then share it
+            return n, False
+        os.ftruncate(fd, 0)  # nobody holds it: a fresh ring (zeros, no magic yet)
         os.ftruncate(fd, HEADER_SIZE + slots * SLOT_SIZE)
-        os.pwrite(fd, _GEOMETRY.pack(MAGIC, slots, SLOT_SIZE), 0)
-        fcntl.flock(fd, fcntl.LOCK_SH)
-        return slots
+        os.pwrite(fd, _SIZES.pack(slots, SLOT_SIZE), len(MAGIC))
+        return slots, True
+
+    def _init_writers_lock(self) -> None:
+        """Make the header's mutex robust and process-shared (the creator, before anyone else joins)."""
+        lib = self._libc
+        attr = ctypes.create_string_buffer(64)  # pthread_mutexattr_t is 4 bytes on x86-64
+        _check(lib.pthread_mutexattr_init(attr), "pthread_mutexattr_init")
+        try:
+            _check(lib.pthread_mutexattr_setpshared(attr, _PTHREAD_PROCESS_SHARED), "pthread_mutexattr_setpshared")
+            _check(lib.pthread_mutexattr_setrobust(attr, _PTHREAD_MUTEX_ROBUST), "pthread_mutexattr_setrobust")
+            _check(lib.pthread_mutex_init(self._mutex, attr), "pthread_mutex_init")
+        finally:
+            lib.pthread_mutexattr_destroy(attr)
+
+    def _lock_writers(self) -> None:
+        """Take the writers' lock; a holder that died leaves it to us, consistent again."""
+        rc = self._libc.pthread_mutex_lock(self._mutex)
+        if rc == errno.EOWNERDEAD:
+            rc = self._libc.pthread_mutex_consistent(self._mutex)
+        _check(rc, "rotorbus writers' lock")
+
+    def _unlock_writers(self) -> None:
+        _check(self._libc.pthread_mutex_unlock(self._mutex), "rotorbus writers' unlock")
 
     # ------------------------------------------------------------------ writing
     def append(self, body: bytes) -> None:
@@ -174,7 +251,7 @@ class Ring:
         with self._tx_lock:
             if self.closed:
                 raise OSError(errno.EBADF, "ring is closed")
-            fcntl.fcntl(self._fd, fcntl.F_OFD_SETLKW, _OFD_WRLCK)
+            self._lock_writers()
             try:
                 seq = words[_WRITE_WORD]
                 off = HEADER_SIZE + (seq % self.slots) * SLOT_SIZE
@@ -183,7 +260,7 @@ class Ring:
                 words[off >> 3] = seq
                 words[_WRITE_WORD] = seq + 1
             finally:
-                fcntl.fcntl(self._fd, fcntl.F_OFD_SETLKW, _OFD_UNLCK)
+                self._unlock_writers()
         self._libc.syscall(_SYS_FUTEX, self._futex, _FUTEX_WAKE, _INT_MAX, None, None, 0)
 
     # ------------------------------------------------------------------ reading
@@ -257,7 +334,7 @@ class Ring:
         self._libc.syscall(_SYS_FUTEX, self._futex, _FUTEX_WAKE, _INT_MAX, None, None, 0)
         with self._tx_lock, self._rx_lock:  # a sleeping reader of this ring wakes within 1 s at worst
             self._words.release()
-            del self._anchor
+            del self._mutex, self._futex, self._anchor
             self._mm.close()
         if os.getpid() != self._owner_pid:
             os.close(self._fd)

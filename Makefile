@@ -6,10 +6,15 @@ STAMP  := $(VENV)/.installed
 
 .PHONY: run test test-all test-vcan lint bench clean
 
-$(STAMP): pyproject.toml
+# the compiled frame path (buscontract._fastpath) is built by setup.py from these at `pip install -e .`
+FASTPATH_SRC := setup.py $(wildcard buscontract/fast/*.c buscontract/fast/*.h) \
+	buscontract/c/e2e_p5.c buscontract/c/rotor_dbc.c buscontract/c/rotor_frames.c buscontract/c/rotor_contract.h
+
+$(STAMP): pyproject.toml $(FASTPATH_SRC)
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e ".[dev,sweep]"
+	$(BIN)/python -m buscontract.fastpath
 	touch $(STAMP)
 
 run: $(STAMP)
@@ -30,7 +35,7 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 
 clean:
-	rm -rf $(VENV) build *.egg-info
+	rm -rf $(VENV) build *.egg-info buscontract/_fastpath*.so
 
 # bring your own controller: the C example (needs only gcc) and its codec, regenerated from rotor.dbc
 .PHONY: c-controller c-codec

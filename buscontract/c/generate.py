@@ -64,6 +64,7 @@ def _contract_header(contract: Contract, digest: str, version: str) -> str:
         "#define ROTOR_CONTRACT_H",
         "",
         f'#define ROTOR_CONTRACT_VERSION "{version}"',
+        f'#define ROTOR_DBC_SHA256 "{digest}"',
         *_attribute_lines(contract.database),
         "",
         "/* E2E profile 5: CRC-16 in bytes 0-1 (low byte first), counter in byte 2. */",

@@ -4,6 +4,7 @@
 #define ROTOR_CONTRACT_H
 
 #define ROTOR_CONTRACT_VERSION "rotor-cosim bus contract 2"
+#define ROTOR_DBC_SHA256 "85b707a4969047bc7a37b1111d5fe787fb7565033417ce1f7feeaa22fb718b07"
 #define ROTOR_DBC_BUS_CONTRACT_VERSION (2)
 
 /* E2E profile 5: CRC-16 in bytes 0-1 (low byte first), counter in byte 2. */

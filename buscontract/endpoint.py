@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import can
 
+from buscontract import fastpath
 from buscontract.codec import Codec, FrameRejected, RejectReason
 from buscontract.e2e import CounterMonitor, RollingCounter
 from buscontract.messages import (
@@ -80,6 +81,13 @@ class Endpoint:
     session: a frame of another session is foreign (counted in :attr:`rx`, handed to
     ``on_foreign`` if set, dropped); then its counter (a repeat is dropped, a skip counted as
     lost). Contract frames of ``node``'s own kind (e.g. its echo) are counted as ignored.
+
+    Frame path (:mod:`buscontract.fastpath`): on a bus that carries raw frames (a compiled ``RotorBus``,
+    or a ``TapBus`` around one) the hot frames (measurements, commands) are encoded, checked and decoded
+    in C, on this endpoint's own state, so both paths can take turns; ``frame_path`` says which one this
+    endpoint uses. :meth:`send` then returns a ``Frame`` and :meth:`receive` takes frames by
+    ``recv_frame`` (straight from the ring when the bus is a ``RotorBus`` itself). The Python checks,
+    :meth:`accept_python`, stay the oracle.
     """
 
     def __init__(self, bus: can.BusABC | None, node: str, codec: Codec | None = None,
@@ -95,6 +103,10 @@ class Endpoint:
         self._own = {f.frame_id for f in frames if f.sender == node}
         self._tx = {f.name: RollingCounter() for f in frames if f.sender == node}
         self._monitors = {f.frame_id: CounterMonitor() for f in frames if f.sender != node}
+        self.frame_path = fastpath.PYTHON
+        self._fast = None  # buscontract._fastpath.Link
+        self._frames = None  # the bus's raw-frame interface (send_frame / recv_frame)
+        fastpath.attach(self)
 
     def bind(self, session: int) -> None:
         """Join ``session``: its frames are accepted from now on, counters start afresh."""
@@ -112,7 +124,11 @@ class Endpoint:
         return self.codec.to_message(spec, data)
 
     def send(self, payload: Payload) -> can.Message:
-        """Encode and send ``payload``; returns the message sent."""
+        """Encode and send ``payload``; returns the message sent (a ``Frame`` on the compiled path)."""
+        if self._fast is not None:
+            frame = self._send_frame(payload)
+            self.sent += 1
+            return frame
         msg = self.encode(payload)
         if self.bus is None:
             raise RuntimeError("this endpoint has no bus (encode/accept only)")
@@ -120,8 +136,39 @@ class Endpoint:
         self.sent += 1
         return msg
 
+    def _send_frame(self, payload: Payload):  # noqa: ANN202 - a fastpath.Frame
+        """The compiled path: one C call encodes a hot frame (and appends it when fused)."""
+        fast = self._fast
+        got = fast.send(payload) if fast.fused else fast.encode(payload)
+        if type(got) is fastpath.Frame:
+            if not fast.fused:
+                self._frames.send_frame(got)
+            return got
+        if got is NotImplemented:  # a status frame: the Python codec with its own counter
+            msg = self.encode(payload)
+            spec = self.codec.spec_for_id(msg.arbitration_id)
+            data = msg.data
+        else:  # a hot frame the C side leaves to the Python codec (it raises, or encodes) with its counter
+            spec, data = self.codec.encode(payload, got, self.session)
+        frame = fastpath.Frame(spec.frame_id, bytes(data), is_extended_id=spec.is_extended, is_fd=spec.is_fd,
+                               bitrate_switch=spec.bitrate_switch)
+        self._frames.send_frame(frame)
+        return frame
+
     def accept(self, msg: can.Message) -> Payload | None:
-        """Check and decode a received frame; None when it was rejected, foreign or ignored."""
+        """Check and decode a received frame; None when it was rejected, foreign or ignored.
+
+        A ``Frame`` of a hot kind is checked in C when this endpoint has the compiled path; anything else
+        by :meth:`accept_python`.
+        """
+        if self._fast is not None and type(msg) is fastpath.Frame:
+            payload = self._fast.accept(msg)
+            if payload is not NotImplemented:
+                return payload
+        return self.accept_python(msg)
+
+    def accept_python(self, msg: can.Message) -> Payload | None:
+        """The Python checks and decode of :meth:`accept` (the oracle of the compiled path)."""
         rx = self.rx
         rx.received += 1
         try:
@@ -151,9 +198,21 @@ class Endpoint:
         if self.bus is None:
             raise RuntimeError("this endpoint has no bus (encode/accept only)")
         deadline = None if timeout is None else time.monotonic() + timeout
+        fast = self._fast
+        if fast is not None and fast.fused:
+            while True:  # hot frames: accepted (or dropped and counted) inside one C call
+                got = fast.receive(deadline=deadline)
+                if type(got) is not fastpath.Frame:
+                    return got
+                payload = self.accept_python(got)
+                if payload is not None:
+                    return payload
+                if deadline is not None and deadline - time.monotonic() <= 0:
+                    return None
+        recv = self.bus.recv if fast is None else self._frames.recv_frame
         left = timeout
         while True:
-            msg = self.bus.recv(left)
+            msg = recv(left)
             if msg is None:
                 return None
             payload = self.accept(msg)

@@ -10,6 +10,11 @@ Unlike vcan, which drops the newest frame when a socket's receive queue is full,
 more than a ring (65,536 frames) behind loses the oldest frames; the loss is never silent:
 ``frames_lost`` counts them and ``recv`` returns a CAN error frame (controller problem, RX
 overflow, as SocketCAN reports a controller's overflow) in their place.
+
+Two implementations of the data path share the ring format (:mod:`buscontract.fastpath`): the
+compiled one (``frame_path == "compiled"``, when ``buscontract._fastpath`` is built) and the pure-Python
+one (:class:`buscontract.ring.Ring`, the oracle). A compiled bus also carries raw frames without
+python-can ``Message`` objects: :meth:`RotorBus.send_frame` and :meth:`RotorBus.recv_frame`.
 """
 
 from __future__ import annotations
@@ -24,12 +29,13 @@ import can
 from can.bus import CanProtocol
 from can.exceptions import CanInitializationError, CanOperationError
 
-from buscontract import paths, ring
+from buscontract import fastpath, paths, realtime, ring
 
 DEFAULT_CHANNEL = "rotor"
 ENV_BUSY_POLL = "ROTORBUS_BUSY_POLL_US"
 MAX_BUSY_POLL_US = 100_000.0
 _MAX_SLEEP_S = 1.0  # a sleeping reader re-checks the ring at least this often
+_SPIN_WINDOW_S = 0.01  # the spin duty cycle is kept over windows of 10 ms (as in buscontract/fast/port.c)
 
 FLAG_EXTENDED = 0x01
 FLAG_REMOTE = 0x02
@@ -76,7 +82,11 @@ class RotorBus(can.BusABC):
         microseconds (default ``$ROTORBUS_BUSY_POLL_US`` or 0). Waking a sleeping process
         on a virtual machine takes tens of microseconds; spinning trades CPU time for that
         latency in lock-step loops, and only pays when every spinning process has a CPU of
-        its own (see :func:`buscontract.affinity.busy_poll_budget_us`). At most 100000.
+        its own (see :func:`buscontract.affinity.busy_poll_budget_us`). At most 100000. Under a
+        real-time policy (SCHED_FIFO/RR at the time the bus opens) it is clamped, see
+        :func:`buscontract.realtime.spin_policy`.
+    :param frame_path: ``"compiled"``, ``"python"`` or ``"auto"`` (default ``$ROTORBUS_FRAME_PATH``,
+        else auto: compiled when the extension is built); the path taken is ``self.frame_path``.
 
     Other keyword arguments of python-can configs (``bitrate``, ``fd``, ``data_bitrate``, …)
     are accepted and ignored: the software bus has no bit timing and always carries CAN FD.
@@ -91,6 +101,7 @@ class RotorBus(can.BusABC):
         connect_timeout: float = 10.0,
         busy_poll_us: float | str | None = None,
         ring_slots: int = ring.DEFAULT_SLOTS,
+        frame_path: str | None = None,
         **kwargs: Any,
     ) -> None:
         given = channel if channel is not None else DEFAULT_CHANNEL
@@ -99,7 +110,13 @@ class RotorBus(can.BusABC):
             self.ring_path = ring.ring_path(name, socket_dir)
         except (ValueError, PermissionError) as exc:
             raise CanInitializationError(str(exc)) from None
-        self.busy_poll_s = _busy_poll_seconds(busy_poll_us)
+        self._port = None
+        self._window = [0.0, 0.0]  # start [s] and time spun in the current spin duty window
+        self._busy_poll_s, self.spin_duty = realtime.spin_policy(_busy_poll_seconds(busy_poll_us))
+        try:
+            self.frame_path, self.frame_path_reason = fastpath.choose(frame_path)
+        except ValueError as exc:
+            raise CanInitializationError(str(exc)) from None
         if not ring.MIN_SLOTS <= int(ring_slots) <= ring.MAX_SLOTS:
             raise CanInitializationError(
                 f"ring_slots must be in [{ring.MIN_SLOTS}, {ring.MAX_SLOTS}], got {ring_slots}")
@@ -107,14 +124,71 @@ class RotorBus(can.BusABC):
         self.channel = given
         self.channel_info = f"rotorbus channel '{name}' ({self.ring_path})"
         self._can_protocol = CanProtocol.CAN_FD
-        self.frames_lost = 0
         self._held: can.Message | None = None
         try:
-            self._ring = ring.Ring(self.ring_path, int(ring_slots), lock_timeout=connect_timeout)
+            self._ring = ring.Ring(self.ring_path, int(ring_slots), lock_timeout=connect_timeout,
+                                   counted_reader=self.frame_path == fastpath.COMPILED)
         except (TimeoutError, OSError) as exc:
             raise CanInitializationError(f"cannot open rotorbus channel {name}: {exc}") from exc
         self.bus_id = int.from_bytes(os.urandom(8), "little") or 1
+        if self.frame_path == fastpath.COMPILED:
+            try:
+                self._port = fastpath.open_port(self._ring, self.bus_id, self.receive_own_messages, given,
+                                                CanOperationError, self._on_lost, self._busy_poll_s,
+                                                self.spin_duty)
+            except (OSError, ValueError, TypeError) as exc:
+                self._ring.close()
+                raise CanInitializationError(f"cannot open rotorbus channel {name}: {exc}") from exc
         super().__init__(given, can_filters=can_filters, **kwargs)
+
+    @property
+    def busy_poll_s(self) -> float:
+        """How long ``recv`` watches the ring before it sleeps [s]."""
+        return self._busy_poll_s
+
+    @busy_poll_s.setter
+    def busy_poll_s(self, seconds: float) -> None:
+        self._busy_poll_s = _busy_poll_seconds(seconds * 1e6)
+        if self.spin_duty < 1.0:  # opened under a real-time policy
+            self._busy_poll_s = min(self._busy_poll_s, realtime.FIFO_SPIN_CAP_US * 1e-6)
+        if self._port is not None:
+            self._port.busy_poll_us = self._busy_poll_s * 1e6
+
+    @property
+    def frames_lost(self) -> int:
+        """Frames this bus lost by falling a whole ring behind (each loss was reported by an error frame)."""
+        return self._port.lost if self._port is not None else self._ring.lost
+
+    # ------------------------------------------------------------------ raw frames (compiled path)
+    @property
+    def frames_native(self) -> bool:
+        """True when this bus carries raw frames (:meth:`send_frame`, :meth:`recv_frame`)."""
+        return self._port is not None
+
+    @property
+    def frame_port(self):  # noqa: ANN201 - buscontract._fastpath.Port, or None
+        """The compiled ring port (None on the Python path); what a fused endpoint link calls."""
+        return self._port
+
+    def send_frame(self, frame) -> None:  # noqa: ANN001 - buscontract.fastpath.Frame
+        """Put a :class:`buscontract.fastpath.Frame` on the channel (compiled path only)."""
+        self._need_port().send_frame(frame)
+
+    def recv_frame(self, timeout: float | None = None, *, deadline: float | None = None):  # noqa: ANN201
+        """The next frame as a :class:`buscontract.fastpath.Frame`, or None after ``timeout`` s or at the
+        ``deadline`` (a ``time.monotonic()`` value), whichever comes first. Busy-polls like :meth:`recv`;
+        software filters do not apply (compiled path only)."""
+        return self._need_port().recv_frame(timeout, deadline=deadline)
+
+    def _need_port(self):  # noqa: ANN202
+        if self._port is None:
+            raise CanOperationError(f"rotorbus raw frames need the compiled path; this bus is on the Python "
+                                    f"path ({self.frame_path_reason})")
+        return self._port
+
+    def _on_lost(self, count: int) -> None:
+        log.warning("rotorbus channel %s: %d frames lost (this reader fell a whole ring behind; "
+                    "%d lost in total)", self.channel, count, self.frames_lost)
 
     # ------------------------------------------------------------------ transmit
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
@@ -139,6 +213,9 @@ class RotorBus(can.BusABC):
             | (FLAG_BRS if msg.bitrate_switch else 0)
             | (FLAG_ESI if msg.error_state_indicator else 0)
         )
+        if self._port is not None:
+            self._port.append(aid, flags, msg.dlc & 0xFF, data)
+            return
         body = ring.SLOT_BODY.pack(time.time(), self.bus_id, aid, flags, msg.dlc & 0xFF, n) + data
         try:
             self._ring.append(body)
@@ -188,28 +265,38 @@ class RotorBus(can.BusABC):
         )
 
     def _overflow(self, count: int) -> can.Message:
-        """Count ``count`` frames lost to overrun and report them as an RX-overflow error frame."""
-        self.frames_lost += count
-        log.warning("rotorbus channel %s: %d frames lost (this reader fell a whole ring behind; "
-                    "%d lost in total)", self.channel, count, self.frames_lost)
+        """Report ``count`` frames lost to overrun as an RX-overflow error frame."""
+        self._on_lost(count)
         return can.Message(timestamp=time.time(), arbitration_id=CAN_ERR_CRTL, is_error_frame=True,
                            is_extended_id=False, dlc=8,
                            data=bytes([0, CAN_ERR_CRTL_RX_OVERFLOW, 0, 0, 0, 0, 0, 0]),
                            channel=self.channel, is_rx=True)
 
     def _spin(self, duration_s: float) -> bool:
-        """Watch the ring without sleeping for up to ``duration_s``; True once a frame is pending."""
+        """Watch the ring without sleeping for up to ``duration_s`` (within the spin duty cycle, see
+        :func:`buscontract.realtime.spin_policy`); True once a frame is pending."""
         rg = self._ring
-        end = time.perf_counter() + duration_s
-        while not rg.pending():
-            if time.perf_counter() >= end:
-                return False
-            os.sched_yield()  # a runnable peer on this CPU goes first
-        return True
+        start = time.perf_counter()
+        if self.spin_duty < 1.0:
+            if start - self._window[0] >= _SPIN_WINDOW_S:
+                self._window = [start, 0.0]
+            duration_s = min(duration_s, max(self.spin_duty * _SPIN_WINDOW_S - self._window[1], 0.0))
+        end = start + duration_s
+        try:
+            while not rg.pending():
+                if time.perf_counter() >= end:
+                    return False
+                os.sched_yield()  # a runnable peer on this CPU goes first
+            return True
+        finally:
+            self._window[1] += time.perf_counter() - start
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         if self._is_shutdown:
             raise CanOperationError("rotorbus recv on a bus that was shut down")
+        if self._port is not None:
+            frame = self._port.recv_frame(timeout)
+            return (None if frame is None else frame.to_message()), False
         try:
             return self._receive(timeout)
         except OSError as exc:  # the bus was shut down by another thread meanwhile
@@ -245,6 +332,9 @@ class RotorBus(can.BusABC):
         if self._is_shutdown:
             return
         super().shutdown()
+        port = getattr(self, "_port", None)
+        if port is not None:
+            port.close()  # drops its view of the mapping first
         rg = getattr(self, "_ring", None)
         if rg is not None:
             rg.close()

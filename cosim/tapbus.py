@@ -6,6 +6,10 @@ It wraps any python-can bus (the embedded ``rotorbus`` or SocketCAN) and is what
 - ``duplicate``: the frame is sent twice (the receiver's counter check must catch it);
 - ``corrupt``: one data byte is flipped (the receiver's E2E CRC check must catch it);
 - ``delay``: the frame is held back ``delay_s`` before sending.
+
+Raw frames (``send_frame``/``recv_frame``, the compiled path of :mod:`buscontract.fastpath`) pass through
+the same faults and the same ``on_frame`` as python-can Messages; ``frame_port`` is None so that no
+endpoint reaches the ring past the tap.
 """
 
 from __future__ import annotations
@@ -57,6 +61,8 @@ class FaultCounts:
 class TapBus:
     """Delegates send/recv to ``bus``; calls ``on_frame(msg, is_rx)`` for every frame that crossed the wire."""
 
+    frame_port = None  # every frame goes through this tap: an endpoint never calls the ring behind it
+
     def __init__(self, bus: can.BusABC, on_frame: Callable[[can.Message, bool], None],
                  faults: FaultPlan | None = None, sleep: Callable[[float], None] | None = None):
         import time
@@ -73,15 +79,28 @@ class TapBus:
     def _draw(self, p: float) -> bool:
         return p > 0.0 and self._rng.random() < p
 
+    @property
+    def frames_native(self) -> bool:
+        """True when the wrapped bus carries raw frames (``send_frame``/``recv_frame``)."""
+        return bool(getattr(self.bus, "frames_native", False))
+
     def _corrupt(self, msg: can.Message) -> can.Message:
         data = bytearray(msg.data)
         if data:
             i = int(self._rng.integers(len(data)))
             data[i] ^= 1 << int(self._rng.integers(8))
+        if not isinstance(msg, can.Message):  # a raw frame
+            return msg.with_data(bytes(data))
         return can.Message(arbitration_id=msg.arbitration_id, data=bytes(data), is_extended_id=msg.is_extended_id,
                            is_fd=msg.is_fd, bitrate_switch=msg.bitrate_switch, timestamp=msg.timestamp)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._transmit(msg, lambda m: self.bus.send(m, timeout))
+
+    def send_frame(self, frame) -> None:
+        self._transmit(frame, self.bus.send_frame)
+
+    def _transmit(self, msg, send: Callable) -> None:
         f = self.faults
         if f.active:
             if self._draw(f.drop):
@@ -103,12 +122,17 @@ class TapBus:
         else:
             copies = 1
         for _ in range(copies):
-            self.bus.send(msg, timeout)
+            send(msg)
             self.frames_tx += 1
             self.on_frame(msg, False)
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
-        msg = self.bus.recv(timeout)
+        return self._arrived(self.bus.recv(timeout))
+
+    def recv_frame(self, timeout: float | None = None):
+        return self._arrived(self.bus.recv_frame(timeout))
+
+    def _arrived(self, msg):
         if msg is None:
             return None
         f = self.faults

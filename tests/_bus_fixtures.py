@@ -72,3 +72,15 @@ def finish(proc: subprocess.Popen[str], timeout: float = 20.0) -> tuple[str, str
         out, err = proc.communicate()
         pytest.fail(f"child {proc.pid} hung; stderr:\n{err}")
     return out, err
+
+
+@pytest.fixture(params=["python", "compiled"])
+def frame_path(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    """Run the test on the pure-Python frame path and on the compiled one (``$ROTORBUS_FRAME_PATH``, which
+    child processes inherit); the compiled run is skipped where the extension is not built."""
+    from buscontract import fastpath
+
+    if request.param == "compiled" and (why := fastpath.unavailable()) is not None:
+        pytest.skip(why)
+    monkeypatch.setenv("ROTORBUS_FRAME_PATH", request.param)
+    return request.param

@@ -14,12 +14,14 @@ from pathlib import Path
 
 import can
 import pytest
-from _bus_fixtures import bus_dir, finish, python
+from _bus_fixtures import bus_dir, finish, frame_path, python
 
 from buscontract.busconfig import BusUnavailableError, open_bus, resolve_bus_config
 from buscontract.rotorbus import CAN_ERR_CRTL, CAN_ERR_CRTL_RX_OVERFLOW, RotorBus
 
-__all__ = ["bus_dir"]  # the fixture is used by name
+__all__ = ["bus_dir", "frame_path"]  # the fixtures are used by name
+# every test runs on both frame paths (the pure-Python ring is the oracle of the compiled one)
+pytestmark = pytest.mark.usefixtures("frame_path")
 
 
 def frame(sender: int, seq: int) -> can.Message:
@@ -162,6 +164,37 @@ def test_a_killed_process_leaves_nothing_that_blocks_the_channel(bus_dir: Path) 
     assert (bus_dir / "other.ring").exists()
     RotorBus("third").shutdown()  # any bus of the directory prunes the rings nobody holds
     assert not (bus_dir / "other.ring").exists()
+
+
+def test_a_writer_killed_holding_the_writers_lock_does_not_block_the_channel(bus_dir: Path) -> None:
+    """Oracle: crash safety of the ring's robust writers' lock -- a writer SIGKILLed mid-frame (lock held,
+    its slot marked invalid and half written, the counter not advanced) costs nothing: the next append
+    takes the lock over, overwrites that slot, and readers see exactly the frames that were published."""
+    import threading
+
+    child = python(
+        "import os, signal, can\nfrom buscontract import ring\nfrom buscontract.rotorbus import RotorBus\n"
+        "b = RotorBus('dead'); b.send(can.Message(arbitration_id=1, is_extended_id=False, data=b'a'))\n"
+        "rg = b._ring; rg._lock_writers(); seq = rg._words[ring._WRITE_WORD]\n"
+        "off = ring.HEADER_SIZE + (seq % rg.slots) * ring.SLOT_SIZE\n"
+        "rg._words[off >> 3] = ring._INVALID; rg._mm[off + 8:off + 40] = b'half a frame of a dying writer!!'\n"
+        "print('holding', flush=True); os.kill(os.getpid(), signal.SIGKILL)",
+    )
+    with RotorBus("dead") as a, RotorBus("dead") as r:
+        assert child.stdout.readline().strip() == "holding"
+        finish(child)
+        assert child.returncode == -signal.SIGKILL
+        done = threading.Event()
+
+        def send() -> None:
+            a.send(can.Message(arbitration_id=2, is_extended_id=False, data=b"after"))
+            done.set()
+
+        threading.Thread(target=send, daemon=True).start()
+        assert done.wait(5.0), "the dead writer's lock blocks the channel"
+        got = [r.recv(2.0), r.recv(2.0)]
+        assert [(m.arbitration_id, bytes(m.data)) for m in got] == [(1, b"a"), (2, b"after")]
+        assert r.recv(0.05) is None and r.frames_lost == 0
 
 
 def test_refuses_a_non_private_directory(bus_dir: Path) -> None:

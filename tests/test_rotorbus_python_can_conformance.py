@@ -19,9 +19,11 @@ from pathlib import Path
 
 import can
 import pytest
-from _bus_fixtures import bus_dir
+from _bus_fixtures import bus_dir, frame_path
 
-__all__ = ["bus_dir"]  # the fixture is used by name
+__all__ = ["bus_dir", "frame_path"]  # the fixtures are used by name
+# every test runs on both frame paths (the pure-Python ring is the oracle of the compiled one)
+pytestmark = pytest.mark.usefixtures("frame_path")
 
 TIMEOUT = 0.5  # python-can uses 0.1 s; this machine is shared
 CHANNEL = "b2b_channel_0"

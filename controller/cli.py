@@ -22,6 +22,7 @@ from pathlib import Path
 import can
 
 from buscontract.busconfig import BusUnavailableError, open_bus
+from buscontract.realtime import realtime_grant
 from buscontract.wiretime import reject_extra_arguments
 from controller.core import SAMPLE_RATE_MAX, WATCHDOG_MAX, CoreConfig, Mode
 from controller.law import DELAY_MAX, FORCE_LIMIT_MAX, GAMMA_MIN, LawParams
@@ -103,6 +104,10 @@ def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         help="ControllerStatus period in s (0: only at start and exit)")
     timing.add_argument("--cpu", metavar="K", default=None, type=int,
                         help="pin this process to CPU K (lock-step hand-offs are cheaper)")
+    timing.add_argument("--rt-priority", metavar="P", default=None,
+                        type=_number("--rt-priority", 1, 99, "", integer=True),
+                        help="run under SCHED_FIFO at priority P (1..99) where the OS grants it; the "
+                             "statistics' 'scheduling' says what was granted")
     pairing = parser.add_argument_group("pairing and lifetime (docs/bus.md, Sessions)")
     pairing.add_argument("--session", metavar="ID", default=None,
                          type=_number("--session", 1, 65535, "", integer=True),
@@ -191,7 +196,9 @@ def run(args: argparse.Namespace) -> int:
         allowed = sorted(os.sched_getaffinity(0))
         if args.cpu not in allowed:
             return _error(f"--cpu must be one of {allowed}, got {args.cpu}")
-        os.sched_setaffinity(0, {args.cpu})
+    grant = realtime_grant(args.rt_priority, args.cpu)  # before the bus opens: it sizes its busy-poll by it
+    for note in grant.notes:
+        _say(f"{PROG}: {note}", sys.stderr)
     try:
         core = CoreConfig(LawParams(args.gamma, args.force_limit, args.delay_samples, args.gamma2,
                                     args.force_limit2, args.delay_samples2),
@@ -215,10 +222,12 @@ def run(args: argparse.Namespace) -> int:
     lp = config.core.law
     slot2 = "" if (args.gamma2, args.force_limit2, args.delay_samples2) == (None, None, None) else (
         f" (slot 2: gamma={lp.slot_gamma[1]:g} N/m^3, F_max={lp.slot_force_limit[1]:g} N, N={lp.slot_delay[1]})")
-    _say(f"{PROG}: {config.core.mode.value} on {bus.channel_info}, gamma={args.gamma:g} N/m^3, "
+    _say(f"{PROG}: {config.core.mode.value} on {bus.channel_info}, {getattr(bus, 'frame_path', 'python')} "
+         f"frame path, {grant.policy}, gamma={args.gamma:g} N/m^3, "
          f"F_max={args.force_limit:g} N, N={args.delay_samples}{slot2}, {args.sample_rate:g} Hz, "
          f"watchdog {config.core.timeout:g} s, {pairing}", sys.stderr)
     loop = ControllerLoop(bus, config, stop)
+    loop.stats.scheduling = grant.to_dict()
     code = 0
     try:
         loop.run()

@@ -31,6 +31,7 @@ class ControllerOptions:
     bus_context: str | None = None
     stats_json: Path | None = None
     cpu: int | None = None
+    rt_priority: int | None = None  # SCHED_FIFO priority (1..99) where granted
     session: int | None = None  # the master's session id; None: pair on request
     heartbeat_timeout: float | None = None
     parent_pid: int | None = None  # exit when this process ends (ControllerProcess sets it)
@@ -54,6 +55,7 @@ class ControllerOptions:
             "--bus-context": self.bus_context,
             "--stats-json": self.stats_json,
             "--cpu": self.cpu,
+            "--rt-priority": self.rt_priority,
             "--gamma2": None if self.gamma2 is None else repr(self.gamma2),
             "--force-limit2": None if self.force_limit2 is None else repr(self.force_limit2),
             "--delay-samples2": self.delay_samples2,

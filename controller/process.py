@@ -5,6 +5,11 @@ it) or starts unbound and binds to the first master heartbeat that asks for a fr
 controller (PlantStatus with PairRequest = 1). Once bound it ends when its master sends
 PlantStatus STOP or falls silent for ``heartbeat_timeout`` s (no PlantStatus of its session).
 A master on another bus contract version ends it with a one-line reason.
+
+Hot path: on a compiled rotorbus (:mod:`buscontract.fastpath`) one C call receives, validates and
+decodes the next measurement and one encodes, protects and sends the command; other frames (status,
+foreign, corrupt) take the Python checks as before. ``frame_path`` says which path the loop uses. The
+cyclic garbage collector is kept out of the loop (:func:`buscontract.realtime.gc_paused`).
 """
 
 from __future__ import annotations
@@ -22,7 +27,16 @@ import can
 
 from buscontract.codec import Codec
 from buscontract.endpoint import SESSION_MAX, Endpoint
-from buscontract.messages import ControllerState, Measurement, Payload, PlantState, PlantStatus
+from buscontract.messages import (
+    Command,
+    ControllerState,
+    ControllerStatus,
+    Measurement,
+    Payload,
+    PlantState,
+    PlantStatus,
+)
+from buscontract.realtime import gc_paused
 from buscontract.spec import CONTROLLER_NODE
 from controller.core import ControllerCore, CoreConfig, Mode
 from controller.stats import ControllerStats
@@ -32,6 +46,7 @@ MAX_WAIT = 0.05  # longest blocking receive, bounds the reaction time to signals
 
 
 HEARTBEAT_TIMEOUT = 3.0  # default: a bound controller ends after this long without PlantStatus [s]
+_PAYLOADS = frozenset((Measurement, Command, PlantStatus, ControllerStatus))
 
 
 class StopFlag:
@@ -96,6 +111,8 @@ class ControllerLoop:
         self.endpoint = Endpoint(bus, CONTROLLER_NODE, codec, rx=self.stats.rx,
                                  session=config.session or 0)
         self.endpoint.on_foreign = self._on_foreign
+        self.frame_path = self.endpoint.frame_path
+        self.stats.frame_path = self.frame_path
         self.version = self.endpoint.codec.contract.version
         self.plant_rate: float | None = None
         self._next_status = math.inf
@@ -153,8 +170,25 @@ class ControllerLoop:
         payload = self.endpoint.accept(msg)
         if self._bind_to is not None:
             self._bind(now)
-        if payload is None:
+        if payload is not None:
+            self._act(payload, now)
+
+    def _source(self) -> Callable[[float], object]:
+        """What the loops call for the next item: ``recv(timeout)`` of the bus, or on the compiled path the C
+        receive that returns a payload it accepted, a frame for the Python checks, or None."""
+        fast = self.endpoint._fast
+        return fast.receive if fast is not None and fast.fused else self.bus.recv
+
+    def _dispatch(self, item: object, now: float) -> None:
+        """One item from ``_next``: a payload the C side accepted, or a frame (Message or Frame) to check."""
+        if type(item) not in _PAYLOADS:
+            self._handle(item, now)  # type: ignore[arg-type]
             return
+        if self._bind_to is not None:
+            self._bind(now)
+        self._act(item, now)  # type: ignore[arg-type]
+
+    def _act(self, payload: Payload, now: float) -> None:
         if isinstance(payload, Measurement):
             cmd = self.core.on_measurement(payload, now)
             if cmd is not None:
@@ -188,37 +222,37 @@ class ControllerLoop:
 
     # ------------------------------------------------------------------ loops
     def _run_lockstep(self) -> None:
-        bus, clock, stop, core = self.bus, self.clock, self.stop, self.core
+        nxt, clock, stop, core = self._source(), self.clock, self.stop, self.core
         while not stop.requested:
             now = clock()
             wake = min(self._next_status, core.watchdog.expires_at, self._heartbeat_expires,
                        now + MAX_WAIT)
-            msg = bus.recv(max(wake - now, 0.0))
-            while msg is not None:  # drain what queued up: a descheduled process judges the heartbeat and
-                self._handle(msg, clock())  # watchdog only after it has read the frames that renew them
+            item = nxt(max(wake - now, 0.0))
+            while item is not None:  # drain what queued up: a descheduled process judges the heartbeat and
+                self._dispatch(item, clock())  # watchdog only after it has read the frames that renew them
                 if stop.requested:
                     break
-                msg = bus.recv(0.0)
+                item = nxt(0.0)
             self._housekeeping(clock())
 
     def _run_realtime(self) -> None:
-        bus, clock, stop, core = self.bus, self.clock, self.stop, self.core
+        nxt, clock, stop, core = self._source(), self.clock, self.stop, self.core
         sched = TickScheduler(1.0 / self.config.core.sample_rate, clock())
         while not stop.requested:
             now = clock()
             release = sched.next_release
             if now < release:
                 wake = min(release, self._next_status, now + MAX_WAIT)
-                msg = bus.recv(max(wake - now, 0.0))
+                item = nxt(max(wake - now, 0.0))
                 now = clock()
-                if msg is not None:
-                    self._handle(msg, now)
+                if item is not None:
+                    self._dispatch(item, now)
                 if now >= self._next_status:
                     self._send_status(now)
                 self._check_heartbeat(now)
                 continue
-            while (msg := bus.recv(0.0)) is not None:  # use the freshest sample
-                self._handle(msg, clock())
+            while (item := nxt(0.0)) is not None:  # use the freshest sample
+                self._dispatch(item, clock())
             now = clock()
             if sched.on_wake(now) < 0:
                 continue
@@ -235,10 +269,12 @@ class ControllerLoop:
             self._heartbeat_expires = now + self.config.heartbeat_timeout
         self._send_status(now)
         try:
-            if self.config.core.mode is Mode.LOCKSTEP:
-                self._run_lockstep()
-            else:
-                self._run_realtime()
+            with gc_paused():
+                self.stats.gc_paused = True
+                if self.config.core.mode is Mode.LOCKSTEP:
+                    self._run_lockstep()
+                else:
+                    self._run_realtime()
         finally:
             self._send_status(self.clock(), ControllerState.SHUTDOWN)
         return self.stats

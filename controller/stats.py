@@ -23,6 +23,9 @@ class ControllerStats:
     watchdog_trips: int = 0
     watchdog_recoveries: int = 0
     last_sample_index: int = 0
+    frame_path: str = "python"  # "compiled": the C receive/answer path (buscontract.fastpath)
+    gc_paused: bool = False  # the cyclic garbage collector was kept out of the loop
+    scheduling: dict[str, Any] = field(default_factory=dict)  # buscontract.realtime.RealtimeGrant.to_dict()
 
     @property
     def frames_sent(self) -> int:
@@ -94,4 +97,7 @@ class ControllerStats:
             "saturated_commands": list(self.saturated),
             "saturation_duty": list(self.saturation_duty),
             "last_sample_index": self.last_sample_index,
+            "frame_path": self.frame_path,
+            "gc_paused": self.gc_paused,
+            "scheduling": dict(self.scheduling),
         }

@@ -7,6 +7,10 @@ and MCAP logging all included. Medians over repeats; the in-process controller r
 is the baseline measured in the same run. The bus directory is a fresh one under /dev/shm unless
 $ROTORBUS_DIR names one. The busy-poll row uses the run's policy (``busy_poll_budget_us``): 200 us
 when the master and the controller each have a CPU, else 0.
+
+``--frame-paths python,compiled`` (the default) runs the process rows on both frame paths of the bus
+(``$ROTORBUS_FRAME_PATH``, inherited by the controller process), interleaved within each repeat, so the
+two are measured under the same load.
 """
 
 from __future__ import annotations
@@ -31,7 +35,10 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--cycles", type=int, default=20000)
     ap.add_argument("--replay-minutes", type=float, default=0.0, help="also record and replay a log this long")
+    ap.add_argument("--frame-paths", default="python,compiled",
+                    help="comma-separated frame paths of the bus to measure (python, compiled)")
     args = ap.parse_args()
+    paths = [p for p in args.frame_paths.split(",") if p]
     if "ROTORBUS_DIR" not in os.environ:
         os.environ["ROTORBUS_DIR"] = tempfile.mkdtemp(prefix="rotorbus-bench-",
                                                       dir="/dev/shm" if os.path.isdir("/dev/shm") else None)
@@ -43,42 +50,49 @@ def main() -> None:
     cfg = RunConfig(name="bench", speed_offset_rpm=2.0, duration_s=args.cycles / rate, gamma=-8e13,
                     sample_rate_hz=rate, log_dir=tmp, plots=False)
     run_cosim(sc, RunConfig(**{**cfg.__dict__, "duration_s": 0.05}))  # build/cache the FMU
-    full, sleeping, base, shares = [], [], [], []
+    full = {p: [] for p in paths}
+    sleeping = {p: [] for p in paths}
+    shares = {p: [] for p in paths}
+    base = []
     for _ in range(args.repeats):
-        s = run_cosim(sc, cfg)
-        t = s["timing"]
-        full.append(t["cycles_per_s"])
-        shares.append((t["fmu_median_us"], t["bus_median_us"], t["cycle_median_us"], t["log_median_us"],
-                       t["cycle_p99_us"]))
-        sleeping.append(run_cosim(sc, RunConfig(**{**cfg.__dict__, "busy_poll_us": 0.0}))["timing"]["cycles_per_s"])
+        for path in paths:
+            os.environ["ROTORBUS_FRAME_PATH"] = path
+            s = run_cosim(sc, cfg)
+            t = s["timing"]
+            full[path].append(t["cycles_per_s"])
+            shares[path].append((t["fmu_median_us"], t["bus_median_us"], t["cycle_median_us"], t["log_median_us"],
+                                 t["cycle_p99_us"]))
+            sleeping[path].append(
+                run_cosim(sc, RunConfig(**{**cfg.__dict__, "busy_poll_us": 0.0}))["timing"]["cycles_per_s"])
         s2, _ = run_inprocess(sc, cfg, fmu_cache=str(tmp / ".fmu-cache"))
         base.append(s2["timing"]["cycles_per_s"])
-    fmu_us = statistics.median(x[0] for x in shares)
-    bus_us = statistics.median(x[1] for x in shares)
-    cyc_us = statistics.median(x[2] for x in shares)
-    log_us = statistics.median(x[3] for x in shares)
-    p99_us = statistics.median(x[4] for x in shares)
-    per_cycle_us = 1e6 / statistics.median(full)
-    print(f"\n## Lock-step throughput, {args.cycles} cycles at {rate:g} Hz, median of {args.repeats}")
-    print("| setup | cycles/s | ratio to in-process |")
-    print("|---|---|---|")
-    print(f"| in-process controller, no bus, no log (baseline) | {statistics.median(base):.0f} | 1.00 |")
-    print(f"| controller process + rotorbus + MCAP log, busy-poll 0 (both ends sleep in recv) | "
-          f"{statistics.median(sleeping):.0f} | {statistics.median(sleeping) / statistics.median(base):.2f} |")
+    os.environ.pop("ROTORBUS_FRAME_PATH", None)
     from buscontract.affinity import busy_poll_budget_us
 
     granted = busy_poll_budget_us(cfg.busy_poll_us, spinners=2)
-    print(f"| controller process + rotorbus + MCAP log, the default: busy-poll {cfg.busy_poll_us:g} us asked, "
-          f"{granted:g} us granted now by the CPU/load rule | "
-          f"{statistics.median(full):.0f} | {statistics.median(full) / statistics.median(base):.2f} |")
-    print(f"\nPer-run cycles/s: default {[round(x) for x in full]}, busy-poll 0 {[round(x) for x in sleeping]}")
-    rest = per_cycle_us - cyc_us
-    print(f"\nMedian cycle {cyc_us:.0f} us (mean {per_cycle_us:.0f} us = 1 / throughput): "
-          f"FMU step {fmu_us:.0f} us ({100 * fmu_us / cyc_us:.0f} %), "
-          f"exchange with the controller process {bus_us:.0f} us ({100 * bus_us / cyc_us:.0f} %), "
-          f"of which MCAP logging of the previous sample {log_us:.0f} us (overlapped with the controller's "
-          f"work); mean minus median (scheduler outliers) {rest:.0f} us; cycle p99 {p99_us:.0f} us "
-          f"({p99_us / cyc_us:.1f}x the median)")
+    b = statistics.median(base)
+    print(f"\n## Lock-step throughput, {args.cycles} cycles at {rate:g} Hz, median of {args.repeats}")
+    print("| setup | frame path | cycles/s | ratio to in-process |")
+    print("|---|---|---|---|")
+    print(f"| in-process controller, no bus, no log (baseline) | - | {b:.0f} | 1.00 |")
+    for path in paths:
+        slp, ful = statistics.median(sleeping[path]), statistics.median(full[path])
+        print(f"| controller process + rotorbus + MCAP log, busy-poll 0 (both ends sleep in recv) | {path} | "
+              f"{slp:.0f} | {slp / b:.2f} |")
+        print(f"| controller process + rotorbus + MCAP log, the default: busy-poll {cfg.busy_poll_us:g} us asked, "
+              f"{granted:g} us granted now by the CPU/load rule | {path} | {ful:.0f} | {ful / b:.2f} |")
+    print(f"\nPer-run cycles/s: in-process {[round(x) for x in base]}")
+    for path in paths:
+        print(f"- {path}: default {[round(x) for x in full[path]]}, busy-poll 0 {[round(x) for x in sleeping[path]]}")
+    for path in paths:
+        fmu_us, bus_us, cyc_us, log_us, p99_us = (statistics.median(x[i] for x in shares[path]) for i in range(5))
+        per_cycle_us = 1e6 / statistics.median(full[path])
+        print(f"\n{path}: median cycle {cyc_us:.0f} us (mean {per_cycle_us:.0f} us = 1 / throughput): "
+              f"FMU step {fmu_us:.0f} us ({100 * fmu_us / cyc_us:.0f} %), "
+              f"exchange with the controller process {bus_us:.0f} us ({100 * bus_us / cyc_us:.0f} %), "
+              f"of which MCAP logging of the previous sample {log_us:.0f} us (overlapped with the controller's "
+              f"work); mean minus median (scheduler outliers) {per_cycle_us - cyc_us:.0f} us; cycle p99 "
+              f"{p99_us:.0f} us ({p99_us / cyc_us:.1f}x the median)")
     print(f"1-min load average at the end {os.getloadavg()[0]:.2f}")
     if args.replay_minutes > 0:
         replay_bench(sc, tmp, args.replay_minutes)

@@ -25,6 +25,7 @@ comparable within one run of the script.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import platform
 import statistics
@@ -235,9 +236,12 @@ def _percentiles(lat: list[float]) -> dict[str, float]:
 
 
 def round_trip(path: str, busy_poll_us: float, rt_priority: int | None, cycles: int, rate: float,
-               cpus: tuple[int, int] | None) -> tuple[dict[str, float], dict, dict]:
-    """One variant: a fresh controller process; returns percentiles [us], its stats, this side's grant."""
-    from buscontract.realtime import realtime_grant
+               cpus: tuple[int, int] | None, master_gc: bool) -> tuple[dict[str, float], dict, dict]:
+    """One variant: a fresh controller process; returns percentiles [us], its stats, this side's grant.
+
+    ``master_gc`` False: this (the master's) side keeps the garbage collector out of the measured loop, as
+    the controller does."""
+    from buscontract.realtime import gc_paused, realtime_grant
     from controller.launch import ControllerOptions, ControllerProcess
 
     os.environ["ROTORBUS_FRAME_PATH"] = path
@@ -256,19 +260,21 @@ def round_trip(path: str, busy_poll_us: float, rt_priority: int | None, cycles: 
                 link.wait_for_controller(60.0, alive=cp.alive, pair=True)
                 for k in range(500):  # warm-up
                     link.exchange(Measurement(k, U, SPEED), 5.0)
-                lat = []
+                lat = [0.0] * cycles
                 period = 1.0 / rate if rate > 0 else 0.0
-                t_next = time.perf_counter()
-                for k in range(500, 500 + cycles):
-                    if period:
-                        t_next += period
-                        left = t_next - time.perf_counter()
-                        if left > 0:
-                            time.sleep(left)
-                    t0 = time.perf_counter()
-                    link.send_measurement(Measurement(k, U, SPEED))
-                    link.wait_command(k, 5.0)
-                    lat.append(time.perf_counter() - t0)
+                with gc_paused() if not master_gc else contextlib.nullcontext():
+                    t_next = time.perf_counter()
+                    for i in range(cycles):
+                        k = 500 + i
+                        if period:
+                            t_next += period
+                            left = t_next - time.perf_counter()
+                            if left > 0:
+                                time.sleep(left)
+                        t0 = time.perf_counter()
+                        link.send_measurement(Measurement(k, U, SPEED))
+                        link.wait_command(k, 5.0)
+                        lat[i] = time.perf_counter() - t0
                 link.finish()
                 stats = cp.stop()
     finally:
@@ -287,10 +293,13 @@ def roundtrip_main(args: argparse.Namespace) -> None:
             for prio in ([None] + ([args.rt_priority] if args.rt_priority else [])):
                 variants.append((path, poll, prio))
     cpus = None if args.no_pin else (0, 1)
+    gc_on = args.master_gc == "on"
+    print(f"\nmaster side: garbage collector {'on' if gc_on else 'paused'} during the measured loop; "
+          f"{'pinned to CPU 0, controller to CPU 1' if cpus else 'not pinned'}")
     print("\n| frame path | busy-poll [us] | SCHED_FIFO | p50 | p99 | p99.9 | p99.99 | max [us] | granted |")
     print("|---|---:|---|---:|---:|---:|---:|---:|---|")
     for path, poll, prio in variants:
-        runs = [round_trip(path, poll, prio, args.cycles, args.rate, cpus) for _ in range(args.runs)]
+        runs = [round_trip(path, poll, prio, args.cycles, args.rate, cpus, gc_on) for _ in range(args.runs)]
         med = {k: statistics.median(r[0][k] for r in runs) for k in runs[0][0]}
         stats, grant = runs[-1][1], runs[-1][2]
         ctrl = stats.get("scheduling", {})
@@ -318,6 +327,8 @@ def main(argv: list[str] | None = None) -> int:
     rt.add_argument("--busy-poll", default="0,200", help="comma-separated busy-poll budgets [us]")
     rt.add_argument("--rt-priority", type=int, default=10, help="also run each variant under SCHED_FIFO (0: not)")
     rt.add_argument("--no-pin", action="store_true", help="do not pin master and controller to CPUs 0 and 1")
+    rt.add_argument("--master-gc", choices=("on", "off"), default="off",
+                    help="off (default): the master side pauses the GC in the measured loop, as the controller does")
     args = ap.parse_args(argv)
     if "ROTORBUS_DIR" not in os.environ:
         os.environ["ROTORBUS_DIR"] = tempfile.mkdtemp(prefix="rotorbus-bench-",

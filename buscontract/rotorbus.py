@@ -139,6 +139,9 @@ class RotorBus(can.BusABC):
             except (OSError, ValueError, TypeError) as exc:
                 self._ring.close()
                 raise CanInitializationError(f"cannot open rotorbus channel {name}: {exc}") from exc
+            # the methods below, without a Python frame in between (the class keeps them for the Python path)
+            self.send_frame = self._port.send_frame
+            self.recv_frame = self._port.recv_frame
         super().__init__(given, can_filters=can_filters, **kwargs)
 
     @property

@@ -412,3 +412,32 @@ def test_busy_poll_budget_needs_a_cpu_per_spinner_beyond_the_other_runnable_task
     assert runnable_others() >= 0
     with pytest.raises(ValueError, match="spinners must be at least 1"):
         busy_poll_budget_us(200.0, 0)
+
+
+def test_without_the_extension_the_bus_takes_the_python_path_and_says_why(bus_dir: Path) -> None:
+    """Oracle: the fallback rule -- no compiled module: auto gives the Python path (with the reason),
+    'compiled' refuses to open naming it, and the endpoints take the generic path."""
+    child = python(
+        "import os, sys\nsys.modules['buscontract._fastpath'] = None  # as if it were not built\n"
+        "import can\nfrom buscontract import fastpath\nfrom buscontract.rotorbus import RotorBus\n"
+        "from buscontract.endpoint import Endpoint\n"
+        "print(fastpath.unavailable())\nos.environ.pop('ROTORBUS_FRAME_PATH', None)\n"
+        "with RotorBus('fallback') as b:\n"
+        "    print(b.frame_path, b.frames_native, Endpoint(b, 'CTRL').frame_path, b.frame_path_reason)\n"
+        "os.environ['ROTORBUS_FRAME_PATH'] = 'compiled'\n"
+        "try:\n    RotorBus('fallback')\nexcept can.CanInitializationError as exc:\n    print('refused:', exc)\n",
+    )
+    out, err = finish(child)
+    lines = out.splitlines()
+    assert child.returncode == 0, err
+    assert lines[0].startswith("the C extension buscontract._fastpath is not built")
+    assert lines[1].startswith("python False python the C extension")
+    assert lines[2].startswith("refused: the compiled frame path was asked for but the C extension")
+
+
+def test_a_bad_frame_path_is_refused_with_the_choices(bus_dir: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    with pytest.raises(can.CanInitializationError, match=r"frame_path must be one of auto, python, compiled"):
+        RotorBus("fp", frame_path="fast")
+    monkeypatch.setenv("ROTORBUS_FRAME_PATH", "C")
+    with pytest.raises(can.CanInitializationError, match=r"\$ROTORBUS_FRAME_PATH must be one of"):
+        RotorBus("fp")

@@ -97,6 +97,39 @@ def test_lockstep_answers_n_frames_with_exactly_n_commands(bus_dir: Path) -> Non
     assert cp.returncode == 0
 
 
+@pytest.mark.parametrize("path", ["python", "compiled"])
+def test_statistics_say_which_frame_path_gc_and_scheduling_the_loop_had(bus_dir: Path, path: str,
+                                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Oracle: the in-process law on both frame paths (bit-identical answers); the statistics name the path
+    taken, the paused collector, and what the OS granted of SCHED_FIFO and the CPU (granted or not, said)."""
+    import os
+
+    from buscontract import fastpath
+
+    if path == "compiled" and (why := fastpath.unavailable()) is not None:
+        pytest.skip(why)
+    monkeypatch.setenv("ROTORBUS_FRAME_PATH", path)
+    cpu = max(os.sched_getaffinity(0))
+    with RotorBus("fp") as bus:
+        link = PlantLink(bus, CODEC)
+        assert link.endpoint.frame_path == path
+        cp = ControllerProcess(options("fp", session=link.session, rt_priority=5, cpu=cpu)).start()
+        try:
+            link.wait_for_controller(20.0, alive=cp.alive)
+            law = CubicLaw(LawParams(GAMMA, FMAX, 3))
+            for k in range(100):
+                assert link.exchange(sample(k), timeout=5.0) == expected_command(law, sample(k), link.session)
+            stats = cp.stop(signal.SIGTERM)
+        finally:
+            cp.__exit__(None, None, None)
+    assert stats["frame_path"] == path and stats["gc_paused"] is True and stats["commands_sent"] == 100
+    sch = stats["scheduling"]
+    assert (sch["requested_priority"], sch["requested_cpu"]) == (5, cpu)
+    assert sch["fifo_granted"] == (sch["policy"] == "SCHED_FIFO" and sch["priority"] == 5)
+    assert sch["fifo_granted"] or any("SCHED_FIFO priority 5 not granted" in n for n in sch["notes"])
+    assert sch["affinity_granted"] == (sch["cpu"] == cpu)
+
+
 def test_sigint_clean_shutdown_writes_stats_json(bus_dir: Path, tmp_path: Path) -> None:
     """Oracle: shutdown contract — SIGINT gives exit 0, a final status frame, JSON stats."""
     out = tmp_path / "stats.json"

@@ -283,6 +283,26 @@ def round_trip(path: str, busy_poll_us: float, rt_priority: int | None, cycles: 
     return _percentiles(lat), stats, grant.to_dict()
 
 
+def timer_floor(cycles: int, rate: float, priority: int | None, cpu: int | None) -> dict[str, float]:
+    """The machine's own wake-up latency: how late a sleeper (SCHED_FIFO when ``priority``) wakes from
+    ``time.sleep`` at ``rate`` Hz, percentiles [us]. No bus, no second process: a floor for the round trip."""
+    from buscontract.realtime import gc_paused, realtime_grant
+
+    grant = realtime_grant(priority, cpu)
+    late = [0.0] * cycles
+    try:
+        with gc_paused():
+            period = 1.0 / rate
+            t_next = time.perf_counter()
+            for i in range(cycles):
+                t_next += period
+                time.sleep(max(t_next - time.perf_counter(), 0.0))
+                late[i] = time.perf_counter() - t_next
+    finally:
+        grant.restore()
+    return _percentiles(late)
+
+
 def roundtrip_main(args: argparse.Namespace) -> None:
     print(f"python {platform.python_version()}, {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.2f} at start; "
           f"{args.cycles} round trips per run at {args.rate:g} Hz (0: back to back), {args.runs} runs per variant, "
@@ -298,6 +318,12 @@ def roundtrip_main(args: argparse.Namespace) -> None:
           f"{'pinned to CPU 0, controller to CPU 1' if cpus else 'not pinned'}")
     print("\n| frame path | busy-poll [us] | SCHED_FIFO | p50 | p99 | p99.9 | p99.99 | max [us] | granted |")
     print("|---|---:|---|---:|---:|---:|---:|---:|---|")
+    if args.rate > 0:
+        for prio in [None] + ([args.rt_priority] if args.rt_priority else []):
+            f = timer_floor(args.cycles, args.rate, prio, None if cpus is None else cpus[1])
+            print(f"| machine floor: lateness of a timer sleeper at {args.rate:g} Hz, no bus | - | {prio or '-'} | "
+                  f"{f['p50']:.0f} | {f['p99']:.0f} | {f['p99.9']:.0f} | {f['p99.99']:.0f} | {f['max']:.0f} | "
+                  f"CPU {'-' if cpus is None else cpus[1]} |", flush=True)
     for path, poll, prio in variants:
         runs = [round_trip(path, poll, prio, args.cycles, args.rate, cpus, gc_on) for _ in range(args.runs)]
         med = {k: statistics.median(r[0][k] for r in runs) for k in runs[0][0]}

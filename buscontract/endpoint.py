@@ -401,10 +401,10 @@ class PlantLink:
         return self.wait_command(m.sample_index, timeout)
 
     def bus_report(self) -> dict:
-        """Session and foreign-traffic figures for a run summary."""
+        """Session, foreign-traffic figures and the master's frame path for a run summary."""
         return {"session": self.session, "foreign_frames": self.foreign_frames,
                 "foreign_sessions": {f"0x{s:04X}": n for s, n in sorted(self.foreign_sessions.items())},
-                "heartbeats_sent": self.heartbeats}
+                "heartbeats_sent": self.heartbeats, "frame_path": self.endpoint.frame_path}
 
 
 def _sessions(seen: dict[int, int]) -> str:

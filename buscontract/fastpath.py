@@ -15,7 +15,7 @@ Which path is taken:
 * An ``Endpoint`` uses the compiled codec when its bus carries raw frames (:func:`frame_bus`) and its codec
   is the packaged contract the extension was generated from (:func:`contract_mismatch`). It calls the ring
   directly (``Link.fused``) only when the bus is a ``RotorBus`` itself; through a wrapper such as
-  ``cosim.tapbus.TapBus`` every frame goes through the wrapper's ``send_frame``/``recv_frame``, so fault
+  ``cosim.run.tapbus.TapBus`` every frame goes through the wrapper's ``send_frame``/``recv_frame``, so fault
   injection and frame logging see all of them. Other interfaces (socketcan, virtual, ...) keep the
   generic path.
 

@@ -393,7 +393,7 @@ def test_an_endpoint_behind_a_wrapper_is_never_fused(bus_dir: Path) -> None:
     """Fault injection and frame logging see every frame: through a TapBus the endpoint is compiled but
     sends and receives by the tap's send_frame/recv_frame; a wrapper that only forwards attributes gets
     the generic path."""
-    from cosim.tapbus import FaultPlan, TapBus
+    from cosim.run.tapbus import FaultPlan, TapBus
 
     with RotorBus("tap") as inner, RotorBus("tap") as peer:
         logged = []
@@ -420,7 +420,7 @@ def test_an_endpoint_behind_a_wrapper_is_never_fused(bus_dir: Path) -> None:
 def test_faults_hit_frames_as_they_hit_messages(bus_dir: Path) -> None:
     """Same seed, same traffic: the TapBus drops, corrupts, duplicates and delays raw frames exactly as
     python-can Messages, and logs the same bytes."""
-    from cosim.tapbus import FaultPlan, TapBus
+    from cosim.run.tapbus import FaultPlan, TapBus
 
     plan = FaultPlan(drop=0.2, duplicate=0.2, corrupt=0.3, delay=0.1, delay_s=0.0, seed=3)
     msgs = [Endpoint(None, PLANT_NODE, CODEC, session=1).encode(Measurement(k, (1e-6 * k, 0.0))) for k in range(300)]

@@ -359,6 +359,9 @@ def test_frames_and_messages_carry_the_same_fields(bus_dir: Path) -> None:
         with pytest.raises(ValueError, match="out of range"):
             Frame(0x800, b"")
         assert sent[0].with_data(b"\xff" * 64).data == b"\xff" * 64 and sent[0].with_data(b"\xff").dlc == 1
+    for op in (lambda: a.send_frame(sent[1]), lambda: a.recv_frame(0.0)):  # after shutdown: python-can's error
+        with pytest.raises(can.CanOperationError, match="ring is closed"):
+            op()
 
 
 def test_a_writer_wakes_a_sleeping_compiled_reader_and_skips_the_wake_when_none_sleeps(bus_dir: Path) -> None:

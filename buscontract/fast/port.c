@@ -512,7 +512,11 @@ static void port_dealloc(PortObject *p)
 static int check_open(PortObject *p)
 {
     if (p->base == NULL) {
-        PyErr_SetString(PyExc_ValueError, "Port is not initialized");
+        if (is_closed(p)) {
+            raise_closed(p, "rotorbus");
+        } else {
+            PyErr_SetString(PyExc_ValueError, "Port is not initialized");
+        }
         return -1;
     }
     return 0;

@@ -85,7 +85,7 @@ class _Pair:
 def python_stages(n: int, repeats: int) -> list[tuple[str, float]]:
     """The generic path: dataclasses, python-can Messages, the pure-Python codec and ring."""
     from controller.core import ControllerCore, CoreConfig, Mode
-    from controller.law import LawParams
+    from controller.law import ControlLaw
 
     pair = _Pair("python")
     codec = Codec()
@@ -112,7 +112,7 @@ def python_stages(n: int, repeats: int) -> list[tuple[str, float]]:
     row("  e2e.apply_profile5 (CRC)", lambda i: e2e.apply_profile5(packed, 4352))
     row("can.Message(...) (Codec.to_message)", lambda i: Codec.to_message(codec.measurement, data))
     row("RotorBus.send (BusABC, flags, SLOT_BODY.pack, ring append)", lambda i: pair.a.send(msg), pair.drain)
-    row("  Ring.append (2 OFD lock calls, copy, futex wake)", lambda i: rg.append(body), pair.drain)
+    row("  Ring.append (writers' mutex through ctypes, copy, futex wake)", lambda i: rg.append(body), pair.drain)
     row("  Ring.append's futex wake alone", lambda i: rg._libc.syscall(ring._SYS_FUTEX, rg._futex,
                                                                       ring._FUTEX_WAKE, 1, None, None, 0))
     row("Endpoint.send(Measurement) (all of the above)", lambda i: plant.send(Measurement(i, U, SPEED)), pair.drain)
@@ -134,7 +134,7 @@ def python_stages(n: int, repeats: int) -> list[tuple[str, float]]:
         lambda: ctrl.bind(7))
     row("  codec.validate (format, id, DLC, CRC)", lambda i: codec.validate(frames[i]))
     row("  codec.decode", lambda i: codec.decode(codec.measurement, frames[i].data))
-    core = ControllerCore(CoreConfig(LawParams(-8e13, 50.0, 2), Mode.LOCKSTEP, 5000.0))
+    core = ControllerCore(CoreConfig(ControlLaw.uniform(-8e13, 50.0, 2, 5000.0), Mode.LOCKSTEP))
     row("ControllerCore.on_measurement (watchdog, law, stats, Command)", lambda i: core.on_measurement(meas, 1.0))
     cmd = Command(1, (1.5, -0.5), (False, False), False, 7)
     row("Endpoint.encode(Command) (encode, E2E, can.Message)", lambda i: ctrl.encode(cmd))
@@ -158,7 +158,7 @@ def compiled_stages(n: int, repeats: int) -> list[tuple[str, float]]:
     if fastpath.unavailable() is not None:
         return []
     from controller.core import ControllerCore, CoreConfig, Mode
-    from controller.law import LawParams
+    from controller.law import ControlLaw
 
     pair = _Pair("compiled")
     codec = Codec()
@@ -191,7 +191,7 @@ def compiled_stages(n: int, repeats: int) -> list[tuple[str, float]]:
         lambda: ctrl.bind(7))
     row("Endpoint.receive(0) (receive, validate, decode in one C call)", lambda i: ctrl.receive(0.0),
         lambda: (fill_measurements(), ctrl.bind(7)))
-    core = ControllerCore(CoreConfig(LawParams(-8e13, 50.0, 2), Mode.LOCKSTEP, 5000.0))
+    core = ControllerCore(CoreConfig(ControlLaw.uniform(-8e13, 50.0, 2, 5000.0), Mode.LOCKSTEP))
     row("ControllerCore.on_measurement (watchdog, law, stats, Command)", lambda i: core.on_measurement(meas, 1.0))
     row("Endpoint.send(Command) (encode + send in one C call)", lambda i: ctrl.send(cmd), pair.drain)
 
@@ -243,15 +243,15 @@ def round_trip(path: str, busy_poll_us: float, rt_priority: int | None, cycles: 
     the controller does."""
     from buscontract.realtime import gc_paused, realtime_grant
     from controller.launch import ControllerOptions, ControllerProcess
+    from controller.law import ControlLaw
 
     os.environ["ROTORBUS_FRAME_PATH"] = path
     os.environ["ROTORBUS_BUSY_POLL_US"] = repr(busy_poll_us)
     channel = f"bench-rt-{path}-{os.getpid()}-{time.monotonic_ns()}"
     grant = None
     try:
-        opts = ControllerOptions(gamma=-8e13, force_limit=50.0, sample_rate=rate or 5000.0, delay_samples=2,
-                                 bus_interface="rotorbus", bus_channel=channel, rt_priority=rt_priority,
-                                 cpu=None if cpus is None else cpus[1])
+        opts = ControllerOptions(ControlLaw.uniform(-8e13, 50.0, 2, rate or 5000.0), bus_interface="rotorbus",
+                                 bus_channel=channel, rt_priority=rt_priority, cpu=None if cpus is None else cpus[1])
         with ControllerProcess(opts) as cp:  # started first: it inherits this process's affinity
             # this side's scheduling before its bus opens (the bus sizes its busy-poll by it)
             grant = realtime_grant(rt_priority, None if cpus is None else cpus[0])

@@ -2,6 +2,8 @@
 
 Small models use a dense eigensolver; large ones (n_state > ``DENSE_EIG_LIMIT``) use sparse
 shift-invert on the generalized first-order pencil, so nothing dense of size n_state is formed.
+
+Layer 3 (model): may import layers 0-3 (jets, reduction core, actuator, model).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from scipy.optimize import brentq
 
 from plant.equilibrium import Equilibrium, EquilibriumError, solve_equilibrium
 from plant.model import RotorModel
+from plant.units import rad_s_to_rpm
 
 DENSE_EIG_LIMIT = 200  # states; above it, sparse shift-invert (dense eig of 272 states: ~0.3 s here)
 
@@ -58,7 +61,7 @@ class InstabilityResult:
 
     @property
     def speed_rpm(self) -> float:
-        return self.speed_rad_s * 30.0 / np.pi
+        return rad_s_to_rpm(self.speed_rad_s)
 
     @property
     def whirl_frequency_hz(self) -> float:

@@ -10,7 +10,9 @@ when the master and the controller each have a CPU, else 0.
 
 ``--frame-paths python,compiled`` (the default) runs the process rows on both frame paths of the bus
 (``$ROTORBUS_FRAME_PATH``, inherited by the controller process), interleaved within each repeat, so the
-two are measured under the same load.
+two are measured under the same load. ``--rt-priority P`` adds rows with this process (the master) under
+SCHED_FIFO P, which the controller process it starts inherits, where the OS grants it: both then preempt
+the machine's other (normal) jobs, as if each had a CPU, and sleep whenever they wait.
 """
 
 from __future__ import annotations
@@ -38,8 +40,14 @@ def main() -> None:
     ap.add_argument("--replay-minutes", type=float, default=0.0, help="also record and replay a log this long")
     ap.add_argument("--frame-paths", default="python,compiled",
                     help="comma-separated frame paths of the bus to measure (python, compiled)")
+    ap.add_argument("--rt-priority", type=int, default=0,
+                    help="also run the process rows under SCHED_FIFO at this priority (0: not)")
     args = ap.parse_args()
-    paths = [p for p in args.frame_paths.split(",") if p]
+    from buscontract.realtime import realtime_grant
+
+    variants = [(p, None) for p in args.frame_paths.split(",") if p]
+    variants += [(p, args.rt_priority) for p, _ in list(variants)] if args.rt_priority else []
+    paths = [p if prio is None else f"{p}, SCHED_FIFO {prio}" for p, prio in variants]
     if "ROTORBUS_DIR" not in os.environ:
         os.environ["ROTORBUS_DIR"] = tempfile.mkdtemp(prefix="rotorbus-bench-",
                                                       dir="/dev/shm" if os.path.isdir("/dev/shm") else None)
@@ -55,16 +63,22 @@ def main() -> None:
     sleeping = {p: [] for p in paths}
     shares = {p: [] for p in paths}
     base = []
+    grants = {}
     for _ in range(args.repeats):
-        for path in paths:
-            os.environ["ROTORBUS_FRAME_PATH"] = path
-            s = run_cosim(sc, cfg)
+        for path, (frame_path, prio) in zip(paths, variants, strict=True):
+            os.environ["ROTORBUS_FRAME_PATH"] = frame_path
+            grant = realtime_grant(prio)
+            grants[path] = grant.to_dict()
+            try:
+                s = run_cosim(sc, cfg)
+                sleeping[path].append(
+                    run_cosim(sc, RunConfig(**{**cfg.__dict__, "busy_poll_us": 0.0}))["timing"]["cycles_per_s"])
+            finally:
+                grant.restore()
             t = s["timing"]
             full[path].append(t["cycles_per_s"])
             shares[path].append((t["fmu_median_us"], t["bus_median_us"], t["cycle_median_us"], t["log_median_us"],
                                  t["cycle_p99_us"]))
-            sleeping[path].append(
-                run_cosim(sc, RunConfig(**{**cfg.__dict__, "busy_poll_us": 0.0}))["timing"]["cycles_per_s"])
         s2, _ = run_inprocess(sc, cfg, fmu_cache=str(tmp / ".fmu-cache"))
         base.append(s2["timing"]["cycles_per_s"])
     os.environ.pop("ROTORBUS_FRAME_PATH", None)
@@ -94,6 +108,10 @@ def main() -> None:
               f"of which MCAP logging of the previous sample {log_us:.0f} us (overlapped with the controller's "
               f"work); mean minus median (scheduler outliers) {per_cycle_us - cyc_us:.0f} us; cycle p99 "
               f"{p99_us:.0f} us ({p99_us / cyc_us:.1f}x the median)")
+    for path, (_, prio) in zip(paths, variants, strict=True):
+        if prio is not None:
+            g = grants[path]
+            print(f"\n{path}: {'granted' if g['fifo_granted'] else 'NOT granted: ' + '; '.join(g['notes'])}")
     print(f"1-min load average at the end {os.getloadavg()[0]:.2f}")
     if args.replay_minutes > 0:
         replay_bench(sc, tmp, args.replay_minutes)

@@ -39,11 +39,21 @@ def is_realtime() -> bool:
     return os.sched_getscheduler(0) in _RT_POLICIES
 
 
-def spin_policy(busy_poll_s: float) -> tuple[float, float]:
-    """(busy-poll [s], spin duty) a bus opened now may use: as asked, or clamped under a real-time policy."""
-    if is_realtime():
-        return min(busy_poll_s, FIFO_SPIN_CAP_US * 1e-6), FIFO_SPIN_DUTY
-    return busy_poll_s, 1.0
+def spin_policy(busy_poll_s: float, spin_duty: float | None = None) -> tuple[float, float]:
+    """(busy-poll [s], spin duty) a bus opened now may use.
+
+    ``spin_duty`` None: as asked under a normal policy (duty 1: no limit), clamped to
+    :data:`FIFO_SPIN_CAP_US` and :data:`FIFO_SPIN_DUTY` under a real-time one. A duty given explicitly
+    (e.g. for a CPU set aside for the controller) is used with the busy-poll as asked; under a real-time
+    policy it must stay below 1 (ValueError), so that the kernel's RT throttling is never what stops a spin.
+    """
+    rt = is_realtime()
+    if spin_duty is None:
+        return (min(busy_poll_s, FIFO_SPIN_CAP_US * 1e-6), FIFO_SPIN_DUTY) if rt else (busy_poll_s, 1.0)
+    if not 0.0 <= spin_duty <= 1.0 or (rt and spin_duty >= 1.0):
+        raise ValueError(f"spin_duty must be in [0, {'1)' if rt else '1]'}{' under a real-time policy' if rt else ''}"
+                         f", got {spin_duty}")
+    return busy_poll_s, spin_duty
 
 
 def rt_runtime_us() -> int | None:

@@ -33,6 +33,7 @@ from buscontract import fastpath, paths, realtime, ring
 
 DEFAULT_CHANNEL = "rotor"
 ENV_BUSY_POLL = "ROTORBUS_BUSY_POLL_US"
+ENV_SPIN_DUTY = "ROTORBUS_SPIN_DUTY"
 MAX_BUSY_POLL_US = 100_000.0
 _MAX_SLEEP_S = 1.0  # a sleeping reader re-checks the ring at least this often
 _SPIN_WINDOW_S = 0.01  # the spin duty cycle is kept over windows of 10 ms (as in buscontract/fast/port.c)
@@ -66,6 +67,20 @@ def _busy_poll_seconds(value: float | str | None) -> float:
     return us * 1e-6
 
 
+def _spin_duty(value: float | str | None) -> float | None:
+    """``spin_duty`` (argument, config string or ``$ROTORBUS_SPIN_DUTY``) as a number, None if not given."""
+    source = "spin_duty"
+    if value is None:
+        value = os.environ.get(ENV_SPIN_DUTY)
+        source = f"${ENV_SPIN_DUTY}"
+        if value is None:
+            return None
+    try:
+        return float(value)
+    except ValueError:
+        raise CanInitializationError(f"{source} must be a fraction in [0, 1], got {value!r}") from None
+
+
 class RotorBus(can.BusABC):
     """python-can bus on a rotorbus channel (interface name ``"rotorbus"``).
 
@@ -85,6 +100,9 @@ class RotorBus(can.BusABC):
         its own (see :func:`buscontract.affinity.busy_poll_budget_us`). At most 100000. Under a
         real-time policy (SCHED_FIFO/RR at the time the bus opens) it is clamped, see
         :func:`buscontract.realtime.spin_policy`.
+    :param spin_duty: the share of every 10 ms that spins may take, in [0, 1] (below 1 under a real-time
+        policy); given, it replaces the real-time clamp (``$ROTORBUS_SPIN_DUTY``; default: none under a
+        normal policy, :data:`buscontract.realtime.FIFO_SPIN_DUTY` with the per-wait cap under a real-time one).
     :param frame_path: ``"compiled"``, ``"python"`` or ``"auto"`` (default ``$ROTORBUS_FRAME_PATH``,
         else auto: compiled when the extension is built); the path taken is ``self.frame_path``.
 
@@ -102,6 +120,7 @@ class RotorBus(can.BusABC):
         busy_poll_us: float | str | None = None,
         ring_slots: int = ring.DEFAULT_SLOTS,
         frame_path: str | None = None,
+        spin_duty: float | str | None = None,
         **kwargs: Any,
     ) -> None:
         given = channel if channel is not None else DEFAULT_CHANNEL
@@ -112,7 +131,12 @@ class RotorBus(can.BusABC):
             raise CanInitializationError(str(exc)) from None
         self._port = None
         self._window = [0.0, 0.0]  # start [s] and time spun in the current spin duty window
-        self._busy_poll_s, self.spin_duty = realtime.spin_policy(_busy_poll_seconds(busy_poll_us))
+        try:
+            self._busy_poll_s, self.spin_duty = realtime.spin_policy(_busy_poll_seconds(busy_poll_us),
+                                                                     _spin_duty(spin_duty))
+        except ValueError as exc:
+            raise CanInitializationError(str(exc)) from None
+        self._clamped = self.spin_duty < 1.0 and spin_duty is None and ENV_SPIN_DUTY not in os.environ
         try:
             self.frame_path, self.frame_path_reason = fastpath.choose(frame_path)
         except ValueError as exc:
@@ -152,7 +176,7 @@ class RotorBus(can.BusABC):
     @busy_poll_s.setter
     def busy_poll_s(self, seconds: float) -> None:
         self._busy_poll_s = _busy_poll_seconds(seconds * 1e6)
-        if self.spin_duty < 1.0:  # opened under a real-time policy
+        if self._clamped:  # opened under a real-time policy, no duty of its own
             self._busy_poll_s = min(self._busy_poll_s, realtime.FIFO_SPIN_CAP_US * 1e-6)
         if self._port is not None:
             self._port.busy_poll_us = self._busy_poll_s * 1e6

@@ -61,3 +61,20 @@ def test_gc_paused_freezes_and_disables_then_restores() -> None:
         assert not gc.isenabled()  # as it was
     finally:
         gc.enable()
+
+
+def test_spin_policy_clamps_under_fifo_unless_a_duty_is_given() -> None:
+    assert realtime.spin_policy(200e-6) == (200e-6, 1.0)
+    assert realtime.spin_policy(200e-6, 0.3) == (200e-6, 0.3)
+    with pytest.raises(ValueError, match=r"spin_duty must be in \[0, 1\], got 1.5"):
+        realtime.spin_policy(200e-6, 1.5)
+    grant = realtime.realtime_grant(2)
+    try:
+        if not grant.fifo:
+            pytest.skip("SCHED_FIFO not granted here: " + "; ".join(grant.notes))
+        assert realtime.spin_policy(200e-6) == (realtime.FIFO_SPIN_CAP_US * 1e-6, realtime.FIFO_SPIN_DUTY)
+        assert realtime.spin_policy(150e-6, 0.8) == (150e-6, 0.8)  # a CPU set aside: the caller's duty
+        with pytest.raises(ValueError, match="below|1\\) under a real-time policy"):
+            realtime.spin_policy(150e-6, 1.0)
+    finally:
+        grant.restore()

@@ -441,3 +441,26 @@ def test_a_bad_frame_path_is_refused_with_the_choices(bus_dir: Path, monkeypatch
     monkeypatch.setenv("ROTORBUS_FRAME_PATH", "C")
     with pytest.raises(can.CanInitializationError, match=r"\$ROTORBUS_FRAME_PATH must be one of"):
         RotorBus("fp")
+
+
+def test_spin_duty_bounds_the_busy_poll_and_bad_values_are_refused(bus_dir: Path,
+                                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    """Oracle: the duty cycle rule -- duty 0 never spins (the compiled port counts its spins), duty 1 spins
+    for the busy-poll; both still return on time; a bad duty names its range."""
+    with RotorBus("duty", busy_poll_us=20_000, spin_duty=0.0) as a, \
+            RotorBus("duty", busy_poll_us=20_000, spin_duty=1.0) as b:
+        assert (a.spin_duty, b.spin_duty) == (0.0, 1.0)
+        for bus in (a, b):
+            t0 = time.monotonic()
+            assert bus.recv(0.05) is None and 0.05 <= time.monotonic() - t0 < 0.5
+        if a.frame_port is not None:
+            assert a.frame_port.stats()["spins"] == 0 and b.frame_port.stats()["spins"] >= 1
+            assert b.frame_port.stats()["spin_s"] >= 0.015
+    with pytest.raises(can.CanInitializationError, match=r"spin_duty must be in \[0, 1"):
+        RotorBus("duty", spin_duty=1.5)
+    monkeypatch.setenv("ROTORBUS_SPIN_DUTY", "half")
+    with pytest.raises(can.CanInitializationError, match=r"\$ROTORBUS_SPIN_DUTY must be a fraction"):
+        RotorBus("duty")
+    monkeypatch.setenv("ROTORBUS_SPIN_DUTY", "0.25")
+    with RotorBus("duty") as c:
+        assert c.spin_duty == 0.25

@@ -353,12 +353,18 @@ def main(argv: list[str] | None = None) -> int:
     rt.add_argument("--busy-poll", default="0,200", help="comma-separated busy-poll budgets [us]")
     rt.add_argument("--rt-priority", type=int, default=10, help="also run each variant under SCHED_FIFO (0: not)")
     rt.add_argument("--no-pin", action="store_true", help="do not pin master and controller to CPUs 0 and 1")
+    rt.add_argument("--spin-duty", type=float, default=None,
+                    help="$ROTORBUS_SPIN_DUTY for both processes: the spin budget given explicitly (replaces the "
+                         "SCHED_FIFO clamp of 50 us per wait and 50 %% of the time)")
     rt.add_argument("--master-gc", choices=("on", "off"), default="off",
                     help="off (default): the master side pauses the GC in the measured loop, as the controller does")
     args = ap.parse_args(argv)
     if "ROTORBUS_DIR" not in os.environ:
         os.environ["ROTORBUS_DIR"] = tempfile.mkdtemp(prefix="rotorbus-bench-",
                                                       dir="/dev/shm" if os.path.isdir("/dev/shm") else None)
+    if getattr(args, "spin_duty", None) is not None:
+        os.environ["ROTORBUS_SPIN_DUTY"] = repr(args.spin_duty)
+        print(f"spin duty {args.spin_duty:g} given for both processes ($ROTORBUS_SPIN_DUTY)")
     if args.cmd == "stages":
         stages_main(args)
     else:

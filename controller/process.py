@@ -38,10 +38,9 @@ from buscontract.messages import (
 )
 from buscontract.realtime import gc_paused
 from buscontract.spec import CONTROLLER_NODE
-from controller.core import ControllerCore, CoreConfig, Mode
+from controller.core import ControllerCore, CoreConfig
 from controller.options import HEARTBEAT_TIMEOUT
 from controller.stats import ControllerStats
-from controller.watchdog import TickScheduler
 
 MAX_WAIT = 0.05  # longest blocking receive, bounds the reaction time to signals [s]
 
@@ -180,7 +179,7 @@ class ControllerLoop:
         return fast.receive if fast is not None and fast.fused else self.bus.recv
 
     def _dispatch(self, item: object, now: float) -> None:
-        """One item from ``_next``: a payload the C side accepted, or a frame (Message or Frame) to check."""
+        """One item from ``_source()``: a payload the C side accepted, or a frame (Message or Frame) to check."""
         if type(item) not in _PAYLOADS:
             self._handle(item, now)  # type: ignore[arg-type]
             return
@@ -190,9 +189,8 @@ class ControllerLoop:
 
     def _act(self, payload: Payload, now: float) -> None:
         if isinstance(payload, Measurement):
-            cmd = self.core.on_measurement(payload, now)
-            if cmd is not None:
-                self.endpoint.send(cmd)
+            self.endpoint.send(self.core.on_measurement(payload, now))
+            self.core.answered_late(now, self.clock())
         elif isinstance(payload, PlantStatus):
             self._heartbeat_expires = now + self.config.heartbeat_timeout
             if payload.contract_version != self.version:
@@ -221,7 +219,8 @@ class ControllerLoop:
             self._send_status(now)
 
     # ------------------------------------------------------------------ loops
-    def _run_lockstep(self) -> None:
+    def _serve(self) -> None:
+        """Answer each measurement as it arrives (both modes); between frames, heartbeat, watchdog, status."""
         nxt, clock, stop, core = self._source(), self.clock, self.stop, self.core
         while not stop.requested:
             now = clock()
@@ -235,33 +234,6 @@ class ControllerLoop:
                 item = nxt(0.0)
             self._housekeeping(clock())
 
-    def _run_realtime(self) -> None:
-        nxt, clock, stop, core = self._source(), self.clock, self.stop, self.core
-        sched = TickScheduler(1.0 / self.config.core.sample_rate, clock())
-        while not stop.requested:
-            now = clock()
-            release = sched.next_release
-            if now < release:
-                wake = min(release, self._next_status, now + MAX_WAIT)
-                item = nxt(max(wake - now, 0.0))
-                now = clock()
-                if item is not None:
-                    self._dispatch(item, now)
-                if now >= self._next_status:
-                    self._send_status(now)
-                self._check_heartbeat(now)
-                continue
-            while (item := nxt(0.0)) is not None:  # use the freshest sample
-                self._dispatch(item, clock())
-            now = clock()
-            if sched.on_wake(now) < 0:
-                continue
-            self.endpoint.send(core.on_tick(now))
-            sched.complete(clock())
-            self.stats.deadline_misses = sched.misses
-            if now >= self._next_status:
-                self._send_status(now)
-
     def run(self) -> ControllerStats:
         """Announce (status frame), loop until stopped, send a final SHUTDOWN status."""
         now = self.clock()
@@ -271,10 +243,7 @@ class ControllerLoop:
         try:
             with gc_paused():
                 self.stats.gc_paused = True
-                if self.config.core.mode is Mode.LOCKSTEP:
-                    self._run_lockstep()
-                else:
-                    self._run_realtime()
+                self._serve()
         finally:
             self._send_status(self.clock(), ControllerState.SHUTDOWN)
         return self.stats

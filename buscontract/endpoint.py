@@ -193,11 +193,16 @@ class Endpoint:
         rx.accepted += 1
         return payload
 
-    def receive(self, timeout: float | None) -> Payload | None:
-        """Wait up to ``timeout`` s for the next accepted frame (None on timeout)."""
+    def receive(self, timeout: float | None, *, deadline: float | None = None) -> Payload | None:
+        """Wait up to ``timeout`` s, and not past ``deadline`` (a ``time.monotonic()`` value), for the next
+        accepted frame (None when the earlier of the two has passed)."""
         if self.bus is None:
             raise RuntimeError("this endpoint has no bus (encode/accept only)")
-        deadline = None if timeout is None else time.monotonic() + timeout
+        if timeout is not None:
+            end = time.monotonic() + timeout
+            deadline = end if deadline is None else min(deadline, end)
+        if deadline is not None:
+            timeout = max(deadline - time.monotonic(), 0.0)
         fast = self._fast
         if fast is not None and fast.fused:
             while True:  # hot frames: accepted (or dropped and counted) inside one C call

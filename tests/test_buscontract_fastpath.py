@@ -441,3 +441,29 @@ def test_faults_hit_frames_as_they_hit_messages(bus_dir: Path) -> None:
             runs.append((log, arrived, tap.counts.to_dict()))
     assert runs[0] == runs[1]
     assert all(runs[0][2][k] > 0 for k in ("dropped", "duplicated", "corrupted", "delayed"))
+
+
+def test_receive_with_a_deadline_stops_at_the_earlier_of_deadline_and_timeout(bus_dir: Path) -> None:
+    """On the fused, the wrapped and the Python path alike: an absolute time.monotonic() deadline ends the
+    wait, a shorter timeout ends it first, and a frame already there is taken at once."""
+    from cosim.run.tapbus import FaultPlan, TapBus
+
+    with RotorBus("dl", frame_path="compiled") as fused_bus, RotorBus("dl", frame_path="python") as py_bus, \
+            RotorBus("dl", frame_path="compiled") as tapped, RotorBus("dl") as sender_bus:
+        tap = TapBus(tapped, on_frame=lambda m, rx: None, faults=FaultPlan())
+        eps = [Endpoint(b, CONTROLLER_NODE, CODEC, session=4) for b in (fused_bus, py_bus, tap)]
+        assert [(e.frame_path, e._fast is not None and e._fast.fused) for e in eps] == \
+            [("compiled", True), ("python", False), ("compiled", False)]
+        for ep in eps:
+            t0 = time.monotonic()
+            assert ep.receive(5.0, deadline=t0 + 0.05) is None
+            assert 0.05 <= time.monotonic() - t0 < 0.5
+            t0 = time.monotonic()
+            assert ep.receive(0.05, deadline=t0 + 5.0) is None
+            assert 0.05 <= time.monotonic() - t0 < 0.5
+            t0 = time.monotonic()
+            assert ep.receive(None, deadline=t0 - 1.0) is None and time.monotonic() - t0 < 0.05
+        Endpoint(sender_bus, PLANT_NODE, CODEC, session=4).send(Measurement(3, (0.0, 0.0)))
+        for ep in eps:
+            got = ep.receive(None, deadline=time.monotonic())
+            assert isinstance(got, Measurement) and got.sample_index == 3

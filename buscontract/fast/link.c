@@ -635,14 +635,14 @@ static PyObject *py_receive(LinkObject *l, PyObject *args, PyObject *kwds)
         if (t == -1.0 && PyErr_Occurred()) {
             return NULL;
         }
-        d = !(t > 0.0) ? 0 : (t > 1e9 ? INT64_MAX : monotonic_ns() + (int64_t)(t * 1e9));
+        d = !(t > 0.0) ? 0 : (t > 9e9 ? INT64_MAX : monotonic_ns() + (int64_t)(t * 1e9));
     }
     if (deadline != Py_None) {
         double a = PyFloat_AsDouble(deadline);
         if (a == -1.0 && PyErr_Occurred()) {
             return NULL;
         }
-        int64_t ad = !(a > 0.0) ? 0 : (a > 1e9 ? INT64_MAX : (int64_t)(a * 1e9));
+        int64_t ad = !(a > 0.0) ? 0 : (a > 9e9 ? INT64_MAX : (int64_t)(a * 1e9));
         d = ad < d ? ad : d;
     }
     for (;;) {

@@ -536,7 +536,7 @@ static int parse_deadline(PyObject *timeout, PyObject *deadline, int64_t *out)
             PyErr_SetString(PyExc_ValueError, "timeout is NaN");
             return -1;
         }
-        d = t <= 0.0 ? 0 : (t > 1e9 ? INT64_MAX : monotonic_ns() + (int64_t)(t * 1e9));
+        d = t <= 0.0 ? 0 : (t > 9e9 ? INT64_MAX : monotonic_ns() + (int64_t)(t * 1e9));
     }
     if (deadline != NULL && deadline != Py_None) {
         double a = PyFloat_AsDouble(deadline);
@@ -547,7 +547,7 @@ static int parse_deadline(PyObject *timeout, PyObject *deadline, int64_t *out)
             PyErr_SetString(PyExc_ValueError, "deadline is NaN");
             return -1;
         }
-        int64_t ad = a <= 0.0 ? 0 : (a > 1e9 ? INT64_MAX : (int64_t)(a * 1e9));
+        int64_t ad = a <= 0.0 ? 0 : (a > 9e9 ? INT64_MAX : (int64_t)(a * 1e9));
         if (ad < d) {
             d = ad;
         }

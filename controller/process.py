@@ -235,17 +235,21 @@ class ControllerLoop:
             self._housekeeping(clock())
 
     def run(self) -> ControllerStats:
-        """Announce (status frame), loop until stopped, send a final SHUTDOWN status."""
-        now = self.clock()
-        if self.session:
-            self._heartbeat_expires = now + self.config.heartbeat_timeout
-        self._send_status(now)
-        try:
-            with gc_paused():
-                self.stats.gc_paused = True
+        """Announce (status frame), loop until stopped, send a final SHUTDOWN status.
+
+        The garbage collector's one full collection (and freeze) comes before the announcement: the master
+        starts on it, and a collection after it would make the first answers late.
+        """
+        with gc_paused():
+            self.stats.gc_paused = True
+            now = self.clock()
+            if self.session:
+                self._heartbeat_expires = now + self.config.heartbeat_timeout
+            self._send_status(now)
+            try:
                 self._serve()
-        finally:
-            self._send_status(self.clock(), ControllerState.SHUTDOWN)
+            finally:
+                self._send_status(self.clock(), ControllerState.SHUTDOWN)
         return self.stats
 
 

@@ -37,6 +37,7 @@ class ControllerOptions:
     bus_context: str | None = None
     stats_json: Path | None = None
     cpu: int | None = None
+    rt_priority: int | None = None  # SCHED_FIFO priority (1..99) where the OS grants it
     session: int | None = None  # the master's session id; None: pair on request
     heartbeat_timeout: float | None = None  # [s]; None: HEARTBEAT_TIMEOUT
     parent_pid: int | None = None  # exit when this process ends (ControllerProcess sets it)
@@ -110,6 +111,8 @@ OPTIONS: tuple[Option, ...] = (
     Option("--bus-context", "str", BUS, "section of the python-can config file (~/can.conf) to use", "NAME"),
     Option("--stats-json", "path", OUTPUT, "also write the exit statistics to PATH", "PATH"),
     Option("--cpu", "int", TIMING, "pin this process to CPU K (lock-step hand-offs are cheaper)", "K", 0, 4095),
+    Option("--rt-priority", "int", TIMING, "run under SCHED_FIFO at priority P where the OS grants it (the "
+           "statistics' 'scheduling' says what was granted)", "P", 1, 99),
     Option("--session", "int", PAIRING, "serve only the master of this session id (1..65535; the master passes it "
            "to the controller it starts); default: pair with the first master that asks for a free controller",
            "ID", 1, SESSION_MAX),

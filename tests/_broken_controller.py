@@ -7,6 +7,7 @@ It runs tests/_conformance_fixtures.py's loop on the bus python-can's environmen
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -22,6 +23,7 @@ def main(argv: list[str]) -> int:
     defects = tuple(d for d in (argv[0] if argv else "").split(",") if d)
     stop = StopFlag()
     stop.install()
+    os.environ["ROTORBUS_FRAME_PATH"] = "python"  # the defects live in Python code (the compiled path skips them)
     bus = open_bus()
     try:
         loop = make_loop(defects, bus, stop=stop, log=lambda line: print(f"controller: {line}", file=sys.stderr))

@@ -476,7 +476,7 @@ class ThreadController:
         self.crash: str | None = None
 
     def start(self) -> None:
-        self.bus = open_bus("rotorbus", self.channel)
+        self.bus = open_bus("rotorbus", self.channel, frame_path="python")  # the defects live in Python code
         self.code = None
         self.loop = make_loop(self.defects, self.bus, self.session, version=self.version,
                               log=lambda line: self.lines.append(f"controller: {line}"), realtime=self.realtime)

@@ -23,8 +23,8 @@ RUN_LAW_OPTIONS = tuple(o for o in LAW_OPTIONS if o.slot != 1)
 
 # options that shape the run (a run with none of them is the rehearsal); output options are not among them
 SHAPING = ("speed_offset_rpm", "speed_rpm", "duration", *(o.dest for o in RUN_LAW_OPTIONS), "mode", "latency_budget",
-           "bus", "busy_poll_us", "log", "start_amplitude", "on_controller_failure", "fault_drop", "fault_duplicate",
-           "fault_corrupt", "fault_delay", "fault_delay_s", "fault_seed", "controller_start_timeout",
+           "rt_priority", "bus", "busy_poll_us", "log", "start_amplitude", "on_controller_failure", "fault_drop",
+           "fault_duplicate", "fault_corrupt", "fault_delay", "fault_delay_s", "fault_seed", "controller_start_timeout",
            "command_timeout", "external_controller", "scenario")
 
 
@@ -47,6 +47,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="compare with the continuous-actuator CMR cycle instead of the default reference, which "
                    "includes the controller's zero-order hold and --delay-samples delay at --sample-rate")
     p.add_argument("--mode", choices=["lockstep", "realtime"], help=f"default {D['mode']}")
+    p.add_argument("--rt-priority", type=int, metavar="P",
+                   help="SCHED_FIFO priority of the master and the controller where the OS grants it (0: off; "
+                        "default 10 in real time, off in lock-step); the summary says what was granted")
     p.add_argument("--latency-budget", type=int, metavar="L",
                    help="real time: the command answering sample k takes effect at sample k + L, a later one is a "
                         f"deadline miss (whole samples, default {D['latency_budget_samples']}; docs/timing.md)")
@@ -116,6 +119,7 @@ def config_from_args(args: argparse.Namespace, scenario) -> RunConfig:
             duration_s=given("duration", D["duration_s"]), law=law_for_scenario(scenario, law_request(args, scenario)),
             mode=given("mode", D["mode"]),
             latency_budget_samples=given("latency_budget", D["latency_budget_samples"]),
+            rt_priority=args.rt_priority,
             start_amplitude=args.start_amplitude, bus_interface=iface, bus_channel=chan,
             busy_poll_us=given("busy_poll_us", D["busy_poll_us"]),
             controller_start_timeout_s=given("controller_start_timeout", D["controller_start_timeout_s"]),
@@ -239,6 +243,19 @@ def format_summary(r: dict) -> str:
             f"delay {a['delay_samples']})" for a in r.get("actuators", [])) or "none (no actuator: both send 0)"))
     if (lat := _latency_text(r)) is not None and r["mode"] == "realtime":
         lines.append(lat)
+    if r.get("law_check"):
+        lc = r["law_check"]
+        lines.append("law check          " + "; ".join(
+            f"slot {s['slot']}: " + (f"{s['checked']} commands, all sat(gamma u^3)" if not s["differing"] else
+                                     f"{s['differing']} of {s['checked']} differ from sat(gamma u^3), first at sample "
+                                     f"{s['first_sample']}") for s in lc["slots"]))
+    if (sched := r.get("scheduling")) and r["mode"] == "realtime":
+        m = sched["master"]
+        ctl = sched.get("controller") or {}
+        lines.append(f"scheduling         master {m['policy']} {m['priority']} on CPU {m['cpu']}, controller "
+                     f"{ctl.get('policy', 'n/a')} {ctl.get('priority', '')} on CPU {ctl.get('cpu', 'n/a')}"
+                     + ("" if m["fifo_granted"] or m["requested_priority"] is None else
+                        f" (SCHED_FIFO refused: {'; '.join(m['notes'])})"))
     lines += [
         f"actuator           peak {r['control_force_peak_n']:.4g} N, RMS {r['control_force_rms_n']:.4g} N, "
         f"saturation duty {r['saturation_duty'] * 100:.1f} %",

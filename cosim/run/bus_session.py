@@ -97,6 +97,22 @@ def drain(tap: TapBus, frames: FrameLog | None = None, quiet_s: float = 0.2, max
     return n
 
 
+def status_dict(status) -> dict:
+    """A ControllerStatus frame's counters as the controller's statistics (an external controller's, which the
+    master cannot ask for its exit statistics); {} when none came."""
+    if status is None:
+        return {}
+    return {"source": "last ControllerStatus frame", "state": status.state.name, "mode": status.mode.name,
+            "frames_received": status.frames_received, "frames_sent": status.frames_sent,
+            "rejected": {"dlc": status.rejected_dlc, "unknown_id": status.rejected_id, "crc": status.rejected_crc,
+                         "counter": status.rejected_counter, "format": status.rejected_format},
+            "lost_frames": status.lost_frames, "deadline_misses": status.deadline_misses,
+            "watchdog_trips": status.watchdog_trips, "last_sample_index": status.last_sample_index,
+            "control_samples": status.control_samples, "saturation_duty": list(status.saturation_duty),
+            "frames_ignored": status.frames_ignored, "session": f"0x{status.session:04X}",
+            "contract_version": status.contract_version}
+
+
 class BusSession:
     """One run's CAN session (use as a context manager); ``exchange`` is what the loop talks to.
 
@@ -131,6 +147,15 @@ class BusSession:
         from controller.options import ControllerOptions
 
         cfg = self.cfg
+        from buscontract.realtime import realtime_grant
+
+        priority = cfg.scheduling_priority
+        cpus = sorted(os.sched_getaffinity(0))
+        # real time: the master and the controller each on a CPU of its own, where there are two
+        master_cpu, ctrl_cpu = (cpus[0], cpus[1]) if cfg.mode == "realtime" and len(cpus) >= 2 else (None, None)
+        self.grant = realtime_grant(priority)  # before the bus opens: it sizes its busy-poll by it
+        self._stack.callback(self.grant.restore)
+        self._master_cpu = master_cpu
         bus_kwargs, ctrl_env = busy_poll(cfg)
         try:
             self.plan = plan_run_bus(cfg.bus_interface, cfg.bus_channel)  # a private channel unless one is named
@@ -145,13 +170,18 @@ class BusSession:
             self.warnings.append(line)
         options = ControllerOptions(cfg.law, mode=cfg.mode, watchdog_timeout=cfg.watchdog_timeout_s,
                                     bus_interface=self.plan.interface, bus_channel=self.plan.channel,
-                                    session=link.session)
+                                    session=link.session, rt_priority=priority, cpu=ctrl_cpu)
         self.controller = None if cfg.external_controller else ControllerProcess(options, env=ctrl_env)
         if self.log is not None:
             self.frames = attach_log(self.log, tap, self.reference, self.detail)
         self._stack.callback(self._close)
         if self.controller is not None:
-            self.controller.start()
+            self.controller.start()  # before the master pins itself: the child inherits its CPU set
+        if self._master_cpu is not None:
+            pin = realtime_grant(None, self._master_cpu)
+            self._stack.callback(pin.restore)
+            self.grant.cpu, self.grant.requested_cpu, self.grant.pinned = pin.cpu, pin.requested_cpu, pin.pinned
+            self.grant.notes += pin.notes
         try:
             wait_for_controller(link, self.controller, cfg.controller_start_timeout_s, pair=cfg.external_controller)
         except KeyboardInterrupt:  # Ctrl-C before the loop (which handles it itself) still says so
@@ -165,6 +195,8 @@ class BusSession:
     def _close(self) -> None:
         if self.controller is not None:
             self.stats = self._stop_controller()
+        else:  # an external controller: what its last ControllerStatus said
+            self.stats = status_dict(self.link.last_status)
         with contextlib.suppress(Exception):  # a bus that failed during the run is reported by then
             self.link.finish()  # PlantStatus STOP: an external controller ends its session
         drain(self.tap, self.frames)  # the controller's last status frame is logged too
@@ -192,6 +224,10 @@ class BusSession:
 
     def __exit__(self, *exc) -> None:
         self._stack.close()
+
+    def scheduling(self) -> dict:
+        """What the OS granted the master (SCHED_FIFO, its CPU) and the controller, for the summary."""
+        return {"master": self.grant.to_dict(), "controller": self.stats.get("scheduling")}
 
     def report(self, missed_commands: int) -> dict:
         """The bus part of the run summary (frames, faults injected, session, foreign traffic)."""

@@ -27,7 +27,7 @@ class Exchange(Protocol):
         """Lock-step: the command answering ``meas`` (TimeoutError when it is later than the command timeout)."""
 
     def poll(self) -> list[Command]:
-        """Real time: every command that arrived since the last poll, without waiting (failsafe ones aside)."""
+        """Real time: every command that arrived since the last poll, without waiting (failsafe ones included)."""
 
     def alive(self) -> bool:
         """False once the controller is known to be gone."""
@@ -62,8 +62,7 @@ class BusExchange:
                 if payload.failsafe:
                     link.unsolicited += 1  # the controller's watchdog: not a sample's answer
                     link.last_unsolicited = payload
-                else:
-                    out.append(payload)
+                out.append(payload)
             elif isinstance(payload, ControllerStatus):
                 link.last_status = payload
 

@@ -101,7 +101,8 @@ def execute(scenario: Scenario, cfg: RunConfig, *, controller: str | None = None
     opts = LoopOptions(sample_rate_hz=cfg.sample_rate_hz, mode=cfg.mode, command_timeout_s=cfg.command_timeout_s,
                        on_controller_failure=cfg.on_controller_failure, faults=cfg.faults,
                        handle_signals=controller != "inprocess", latency_budget_samples=cfg.latency_budget_samples,
-                       keep_samples=keep_samples)
+                       keep_samples=keep_samples, law=None if controller == "inprocess" else cfg.law,
+                       pause_gc=controller != "inprocess")
     digest = RunDigest(model.n_bearings, op.relative_offset_m, [b.radial_clearance for b in model.layout.bearings])
     session: BusSession | None = None
     with contextlib.ExitStack() as stack:
@@ -137,6 +138,8 @@ def execute(scenario: Scenario, cfg: RunConfig, *, controller: str | None = None
     summary["warnings"] = [*cfg.bus_load_warnings(), *(session.warnings if session else []), *summary["warnings"]]
     if controller == "inprocess":
         summary["controller_mode"] = "in-process"
+    else:
+        summary["scheduling"] = session.scheduling()
     if log_path is not None:
         files = [str(log_path)]
         if cfg.plots and figures is not None:

@@ -18,12 +18,16 @@ from __future__ import annotations
 
 import contextlib
 import signal
+import sys
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from buscontract.messages import Command, Measurement
+from buscontract.realtime import gc_paused
+from controller.law import ControlLaw
+from cosim.conformance.law_monitor import LawMonitor, LawMonitorReport
 from cosim.log.cdr import encode_f64_block
 from cosim.log.schemas import plant_type
 from cosim.log.writer import LogWriteError
@@ -47,6 +51,8 @@ class LoopOptions:
     handle_signals: bool = True  # Ctrl-C / SIGTERM end the loop between samples (main thread only)
     latency_budget_samples: int = 1  # real time: the command answering sample k takes effect at k + L
     keep_samples: bool = False  # also keep every sample in memory (RunRecord.samples; tests, short studies)
+    law: ControlLaw | None = None  # the law the controller was told: every command is checked against it
+    pause_gc: bool = False  # keep the cyclic garbage collector out of the loop (buscontract.realtime.gc_paused)
 
 
 @dataclass
@@ -95,6 +101,7 @@ class RunRecord:
     latency: LatencyBudget = field(default_factory=LatencyBudget)
     master_overruns: int = 0  # real time: cycles the master itself started more than half a sample late
     worst_lateness_s: float = 0.0
+    law_check: LawMonitorReport | None = None  # every command against the law (None: not checked)
 
     def _kept(self) -> Samples:
         if self.samples is None:
@@ -349,6 +356,21 @@ class _Pacer:
         return now, late
 
 
+@contextlib.contextmanager
+def _switch_interval(seconds: float | None):
+    """Real time: the interpreter hands the GIL back to the loop after ``seconds`` rather than 5 ms when the log's
+    writer thread holds it (the loop waits for it; a 5 ms wait is 25 samples at 5 kHz)."""
+    if seconds is None:
+        yield
+        return
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(seconds)
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(old)
+
+
 def run_lockstep(plant, exchange: Exchange, log, *, speed_rad_s: float, duration_s: float, opts: LoopOptions,
                  frames=None, progress=None, digest: RunDigest | None = None) -> RunRecord:
     """Step plant and controller for ``duration_s``; returns the in-memory record, writing the log as it goes.
@@ -382,11 +404,15 @@ def run_lockstep(plant, exchange: Exchange, log, *, speed_rad_s: float, duration
     act = _Actuation()
     consecutive_missed = 0
     open_loop = False
-    t_start = time.perf_counter() + (2 * dt if realtime else 0.0)
-    pacer = _Pacer(realtime, dt, t_start)
-    slog = SampleLog(log, frames, rec, speed_rad_s, t_start, slots)
-    next_progress = t_start + 0.5
-    with _StopOnSignals(opts.handle_signals) as stop:
+    monitor = None if opts.law is None or not na else LawMonitor(
+        opts.law, slots=min(na, BUS_SLOTS), empties_on_failsafe=realtime, quantize=True)
+    gc_guard = gc_paused() if opts.pause_gc else contextlib.nullcontext()
+    with _StopOnSignals(opts.handle_signals) as stop, gc_guard, _switch_interval(1e-4 if realtime else None):
+        # the clock starts once the collector is out of the way (its last collection takes milliseconds)
+        t_start = time.perf_counter() + (2 * dt if realtime else 0.0)
+        pacer = _Pacer(realtime, dt, t_start)
+        slog = SampleLog(log, frames, rec, speed_rad_s, t_start, slots)
+        next_progress = t_start + 0.5
         try:
             for k in range(n_steps):
                 stop.check()
@@ -403,8 +429,14 @@ def run_lockstep(plant, exchange: Exchange, log, *, speed_rad_s: float, duration
                     try:
                         exchange.send(meas, t)
                         slog.flush()  # log the previous sample while the controller computes this one
+                        if monitor is not None:
+                            monitor.measured(k, u_yf[0], u_yf[1])
                         if realtime:
                             for answer in exchange.poll():
+                                if monitor is not None:
+                                    monitor.commanded(answer)
+                                if answer.failsafe:  # the controller's watchdog: not a sample's answer
+                                    continue
                                 if latency.arrive(answer, k) > L:
                                     slog.event(t, "late_command", f"the command answering sample "
                                                f"{answer.sample_index} arrived at sample {k}, "
@@ -419,6 +451,8 @@ def run_lockstep(plant, exchange: Exchange, log, *, speed_rad_s: float, duration
                         else:
                             cmd = exchange.receive(meas)
                             latency.arrive(cmd, k)
+                            if monitor is not None:
+                                monitor.commanded(cmd)
                         if cmd is not None:
                             act.take(cmd)
                             consecutive_missed = 0
@@ -471,6 +505,7 @@ def run_lockstep(plant, exchange: Exchange, log, *, speed_rad_s: float, duration
     rec.digest.finish()
     rec.deadline_misses = latency.misses
     rec.master_overruns = pacer.overruns
+    rec.law_check = None if monitor is None else monitor.report()
     rec.worst_lateness_s = pacer.worst_lateness_s
     if not realtime:
         rec.deadline_misses = rec.digest.slower_than(dt)  # cycles slower than real time (no deadline in lock-step)

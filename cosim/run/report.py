@@ -115,6 +115,7 @@ def summarize(plan: RunPlan, rec: RunRecord, cfg: RunConfig, stats: dict, bus: d
         "worst_start_lateness_us": rec.worst_lateness_s * 1e6,
     }
     out["latency"] = rec.latency.summary()
+    out["law_check"] = None if rec.law_check is None else rec.law_check.to_dict()
     out["warnings"] = []
     meaningful, verdict = realtime_verdict(cfg.mode, rec.deadline_misses, rec.n, cfg.sample_rate_hz,
                                            cfg.latency_budget_samples)
@@ -125,6 +126,9 @@ def summarize(plan: RunPlan, rec: RunRecord, cfg: RunConfig, stats: dict, bus: d
         out["outcome"] = f"not meaningful ({out['outcome']})"
     if (line := latency_line(cfg.mode, out["latency"])) is not None:
         out["warnings"].append(line)
+    if rec.law_check is not None and not rec.law_check.ok:
+        out["warnings"] += [f"the controller's commands are not its law: {line}" for line in rec.law_check.lines()
+                            if "differ" in line]
     if cfg.mode == "realtime" and rec.master_overruns:
         out["warnings"].append(f"the master itself started {rec.master_overruns} samples more than half a sample "
                                f"late (worst {rec.worst_lateness_s * 1e6:.0f} us): this machine did not keep "

@@ -63,6 +63,7 @@ class RunConfig:
     law: ControlLaw = DEFAULT_LAW  # both slots' gamma, force limit, delay and the sample rate
     mode: str = "lockstep"
     latency_budget_samples: int = 1  # real time: the command answering sample k takes effect at k + L
+    rt_priority: int | None = None  # SCHED_FIFO priority of master and controller (None: 10 in real time, else off)
     start_amplitude: float | None = None  # RMS/c_r on the reference cycle; None: the reference's own
     start_state: tuple[float, ...] | None = None  # a full (x, v) state; overrides start_amplitude
     bus_interface: str | None = None  # None: python-can config, else the embedded rotorbus
@@ -93,6 +94,8 @@ class RunConfig:
             ("command_timeout_s", 0 < self.command_timeout_s <= 10, "(0, 10] s"),
             ("controller_start_timeout_s", 0 < self.controller_start_timeout_s <= 3600, "(0, 3600] s"),
             ("busy_poll_us", 0 <= self.busy_poll_us <= 100_000, "[0, 100000] us"),
+            ("rt_priority", self.rt_priority is None or (isinstance(self.rt_priority, int)
+                                                         and 0 <= self.rt_priority <= 99), "0 (off) .. 99, or None"),
             ("reference_order", self.reference_order is None or self.reference_order in range(3, 32, 2),
              "odd, 3 .. 31, or None (adaptive)"),
         ]
@@ -118,6 +121,15 @@ class RunConfig:
             if Path(self.log_path).suffix != ".mcap":
                 raise ValueError(f"log path {str(self.log_path)!r} must end in .mcap")
         _wire_check(self.sample_rate_hz)
+
+    @property
+    def scheduling_priority(self) -> int | None:
+        """The SCHED_FIFO priority asked for master and controller: ``rt_priority`` (0: none), else 10 in real
+        time (where the OS grants it; a run says what it got) and none in lock-step (FIFO is antisocial on a
+        shared machine)."""
+        if self.rt_priority is not None:
+            return self.rt_priority or None
+        return 10 if self.mode == "realtime" else None
 
     @property
     def sample_rate_hz(self) -> float:

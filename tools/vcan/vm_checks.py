@@ -49,7 +49,7 @@ RUN_ARGS = ["--duration", "0.1", "--gamma", "-8e13", "--speed-offset-rpm", "5", 
 STEP_TIMEOUT_S = 2400.0
 #: Summary keys that depend on the wall clock, the bus or the file names, not on the physics.
 VOLATILE = {"log_path", "timing", "bus", "controller", "warnings", "plots", "fmu", "bus_load_percent", "files",
-            "reference_cpu_s"}
+            "reference_cpu_s", "log_bytes", "log_bytes_per_simulated_s", "scheduling"}  # wall-clock dependent
 
 
 class Checks:

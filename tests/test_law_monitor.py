@@ -8,7 +8,9 @@ slot-2 force is not zero). The monitor's DBC scales are held to rotor.dbc.
 
 from __future__ import annotations
 
+import json
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,7 +18,7 @@ import pytest
 from buscontract.codec import Codec
 from buscontract.messages import Command, Measurement
 from controller.core import ControllerCore, CoreConfig, Mode
-from controller.law import ControlLaw, SlotLaw
+from controller.law import ControlLaw, CubicLaw, SlotLaw
 from cosim.conformance.law_monitor import F_SCALE, U_SCALE, LawMonitor
 
 CODEC = Codec()
@@ -134,3 +136,57 @@ def test_the_per_sample_cost_is_a_few_microseconds():
         assert all(mon.report().ok for mon in monitors)
     print(f"law monitor: {best * 1e6:.2f} us per sample")
     assert best < 5e-6, f"{best * 1e6:.2f} us per sample"
+
+
+def test_a_run_against_a_controller_wrong_on_slot_2_names_slot_2_and_its_count(tmp_path):
+    """Oracle: the run's own log -- every ActuatorCommand in /can against sat(gamma u^3) of the measurement it
+    answers (N = 2 samples back) recomputed here from the /can measurement frames, slot by slot. `run
+    --external-controller` against a controller with the wrong sign on slot 2 reports slot 2 only, with that
+    count, and says so in a warning."""
+    import os
+    import subprocess
+    import sys
+
+    from buscontract.codec import Codec
+    from cosim.log.reader import read_messages
+
+    root = Path(__file__).resolve().parent.parent
+    channel = f"law2-{os.getpid()}"
+    env = dict(os.environ, PYTHONPATH=str(root), CAN_INTERFACE="rotorbus", CAN_CHANNEL=channel)
+    ctrl = subprocess.Popen([sys.executable, str(root / "tests" / "_broken_controller.py"), "wrong-sign-slot2"],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        run = subprocess.run([sys.executable, "-m", "cosim.cli", "run", "--external-controller", "--bus",
+                              f"rotorbus:{channel}", "--gamma", "-8e13", "--force-limit", "1", "--delay-samples",
+                              "2", "--duration", "0.2", "--no-plots", "--json", "--log", str(tmp_path / "w.mcap"),
+                              "--command-timeout", "10"], env=env, capture_output=True, text=True, timeout=600)
+    finally:
+        ctrl.terminate()
+        ctrl.wait(timeout=30)
+    assert run.returncode == 0, run.stderr[-1500:]
+    s = json.loads(run.stdout)
+    lc = s["law_check"]
+    slot1, slot2 = lc["slots"]
+    codec = Codec()
+    law = CubicLaw(ControlLaw.uniform(-8e13, 1.0, 0, 5000.0))
+    expected: dict[int, tuple[float, float]] = {}
+    wrong = [0, 0]
+    history: list[tuple[float, float]] = []
+    for m in read_messages(tmp_path / "w.mcap", ["/can"]):
+        d = m.data
+        if not d["is_rx"] and d["id"] == codec.measurement.frame_id:
+            meas = codec.decode(codec.measurement, d["data"])
+            history.append(law.evaluate(*meas.u_yf).force)
+            k = meas.sample_index
+            expected[k] = history[k - 2] if k >= 2 else (0.0, 0.0)
+        elif d["is_rx"] and d["id"] == codec.command.frame_id:
+            cmd = codec.decode(codec.command, d["data"])
+            if not cmd.failsafe and cmd.sample_index in expected:
+                want = expected[cmd.sample_index]
+                for slot in (0, 1):
+                    if abs(cmd.force[slot] - want[slot]) > 0.5e-6:  # the frame's 1e-6 N step
+                        wrong[slot] += 1
+    assert wrong[0] == 0 and wrong[1] > 0
+    assert slot1["differing"] == 0 and slot2["differing"] == wrong[1] and slot2["checked"] == 1000
+    assert any("slot 2" in w and "differ" in w for w in s["warnings"])
+    assert s["controller"]["source"] == "last ControllerStatus frame"  # an external controller's statistics

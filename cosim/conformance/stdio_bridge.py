@@ -85,7 +85,13 @@ class StdioBridge:
         self._err_chunks: list[bytes] = []
 
     def start(self) -> StdioBridge:
-        """Start the child and the forwarding threads."""
+        """Start the child and the forwarding threads.
+
+        The two forwarding threads share the interpreter: the GIL passes between them every 0.1 ms rather than
+        every 5 ms, so a frame waiting on one side is not held up by the other (a real-time rehearsal through
+        the bridge budgets a sample or two for the round trip).
+        """
+        sys.setswitchinterval(min(sys.getswitchinterval(), 1e-4))
         self.proc = subprocess.Popen(self.argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                      stderr=subprocess.PIPE, bufsize=0, env=self.env, preexec_fn=die_with_parent)
         self._running.set()

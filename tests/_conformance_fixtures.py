@@ -202,9 +202,21 @@ def make_loop(defects: tuple[str, ...], bus: can.BusABC, session: int | None = N
         loop._mismatch = lambda theirs: None  # type: ignore[method-assign]  # noqa: SLF001
     if has("ignores-heartbeat-loss"):
         loop._check_heartbeat = lambda now: None  # type: ignore[method-assign]  # noqa: SLF001
-    if has("command-before-first"):
-        core.watchdog.feed(time.monotonic())
+    if has("command-before-first"):  # the watchdog armed at the handshake, before any measurement
         core.latest = Measurement(0, (0.0, 0.0))
+        bind, run = loop._bind, loop.run  # noqa: SLF001
+
+        def bind_and_arm(now: float) -> None:
+            bind(now)
+            core.watchdog.feed(now)
+
+        def run_armed():
+            if loop.session:  # bound from the start: armed now
+                core.watchdog.feed(time.monotonic())
+            return run()
+
+        loop._bind = bind_and_arm  # type: ignore[method-assign]  # noqa: SLF001
+        loop.run = run_armed  # type: ignore[method-assign]
     if has("watchdog-empties-line"):
         poll = core.poll_watchdog
 

@@ -12,6 +12,7 @@ import ast
 from pathlib import Path
 
 import pytest
+from _import_graph import cycles_of
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("plant", "fmu_export", "buscontract", "controller", "reports", "cosim")
@@ -119,49 +120,10 @@ def test_controller_imports_only_the_bus_contract(graph):
             assert all(in_room(t, "controller") or in_room(t, "buscontract") for t in targets), (name, targets)
 
 
-def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
-    """Strongly connected components with more than one module (Tarjan)."""
-    index: dict[str, int] = {}
-    low: dict[str, int] = {}
-    stack: list[str] = []
-    on: set[str] = set()
-    out: list[list[str]] = []
-    counter = [0]
-
-    def visit(v: str) -> None:
-        index[v] = low[v] = counter[0]
-        counter[0] += 1
-        stack.append(v)
-        on.add(v)
-        for w in graph.get(v, ()):
-            if w not in graph:
-                continue
-            if w not in index:
-                visit(w)
-                low[v] = min(low[v], low[w])
-            elif w in on:
-                low[v] = min(low[v], index[w])
-        if low[v] == index[v]:
-            comp = []
-            while True:
-                w = stack.pop()
-                on.discard(w)
-                comp.append(w)
-                if w == v:
-                    break
-            if len(comp) > 1:
-                out.append(sorted(comp))
-
-    for v in graph:
-        if v not in index:
-            visit(v)
-    return out
-
-
 def test_no_import_cycle(graph):
     # a package's __init__ importing its own modules is not a cycle of design; drop those edges
     pruned = {n: {t for t in ts if not (n and in_room(t, n) and t != n)} for n, ts in graph.items()}
-    cycles = _cycles(pruned)
+    cycles = cycles_of(pruned)
     assert not cycles, "import cycles:\n" + "\n".join(" <-> ".join(c) for c in cycles)
 
 

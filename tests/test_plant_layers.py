@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from _import_graph import cycles_of
 
 ROOT = Path(__file__).resolve().parent.parent
 PLANT = ROOT / "plant"
@@ -143,37 +144,7 @@ def cycles(nodes: set[str], edges: list[Import]) -> list[list[str]]:
     succ: dict[str, set[str]] = {n: set() for n in nodes}
     for e in edges:
         succ[e.source].add(e.target)
-    index: dict[str, int] = {}
-    low: dict[str, int] = {}
-    stack: list[str] = []
-    on_stack: set[str] = set()
-    out: list[list[str]] = []
-
-    def connect(v: str) -> None:
-        index[v] = low[v] = len(index)
-        stack.append(v)
-        on_stack.add(v)
-        for w in sorted(succ[v]):
-            if w not in index:
-                connect(w)
-                low[v] = min(low[v], low[w])
-            elif w in on_stack:
-                low[v] = min(low[v], index[w])
-        if low[v] == index[v]:
-            comp = []
-            while True:
-                w = stack.pop()
-                on_stack.discard(w)
-                comp.append(w)
-                if w == v:
-                    break
-            if len(comp) > 1:
-                out.append(sorted(comp))
-
-    for v in sorted(nodes):
-        if v not in index:
-            connect(v)
-    return out
+    return cycles_of(succ)
 
 
 @pytest.fixture(scope="module")

@@ -154,3 +154,30 @@ def gc_paused() -> Iterator[None]:
         gc.unfreeze()
         if was:
             gc.enable()
+
+
+def kernel_preemption() -> str:
+    """The running kernel's preemption model: ``full``, ``voluntary``, ``none``, ``rt`` (PREEMPT_RT), or
+    ``unknown``. Under ``none`` (and less so ``voluntary``) a real-time task that wakes waits until the process on
+    its CPU leaves a kernel section: milliseconds of latency a HIL machine avoids with PREEMPT_RT or
+    ``preempt=full`` on the kernel's command line (docs/timing.md)."""
+    import gzip
+    import re
+
+    try:  # a PREEMPT_DYNAMIC kernel says which model it runs now, e.g. "none (voluntary) full lazy" -> "none"
+        text = open("/sys/kernel/debug/sched/preempt").read()
+        m = re.search(r"\((\w+)\)", text)
+        if m:
+            return m.group(1)
+    except OSError:
+        pass
+    try:
+        with gzip.open("/proc/config.gz", "rt") as fh:
+            config = fh.read()
+    except OSError:
+        return "unknown"
+    for key, name in (("CONFIG_PREEMPT_RT=y", "rt"), ("CONFIG_PREEMPT=y", "full"),
+                      ("CONFIG_PREEMPT_VOLUNTARY=y", "voluntary"), ("CONFIG_PREEMPT_NONE=y", "none")):
+        if key in config:
+            return name
+    return "unknown"

@@ -227,7 +227,10 @@ class BusSession:
 
     def scheduling(self) -> dict:
         """What the OS granted the master (SCHED_FIFO, its CPU) and the controller, for the summary."""
-        return {"master": self.grant.to_dict(), "controller": self.stats.get("scheduling")}
+        from buscontract.realtime import kernel_preemption
+
+        return {"master": self.grant.to_dict(), "controller": self.stats.get("scheduling"),
+                "kernel_preemption": kernel_preemption()}
 
     def report(self, missed_commands: int) -> dict:
         """The bus part of the run summary (frames, faults injected, session, foreign traffic)."""

@@ -139,7 +139,14 @@ def execute(scenario: Scenario, cfg: RunConfig, *, controller: str | None = None
     if controller == "inprocess":
         summary["controller_mode"] = "in-process"
     else:
-        summary["scheduling"] = session.scheduling()
+        summary["scheduling"] = sched = session.scheduling()
+        t = summary["timing"]
+        if cfg.mode == "realtime" and (t["deadline_misses"] or t["master_overruns"]) and \
+                sched["kernel_preemption"] in ("none", "voluntary"):
+            summary["warnings"].append(
+                f"this kernel's preemption model is '{sched['kernel_preemption']}': a real-time task that wakes waits "
+                "until the process on its CPU leaves the kernel, so misses here may be the machine's (a HIL machine "
+                "runs PREEMPT_RT or preempt=full; docs/timing.md)")
     if log_path is not None:
         files = [str(log_path)]
         if cfg.plots and figures is not None:

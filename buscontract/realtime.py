@@ -164,8 +164,9 @@ def kernel_preemption() -> str:
     import gzip
     import re
 
-    try:  # a PREEMPT_DYNAMIC kernel says which model it runs now, e.g. "none (voluntary) full lazy" -> "none"
-        text = open("/sys/kernel/debug/sched/preempt").read()
+    try:  # a PREEMPT_DYNAMIC kernel marks the model it runs now: "none voluntary (full) lazy" -> "full"
+        with open("/sys/kernel/debug/sched/preempt") as fh:
+            text = fh.read()
         m = re.search(r"\((\w+)\)", text)
         if m:
             return m.group(1)

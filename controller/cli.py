@@ -19,6 +19,7 @@ import sys
 import can
 
 from buscontract.busconfig import BusUnavailableError, open_bus
+from buscontract.realtime import realtime_grant
 from buscontract.wiretime import reject_extra_arguments
 from controller.core import CoreConfig, Mode
 from controller.law import LawError
@@ -113,7 +114,6 @@ def run(args: argparse.Namespace) -> int:
         allowed = sorted(os.sched_getaffinity(0))
         if args.cpu not in allowed:
             return _error(f"--cpu must be one of {allowed}, got {args.cpu}")
-        os.sched_setaffinity(0, {args.cpu})
     try:
         options = from_namespace(args)
         core = CoreConfig(options.law, Mode(options.mode), options.watchdog_timeout)
@@ -121,6 +121,9 @@ def run(args: argparse.Namespace) -> int:
                             HEARTBEAT_TIMEOUT if options.heartbeat_timeout is None else options.heartbeat_timeout)
     except (LawError, ValueError) as exc:
         return _error(str(exc))
+    grant = realtime_grant(args.rt_priority, args.cpu)  # before the bus opens: it sizes its busy-poll by it
+    for note in grant.notes:
+        _say(f"{PROG}: {note}", sys.stderr)
     stop = StopFlag()
     stop.install()
     if args.parent_pid is not None and not parent_alive(args.parent_pid):
@@ -137,10 +140,12 @@ def run(args: argparse.Namespace) -> int:
     s1, s2 = options.law.slots
     slot2 = "" if s2 == s1 else (
         f" (slot 2: gamma={s2.gamma:g} N/m^3, F_max={s2.force_limit_n:g} N, N={s2.delay_samples})")
-    _say(f"{PROG}: {config.core.mode.value} on {bus.channel_info}, gamma={s1.gamma:g} N/m^3, "
+    _say(f"{PROG}: {config.core.mode.value} on {bus.channel_info}, {getattr(bus, 'frame_path', 'python')} "
+         f"frame path, {grant.policy}, gamma={s1.gamma:g} N/m^3, "
          f"F_max={s1.force_limit_n:g} N, N={s1.delay_samples}{slot2}, {options.law.sample_rate_hz:g} Hz, "
          f"watchdog {config.core.timeout:g} s, {pairing}", sys.stderr)
     loop = ControllerLoop(bus, config, stop)
+    loop.stats.scheduling = grant.to_dict()
     code = 0
     try:
         loop.run()

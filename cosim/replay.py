@@ -19,7 +19,7 @@ from cosim.errors import UserError
 from cosim.log.reader import (
     LogFormatError,
     check_log,
-    iter_raw,
+    iter_table_batches,
     log_statistics,
     read_messages,
     read_metadata,
@@ -63,6 +63,19 @@ def log_info(path: str | Path) -> dict:
         "reference": meta.get("reference", {}),
         "summary": stored,
     }
+
+
+def recover_log(path: str | Path, out: str | Path) -> dict:
+    """Every complete chunk of ``path`` into the complete file ``out`` (never the input itself): what was saved."""
+    from cosim.errors import RunFailed
+    from cosim.log.recover import recover_log as recover
+
+    try:
+        return recover(open_log_checked(path), out).as_dict()
+    except LogFormatError as exc:
+        raise ReplayError(str(exc)) from None
+    except OSError as exc:
+        raise RunFailed(f"--recover {str(out)!r}: cannot write it: {exc.strerror or exc}") from None
 
 
 def require_channel(path: str | Path, topic: str) -> None:
@@ -157,66 +170,62 @@ def _ended_in_contact(path: str | Path) -> bool:
     return any(m.data["kind"] == "contact" for m in read_messages(path, ["/events"]))
 
 
-def log_digest(path: str | Path, r_e: np.ndarray, clearances_m: np.ndarray, batch: int = 8192):
-    """The run's digest (cosim.run.digest.RunDigest) rebuilt from its log, streaming: /plant and /timing read
-    ``batch`` messages at a time, so a log of any length costs the memory of a short one."""
-    from cosim.run.digest import RunDigest
+def log_digest(path: str | Path, r_e: np.ndarray, clearances_m: np.ndarray, *, window: int | None = None):
+    """The run's digest (cosim.run.digest.RunDigest) rebuilt from its log in one streamed pass, a chunk at a time
+    (:func:`cosim.log.reader.iter_table_batches`): a log of any length costs the memory of a short one.
 
-    plant_t, timing_t = log_plant_type(path), TIMING
-    pd, td = plant_t.numpy_dtype(), timing_t.numpy_dtype()
-    nb = len(clearances_m)
+    ``window``: the last samples kept at full resolution (default the run's own, 2^17)."""
+    from cosim.run.digest import WINDOW_SAMPLES, RunDigest
+
     digest = None
-    parts: dict[str, list] = {"/plant": [], "/timing": []}
-
-    def fold(final: bool = False) -> None:
-        nonlocal digest
-        p = np.frombuffer(b"".join(parts["/plant"]), dtype=pd)
-        parts["/plant"].clear()
-        tm = np.frombuffer(b"".join(parts["/timing"]), dtype=td)
-        parts["/timing"].clear()
-        if not len(p):
-            return
-        rel = (p["journal_displacement"] - p["foundation_displacement"]).reshape(len(p), -1, 2).transpose(1, 2, 0)
-        force = p["command_force"].reshape(len(p), -1).T
-        if digest is None:
-            digest = RunDigest(nb, r_e, clearances_m, slots=force.shape[0])
-        walls = np.zeros((4, len(p)))
-        k = min(len(tm), len(p))  # /timing rows pair with /plant rows in order
-        walls[0, :k], walls[1, :k], walls[2, :k] = tm["cycle_wall_s"][:k], tm["fmu_step_wall_s"][:k], \
-            tm["bus_wall_s"][:k]
-        digest.add_block(np.ascontiguousarray(p["t"]), np.ascontiguousarray(rel), np.ascontiguousarray(force), walls)
-
-    for topic, _t, data in iter_raw(open_log_checked(path), {"/plant", "/timing"}):
-        parts[topic].append(bytes(data[4:]))  # after the CDR encapsulation header
-        if len(parts["/plant"]) >= batch and len(parts["/timing"]) >= batch:
-            fold()
-    fold(final=True)
+    for batch in iter_table_batches(open_log_checked(path), {"/plant": log_plant_type(path), "/timing": TIMING}):
+        p, tm = batch["/plant"], batch["/timing"]
+        if len(p):
+            rel = (p["journal_displacement"] - p["foundation_displacement"]).reshape(len(p), -1, 2).transpose(1, 2, 0)
+            force = p["command_force"].reshape(len(p), -1).T
+            if digest is None:
+                digest = RunDigest(len(clearances_m), r_e, clearances_m, slots=force.shape[0],
+                                   window=window or WINDOW_SAMPLES)
+                digest.speed_rad_s = float(p["speed_rad_s"][0])
+            digest.add_block(np.ascontiguousarray(p["t"]), np.ascontiguousarray(rel), np.ascontiguousarray(force))
+        if len(tm) and digest is not None:
+            digest.add_walls(tm["cycle_wall_s"], tm["fmu_step_wall_s"], tm["bus_wall_s"])
     if digest is None:
         raise ReplayError(f"{path}: no /plant messages")
     return digest.finish()
 
 
+def _offsets(path: str | Path, meta: dict, ref: dict | None) -> tuple[np.ndarray, np.ndarray, str]:
+    """Each bearing's equilibrium relative displacement (as the run recorded it), the clearances, the source."""
+    run = meta.get("run", {})
+    n_b = int(run.get("n_bearings", 2))
+    cs = clearances(meta, n_b)
+    r_e = np.zeros((n_b, 2))
+    if run.get("equilibrium_relative_m"):
+        r_e = np.array([float(v) for v in run["equilibrium_relative_m"].split()]).reshape(-1, 2)
+    if "equilibrium_relative_y_m" in run:
+        r_e[0] = [float(run["equilibrium_relative_y_m"]), float(run["equilibrium_relative_z_m"])]
+        return r_e, cs, "recorded"
+    r_e[0], source = equilibrium_offset(path, meta, plant_columns(path), ref)  # an older log: estimated
+    return r_e, cs, source
+
+
 def measured_summary(path: str | Path) -> dict:
     """Amplitude, frequency, growth, outcome and force recomputed from the log by the run's own definitions,
     from the run's digest rebuilt by streaming the log (bounded memory, whatever the log's length)."""
-    from cosim.run.summary import digest_bearings, digest_summary
+    return _summary_of(path, *_digest_of(path))
 
+
+def _digest_of(path: str | Path, window: int | None = None):
     meta = read_metadata(path)
     ref = reference_orbit(path)
-    n_b = int(meta.get("run", {}).get("n_bearings", 2))
-    cs = clearances(meta, n_b)
-    run = meta.get("run", {})
-    eq = run.get("equilibrium_relative_m")
-    r_e = np.zeros((n_b, 2))
-    if eq:
-        r_e = np.array([float(v) for v in eq.split()]).reshape(-1, 2)
-    if "equilibrium_relative_y_m" in run:
-        r_e[0] = [float(run["equilibrium_relative_y_m"]), float(run["equilibrium_relative_z_m"])]
-        source = "recorded"
-    else:  # an older log: bearing 1's offset estimated (from the whole columns)
-        r_e[0], source = equilibrium_offset(path, meta, plant_columns(path), ref)
-    digest = log_digest(path, r_e, cs)
+    r_e, _cs, source = _offsets(path, meta, ref)
+    return log_digest(path, r_e, _cs, window=window), meta, ref, source
+
+
+def _summary_of(path, digest, meta: dict, ref: dict | None, source: str) -> dict:
     from cosim.run.reference import evidence_from_metadata
+    from cosim.run.summary import digest_bearings, digest_summary
 
     # the run's own evidence (its reference's cycles and whether they are all); an older log: its /reference
     reference = evidence_from_metadata(meta.get("reference", {}))
@@ -226,7 +235,7 @@ def measured_summary(path: str | Path) -> dict:
            # the run's own reference (its /reference message), and what it includes
            "reference_model": meta.get("reference", {}).get("reference_model", "continuous cubic force (older log)")}
     out.update(digest_summary(digest, contact=_ended_in_contact(path), reference=reference))
-    if eq:
+    if meta.get("run", {}).get("equilibrium_relative_m"):
         out["bearings"] = digest_bearings(digest)
     if digest.wall[0].n and digest.wall[0].max > 0:
         out["cycle_median_us"] = digest.wall_quantile_us(0, 0.5)
@@ -236,12 +245,18 @@ def measured_summary(path: str | Path) -> dict:
 
 @dataclass(frozen=True)
 class LogFigureData:
-    """What replay's figures show of one log, read once (reports.replay_plots.plot_log draws it)."""
+    """What replay's figures show of one log, read once in bounded memory (reports.replay_plots.plot_log draws it)."""
 
     name: str  # the log's file name (figure titles, output file stems)
     case: dict  # reports.case.case_label's arguments: bearing_length_m, speed_rad_s, omega_w_rad_s, gamma
-    columns: PlantColumns
-    cycle_wall_s: np.ndarray
+    plant: object  # cosim.run.digest.FigureData: envelope bins, the last samples (orbits, spectrum)
+    samples: int
+    sample_rate_hz: float
+    speed_rad_s: float
+    cycle_counts: np.ndarray  # cycle wall times per bin of cycle_edges (s)
+    cycle_edges: np.ndarray
+    cycle_max_s: float
+    cycle_median_s: float | None
     metadata: dict
     clearances: np.ndarray
     reference: dict | None
@@ -249,8 +264,8 @@ class LogFigureData:
     whirl_frequency_source: str
 
 
-def whirl_frequency(path: str | Path) -> tuple[float | None, str]:
-    """The run summary's whirl frequency (the .json beside the log), else the one measured from the log itself."""
+def stored_whirl_frequency(path: str | Path) -> float | None:
+    """The whirl frequency of the run summary beside the log (the .json), if any."""
     import json
 
     side = Path(path).with_suffix(".json")
@@ -260,15 +275,28 @@ def whirl_frequency(path: str | Path) -> tuple[float | None, str]:
         except (OSError, ValueError):
             f = None
         if f is not None:
-            return float(f), "run summary"
+            return float(f)
+    return None
+
+
+def whirl_frequency(path: str | Path) -> tuple[float | None, str]:
+    """The run summary's whirl frequency (the .json beside the log), else the one measured from the log itself."""
+    f = stored_whirl_frequency(path)
+    if f is not None:
+        return f, "run summary"
     return measured_summary(path).get("frequency_hz"), "measured from the log"
 
 
-def figure_data(path: str | Path) -> LogFigureData:
-    """Everything replay's figures need from the log at ``path`` (and its summary beside it)."""
-    cols, cyc = plant_and_timing(path)
-    meta = read_metadata(path)
-    f, source = whirl_frequency(path)
+def figure_data(path: str | Path, *, window: int | None = None) -> LogFigureData:
+    """Everything replay's figures need from the log at ``path`` (and its summary beside it), in one streamed
+    pass of bounded memory whatever the log's length (the run's digest, rebuilt: cosim.run.digest)."""
+    path = open_log_checked(path)
+    digest, meta, ref, _source = _digest_of(path, window)
+    f = stored_whirl_frequency(path)
+    source = "run summary"
+    if f is None:
+        m = digest.cycle(0)
+        f, source = (m.frequency_hz if m else None), "measured from the log"
     run, sc = meta.get("run", {}), meta.get("scenario", {})
     law = log_law(run)
 
@@ -280,8 +308,11 @@ def figure_data(path: str | Path) -> LogFigureData:
 
     case = {"bearing_length_m": num(sc, "bearing.length"), "speed_rad_s": num(run, "speed_rad_s"),
             "omega_w_rad_s": num(run, "instability_speed_rad_s"), "gamma": None if law is None else law.gammas[0]}
-    return LogFigureData(Path(path).name, case, cols, cyc, meta, clearances(meta, cols.n_bearings),
-                         reference_orbit(path), f, source)
+    counts, edges, cmax = digest.wall_histogram(0)
+    median = digest.wall_quantile_us(0, 0.5) * 1e-6 if counts.sum() else None
+    rate = 1.0 / digest.dt if digest.dt else 0.0
+    return LogFigureData(path.name, case, digest.figure_data(), digest.n, rate, digest.speed_rad_s or 0.0,
+                         counts, edges, cmax, median, meta, digest.c.copy(), ref, f, source)
 
 
 def compare_logs(a: str | Path, b: str | Path) -> dict:

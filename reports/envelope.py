@@ -42,6 +42,11 @@ def fill_envelope(ax, t, y, *, period_s: float | None = None, max_windows: int =
         kw.pop("alpha", None)
         return ax.plot(t, y, lw=0.7, ls="-" if fill else "--", **kw)[0]
     tm, lo, hi = envelope(t, y, period_s if many_periods else span / max_windows)
+    return draw_band(ax, tm, lo, hi, fill=fill, **kw)
+
+
+def draw_band(ax, tm, lo, hi, *, fill: bool = True, **kw):
+    """Draw a min/max band already computed (window mid-times ``tm``); ``fill`` and ``kw`` as in fill_envelope."""
     if fill:
         kw.setdefault("lw", 0.4)
         return ax.fill_between(tm, lo, hi, **kw)

@@ -14,12 +14,14 @@ from pathlib import Path
 
 import can
 import pytest
-from _bus_fixtures import bus_dir, finish, python
+from _bus_fixtures import bus_dir, finish, frame_path, python
 
 from buscontract.busconfig import BusUnavailableError, open_bus, resolve_bus_config
 from buscontract.rotorbus import CAN_ERR_CRTL, CAN_ERR_CRTL_RX_OVERFLOW, RotorBus
 
-__all__ = ["bus_dir"]  # the fixture is used by name
+__all__ = ["bus_dir", "frame_path"]  # the fixtures are used by name
+# every test runs on both frame paths (the pure-Python ring is the oracle of the compiled one)
+pytestmark = pytest.mark.usefixtures("frame_path")
 
 
 def frame(sender: int, seq: int) -> can.Message:
@@ -162,6 +164,37 @@ def test_a_killed_process_leaves_nothing_that_blocks_the_channel(bus_dir: Path) 
     assert (bus_dir / "other.ring").exists()
     RotorBus("third").shutdown()  # any bus of the directory prunes the rings nobody holds
     assert not (bus_dir / "other.ring").exists()
+
+
+def test_a_writer_killed_holding_the_writers_lock_does_not_block_the_channel(bus_dir: Path) -> None:
+    """Oracle: crash safety of the ring's robust writers' lock -- a writer SIGKILLed mid-frame (lock held,
+    its slot marked invalid and half written, the counter not advanced) costs nothing: the next append
+    takes the lock over, overwrites that slot, and readers see exactly the frames that were published."""
+    import threading
+
+    child = python(
+        "import os, signal, can\nfrom buscontract import ring\nfrom buscontract.rotorbus import RotorBus\n"
+        "b = RotorBus('dead'); b.send(can.Message(arbitration_id=1, is_extended_id=False, data=b'a'))\n"
+        "rg = b._ring; rg._lock_writers(); seq = rg._words[ring._WRITE_WORD]\n"
+        "off = ring.HEADER_SIZE + (seq % rg.slots) * ring.SLOT_SIZE\n"
+        "rg._words[off >> 3] = ring._INVALID; rg._mm[off + 8:off + 40] = b'half a frame of a dying writer!!'\n"
+        "print('holding', flush=True); os.kill(os.getpid(), signal.SIGKILL)",
+    )
+    with RotorBus("dead") as a, RotorBus("dead") as r:
+        assert child.stdout.readline().strip() == "holding"
+        finish(child)
+        assert child.returncode == -signal.SIGKILL
+        done = threading.Event()
+
+        def send() -> None:
+            a.send(can.Message(arbitration_id=2, is_extended_id=False, data=b"after"))
+            done.set()
+
+        threading.Thread(target=send, daemon=True).start()
+        assert done.wait(5.0), "the dead writer's lock blocks the channel"
+        got = [r.recv(2.0), r.recv(2.0)]
+        assert [(m.arbitration_id, bytes(m.data)) for m in got] == [(1, b"a"), (2, b"after")]
+        assert r.recv(0.05) is None and r.frames_lost == 0
 
 
 def test_refuses_a_non_private_directory(bus_dir: Path) -> None:
@@ -379,3 +412,55 @@ def test_busy_poll_budget_needs_a_cpu_per_spinner_beyond_the_other_runnable_task
     assert runnable_others() >= 0
     with pytest.raises(ValueError, match="spinners must be at least 1"):
         busy_poll_budget_us(200.0, 0)
+
+
+def test_without_the_extension_the_bus_takes_the_python_path_and_says_why(bus_dir: Path) -> None:
+    """Oracle: the fallback rule -- no compiled module: auto gives the Python path (with the reason),
+    'compiled' refuses to open naming it, and the endpoints take the generic path."""
+    child = python(
+        "import os, sys\nsys.modules['buscontract._fastpath'] = None  # as if it were not built\n"
+        "import can\nfrom buscontract import fastpath\nfrom buscontract.rotorbus import RotorBus\n"
+        "from buscontract.endpoint import Endpoint\n"
+        "print(fastpath.unavailable())\nos.environ.pop('ROTORBUS_FRAME_PATH', None)\n"
+        "with RotorBus('fallback') as b:\n"
+        "    print(b.frame_path, b.frames_native, Endpoint(b, 'CTRL').frame_path, b.frame_path_reason)\n"
+        "os.environ['ROTORBUS_FRAME_PATH'] = 'compiled'\n"
+        "try:\n    RotorBus('fallback')\nexcept can.CanInitializationError as exc:\n    print('refused:', exc)\n",
+    )
+    out, err = finish(child)
+    lines = out.splitlines()
+    assert child.returncode == 0, err
+    assert lines[0].startswith("the C extension buscontract._fastpath is not built")
+    assert lines[1].startswith("python False python the C extension")
+    assert lines[2].startswith("refused: the compiled frame path was asked for but the C extension")
+
+
+def test_a_bad_frame_path_is_refused_with_the_choices(bus_dir: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    with pytest.raises(can.CanInitializationError, match=r"frame_path must be one of auto, python, compiled"):
+        RotorBus("fp", frame_path="fast")
+    monkeypatch.setenv("ROTORBUS_FRAME_PATH", "C")
+    with pytest.raises(can.CanInitializationError, match=r"\$ROTORBUS_FRAME_PATH must be one of"):
+        RotorBus("fp")
+
+
+def test_spin_duty_bounds_the_busy_poll_and_bad_values_are_refused(bus_dir: Path,
+                                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    """Oracle: the duty cycle rule -- duty 0 never spins (the compiled port counts its spins), duty 1 spins
+    for the busy-poll; both still return on time; a bad duty names its range."""
+    with RotorBus("duty", busy_poll_us=20_000, spin_duty=0.0) as a, \
+            RotorBus("duty", busy_poll_us=20_000, spin_duty=1.0) as b:
+        assert (a.spin_duty, b.spin_duty) == (0.0, 1.0)
+        for bus in (a, b):
+            t0 = time.monotonic()
+            assert bus.recv(0.05) is None and 0.05 <= time.monotonic() - t0 < 0.5
+        if a.frame_port is not None:
+            assert a.frame_port.stats()["spins"] == 0 and b.frame_port.stats()["spins"] >= 1
+            assert b.frame_port.stats()["spin_s"] >= 0.015
+    with pytest.raises(can.CanInitializationError, match=r"spin_duty must be in \[0, 1"):
+        RotorBus("duty", spin_duty=1.5)
+    monkeypatch.setenv("ROTORBUS_SPIN_DUTY", "half")
+    with pytest.raises(can.CanInitializationError, match=r"\$ROTORBUS_SPIN_DUTY must be a fraction"):
+        RotorBus("duty")
+    monkeypatch.setenv("ROTORBUS_SPIN_DUTY", "0.25")
+    with RotorBus("duty") as c:
+        assert c.spin_duty == 0.25

@@ -26,6 +26,8 @@ from types import TracebackType
 
 import can
 
+from cosim.conformance.lifetime import die_with_parent
+
 RECORD = struct.Struct("<IBBBB64s")  # struct canfd_frame
 CAN_EFF_FLAG, CAN_RTR_FLAG, CAN_ERR_FLAG = 0x80000000, 0x40000000, 0x20000000
 CAN_EFF_MASK, CAN_SFF_MASK = 0x1FFFFFFF, 0x7FF
@@ -83,9 +85,15 @@ class StdioBridge:
         self._err_chunks: list[bytes] = []
 
     def start(self) -> StdioBridge:
-        """Start the child and the forwarding threads."""
+        """Start the child and the forwarding threads.
+
+        The two forwarding threads share the interpreter: the GIL passes between them every 0.1 ms rather than
+        every 5 ms, so a frame waiting on one side is not held up by the other (a real-time rehearsal through
+        the bridge budgets a sample or two for the round trip).
+        """
+        sys.setswitchinterval(min(sys.getswitchinterval(), 1e-4))
         self.proc = subprocess.Popen(self.argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE, bufsize=0, env=self.env)
+                                     stderr=subprocess.PIPE, bufsize=0, env=self.env, preexec_fn=die_with_parent)
         self._running.set()
         for target in (self._bus_to_child, self._child_to_bus, self._collect_stderr):
             t = threading.Thread(target=target, daemon=True, name=f"stdio-bridge-{target.__name__}")
@@ -173,7 +181,12 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    bridge = StdioBridge(program, bus).start()
+    try:
+        bridge = StdioBridge(program, bus).start()
+    except OSError as exc:
+        bus.shutdown()
+        print(f"stdio_bridge: cannot start {program[0]!r}: {exc.strerror}", file=sys.stderr)
+        return 127
     try:
         while not stop.is_set() and bridge.proc.poll() is None:  # type: ignore[union-attr]
             stop.wait(0.1)

@@ -101,7 +101,8 @@ def execute(scenario: Scenario, cfg: RunConfig, *, controller: str | None = None
     opts = LoopOptions(sample_rate_hz=cfg.sample_rate_hz, mode=cfg.mode, command_timeout_s=cfg.command_timeout_s,
                        on_controller_failure=cfg.on_controller_failure, faults=cfg.faults,
                        handle_signals=controller != "inprocess", latency_budget_samples=cfg.latency_budget_samples,
-                       keep_samples=keep_samples)
+                       keep_samples=keep_samples, law=None if controller == "inprocess" else cfg.law,
+                       pause_gc=controller != "inprocess")
     digest = RunDigest(model.n_bearings, op.relative_offset_m, [b.radial_clearance for b in model.layout.bearings])
     session: BusSession | None = None
     with contextlib.ExitStack() as stack:
@@ -137,6 +138,15 @@ def execute(scenario: Scenario, cfg: RunConfig, *, controller: str | None = None
     summary["warnings"] = [*cfg.bus_load_warnings(), *(session.warnings if session else []), *summary["warnings"]]
     if controller == "inprocess":
         summary["controller_mode"] = "in-process"
+    else:
+        summary["scheduling"] = sched = session.scheduling()
+        t = summary["timing"]
+        if cfg.mode == "realtime" and (t["deadline_misses"] or t["master_overruns"]) and \
+                sched["kernel_preemption"] in ("none", "voluntary"):
+            summary["warnings"].append(
+                f"this kernel's preemption model is '{sched['kernel_preemption']}': a real-time task that wakes waits "
+                "until the process on its CPU leaves the kernel, so misses here may be the machine's (a HIL machine "
+                "runs PREEMPT_RT or preempt=full; docs/timing.md)")
     if log_path is not None:
         files = [str(log_path)]
         if cfg.plots and figures is not None:

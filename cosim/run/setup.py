@@ -17,7 +17,7 @@ from __future__ import annotations
 import functools
 import math
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 from controller.law import N_SLOTS, ControlLaw, LawError, SlotLaw
@@ -63,6 +63,7 @@ class RunConfig:
     law: ControlLaw = DEFAULT_LAW  # both slots' gamma, force limit, delay and the sample rate
     mode: str = "lockstep"
     latency_budget_samples: int = 1  # real time: the command answering sample k takes effect at k + L
+    rt_priority: int | None = None  # SCHED_FIFO priority of master and controller (None: 10 in real time, else off)
     start_amplitude: float | None = None  # RMS/c_r on the reference cycle; None: the reference's own
     start_state: tuple[float, ...] | None = None  # a full (x, v) state; overrides start_amplitude
     bus_interface: str | None = None  # None: python-can config, else the embedded rotorbus
@@ -93,6 +94,8 @@ class RunConfig:
             ("command_timeout_s", 0 < self.command_timeout_s <= 10, "(0, 10] s"),
             ("controller_start_timeout_s", 0 < self.controller_start_timeout_s <= 3600, "(0, 3600] s"),
             ("busy_poll_us", 0 <= self.busy_poll_us <= 100_000, "[0, 100000] us"),
+            ("rt_priority", self.rt_priority is None or (isinstance(self.rt_priority, int)
+                                                         and 0 <= self.rt_priority <= 99), "0 (off) .. 99, or None"),
             ("reference_order", self.reference_order is None or self.reference_order in range(3, 32, 2),
              "odd, 3 .. 31, or None (adaptive)"),
         ]
@@ -118,6 +121,15 @@ class RunConfig:
             if Path(self.log_path).suffix != ".mcap":
                 raise ValueError(f"log path {str(self.log_path)!r} must end in .mcap")
         _wire_check(self.sample_rate_hz)
+
+    @property
+    def scheduling_priority(self) -> int | None:
+        """The SCHED_FIFO priority asked for master and controller: ``rt_priority`` (0: none), else 10 in real
+        time (where the OS grants it; a run says what it got) and none in lock-step (FIFO is antisocial on a
+        shared machine)."""
+        if self.rt_priority is not None:
+            return self.rt_priority or None
+        return 10 if self.mode == "realtime" else None
 
     @property
     def sample_rate_hz(self) -> float:
@@ -170,24 +182,44 @@ class RunConfig:
 # --------------------------------------------------------------------------- the law on each actuator slot
 @dataclass(frozen=True)
 class LawRequest:
-    """What the user gave for the law (None: not given): ``run``'s options or a sweep point's axes.
+    """What the user gave for the law (``run``'s options, a sweep point's axes): ``slot`` maps SlotLaw's fields
+    to a value for every actuator; what it leaves out each actuator keeps (its own, else the default).
 
     ``gamma_from_scenario``: the user set the actuators' gamma in the scenario (``--set control.gamma``),
     so each actuator's own gamma is meant even where it is 0.
     """
 
-    gamma: float | None = None
-    force_limit_n: float | None = None
-    delay_samples: int | None = None
+    slot: dict = field(default_factory=dict)
     sample_rate_hz: float | None = None
     gamma_from_scenario: bool = False
+
+    @classmethod
+    def of(cls, *, gamma_from_scenario: bool = False, **values) -> LawRequest:
+        """From keyword values by SlotLaw field (and ``sample_rate_hz``); None means not given."""
+        rate = values.pop("sample_rate_hz", None)
+        unknown = set(values) - {f.name for f in fields(SlotLaw)}
+        if unknown:
+            raise ValueError(f"not a law parameter: {', '.join(sorted(unknown))}")
+        return cls({k: v for k, v in values.items() if v is not None}, rate, gamma_from_scenario)
 
 
 class SlotError(ValueError):
     """The scenario's actuators and the bus's slots cannot be reconciled (the message names the key)."""
 
 
-def law_for_scenario(scenario, request: LawRequest = LawRequest()) -> ControlLaw:
+def _slot_law(request: LawRequest, own: dict) -> SlotLaw:
+    """A slot's law: the request's value of each field, else the actuator's own, else the run's default."""
+    defaults = {"gamma": DEFAULT_GAMMA, "force_limit_n": DEFAULT_FORCE_LIMIT_N}
+    values = {}
+    for f in fields(SlotLaw):
+        v = request.slot.get(f.name)
+        v = own.get(f.name) if v is None else v
+        v = defaults.get(f.name, f.default) if v is None else v
+        values[f.name] = v
+    return SlotLaw(**values)
+
+
+def law_for_scenario(scenario, request: LawRequest | None = None) -> ControlLaw:
     """The controller's law on the bus's slots for ``scenario``'s actuators (slot s carries actuator s).
 
     gamma: the request's for every actuator, else each actuator's own when the scenario gives any non-zero one
@@ -196,6 +228,7 @@ def law_for_scenario(scenario, request: LawRequest = LawRequest()) -> ControlLaw
     sample rate: the request's, else the actuators' (they must agree), else :data:`DEFAULT_SAMPLE_RATE_HZ`. A
     slot without an actuator takes slot 1's law; it measures 0 and its command is ignored.
     """
+    request = request or LawRequest()
     acts = scenario.layout.actuators
     if len(acts) > N_SLOTS:
         raise SlotError(f"actuators: the scenario has {len(acts)} actuators; a run carries at most {N_SLOTS} "
@@ -213,24 +246,19 @@ def law_for_scenario(scenario, request: LawRequest = LawRequest()) -> ControlLaw
     own_gamma = request.gamma_from_scenario or any(a.gamma != 0.0 for a in acts)
     slots = []
     for i, a in enumerate(acts, 1):
-        gamma = request.gamma if request.gamma is not None else (a.gamma if own_gamma else DEFAULT_GAMMA)
-        limit = request.force_limit_n if request.force_limit_n is not None else (
-            DEFAULT_FORCE_LIMIT_N if a.force_limit_n is None else a.force_limit_n)
-        if request.delay_samples is not None:
-            delay = request.delay_samples
-        elif a.delay_s is None:
-            delay = 0
-        else:
+        # each actuator's own settings in the scenario (only some law fields have one)
+        own: dict = {"force_limit_n": a.force_limit_n}
+        if own_gamma:
+            own["gamma"] = a.gamma
+        if a.delay_s is not None:
             n = a.delay_s * rate
             if abs(n - round(n)) > 1e-6:
                 raise SlotError(f"actuators.{i}.delay = {a.delay_s:g} s is not a whole number of samples at "
                                 f"{rate:g} Hz (the controller delays by whole samples)")
-            delay = int(round(n))
-        slots.append(SlotLaw(gamma, limit, delay))
+            own["delay_samples"] = int(round(n))
+        slots.append(_slot_law(request, own))
     if not slots:  # no actuator: both slots carry the run's (unused) law
-        slots.append(SlotLaw(DEFAULT_GAMMA if request.gamma is None else request.gamma,
-                             DEFAULT_FORCE_LIMIT_N if request.force_limit_n is None else request.force_limit_n,
-                             request.delay_samples or 0))
+        slots.append(_slot_law(request, {}))
     while len(slots) < N_SLOTS:
         slots.append(slots[0])
     try:

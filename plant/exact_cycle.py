@@ -62,6 +62,8 @@ SEED_OFFSETS_RPM = (1.0, 0.5, 0.25)  # where the branch is seeded from the serie
 SEED_ORDER = 11
 P_WINDOW_RPM = 1200.0  # the branch is followed within omega_w -+ this (never below 0.5 omega_w)
 MAX_STEPS = 200
+#: what a collocation that cannot be done raises (Newton without convergence, a singular block, a bad delay)
+FAILURES = (RuntimeError, np.linalg.LinAlgError, ValueError)
 STEP_MAX = 60.0  # pseudo-arclength (orbit L2 in c_r, period, rpm): the branch far from omega_w is nearly straight
 STEP_THETA = 0.15  # the step adapts to about this turning angle per step (the driver's step_theta)
 
@@ -225,7 +227,8 @@ class _Builder:
         self.model, self.rotor, self.solver, self.speed, self.r_e, self.hold_s = model, rotor, solver, speed, r_e, \
             hold_s
 
-    def cycle(self, pt: PeriodicPoint, how: str, *, estimate: bool = True) -> ExactCycle:
+    def cycle(self, pt: PeriodicPoint, how: str) -> ExactCycle:
+        """The collocated orbit ``pt`` (at the run's speed) sampled in physical coordinates."""
         m = self.model
         assert pt.orbit is not None
         t = np.arange(N_THETA) * (pt.period / N_THETA)
@@ -238,22 +241,19 @@ class _Builder:
         mmax = float(np.max(np.abs(rest))) if rest.size else float("nan")
         law = self.rotor.law
         g = law.gamma[0] if len(set(law.gamma)) == 1 else law.gamma
-        out = ExactCycle(self.speed, g, bool(mmax < 1.0), float(pt.period), W, mmax, float(abs(triv - 1.0)),
-                         journal, found, self.r_e, m.clearances, law, m.actuator_bearings, how, self.solver.ntst,
-                         orbit=pt.orbit)
-        if estimate:
-            self._estimate(out, pt)
-        return out
+        return ExactCycle(self.speed, g, bool(mmax < 1.0), float(pt.period), W, mmax, float(abs(triv - 1.0)),
+                          journal, found, self.r_e, m.clearances, law, m.actuator_bearings, how, self.solver.ntst,
+                          orbit=pt.orbit)
 
-    def _estimate(self, c: ExactCycle, pt: PeriodicPoint) -> None:
+    def estimate(self, c: ExactCycle) -> None:
         """The mesh error (the cycle on half the intervals) and, for a sampled actuator, the hold's magnitude
-        (the cycle with gamma times sinc(w T/2)); their sum is ``error_rms``."""
+        (the cycle with gamma times sinc(w T/2)); their sum is ``error_rms`` (None when one could not be had)."""
         a = c.amplitude_rms(0)
         parts: dict[str, float] = {}
         try:
-            coarse = self.solver.refine(pt.orbit, ntst=max(self.solver.ntst // 2, 8), adapt=1)
-            parts["mesh"] = abs(self.cycle(coarse, c.how, estimate=False).amplitude_rms(0) - a)
-        except RuntimeError:
+            coarse = self.solver.refine(c.orbit, ntst=max(self.solver.ntst // 2, 8), adapt=1)
+            parts["mesh"] = abs(self.cycle(coarse, c.how).amplitude_rms(0) - a)
+        except FAILURES:
             parts["mesh"] = float("nan")
         if self.hold_s > 0.0 and self.rotor.law.active:
             x = np.pi * c.frequency_hz * self.hold_s  # w T / 2
@@ -262,9 +262,9 @@ class _Builder:
             held = ActuatorLaw(tuple(g * factor for g in law.gamma), law.force_limit_n, law.delay_s)
             other = _Solver(ActuatedRotor(self.model, self.rotor.omega_w, held, self.rotor.w_ref), self.solver.ntst)
             try:
-                pt2 = other.refine(pt.orbit, adapt=0)
-                parts["hold_as_delay"] = abs(self.cycle(pt2, c.how, estimate=False).amplitude_rms(0) - a)
-            except RuntimeError:
+                pt2 = other.refine(c.orbit, adapt=0)
+                parts["hold_as_delay"] = abs(self.cycle(pt2, c.how).amplitude_rms(0) - a)
+            except FAILURES:
                 parts["hold_as_delay"] = float("nan")
         c.error_parts = parts
         total = float(sum(parts.values()))
@@ -292,49 +292,47 @@ def search_cycles(model: RotorModel, omega_w: float, speed_rad_s: float, law: Ac
     if r_e is None:
         r_e = model.relative(solve_equilibrium(model, speed_rad_s).x)
     build = _Builder(model, rotor, solver, speed_rad_s, r_e, 0.0 if sampled is None else sampled.period_s)
-    found: list[ExactCycle] = []
     failures: list[str] = []
-    for red, cyc in seeds:
-        if not usable_seed(cyc):
-            continue
-        try:
-            pt = solver.refine(_seed(rotor, red, cyc, p_run))
-        except (RuntimeError, np.linalg.LinAlgError, ValueError) as exc:
-            failures.append(f"series cycle RMS {cyc.amplitude_rms(0):.4g} c_r: {exc}")
-            continue
-        c = build.cycle(pt, "Newton from the series' cycle", estimate=False)
-        if abs(rotor.offset_rpm(speed_rad_s) - float(pt.p)) < 1e-9 and not _same(c, found):
-            found.append(c)
+    found = _from_seeds(build, seeds, p_run, failures)
     if any(c.stable for c in found):
-        chosen = min((c for c in found if c.stable), key=lambda c: c.amplitude_rms(0))
-        build._estimate(chosen, _point_of(chosen))
-        return CycleSearch(speed_rad_s, found, False, wall, "Newton on the collocation equations from the series' "
-                           "cycle", time.process_time() - t0, failures)
-    coarse = _Solver(rotor, min(NTST_BRANCH, ntst))
-    branch, note, complete = _along_branch(model, omega_w, rotor, coarse, law, sampled, p_run, wall, failures)
-    located = [] if branch is None else [sp for sp in branch.special if sp.kind == "UZ" and sp.located]
-    if branch is not None:
-        located += _across_folds(coarse, branch, p_run, wall, failures)
-    for sp in located:
-        try:  # the cycle located on the branch, corrected on the full mesh
-            pt = solver.refine(sp.orbit, adapt=1)
-        except (RuntimeError, np.linalg.LinAlgError, ValueError) as exc:
-            failures.append(f"the branch's cycle at the run's speed on NTST {ntst}: {exc}")
-            continue
-        c = build.cycle(pt, "continued from the Hopf point", estimate=False)
-        if not _same(c, found):
-            found.append(c)
-    out = CycleSearch(speed_rad_s, found, complete, wall, note, 0.0, failures)
+        out = CycleSearch(speed_rad_s, found, False, wall, "Newton on the collocation equations from the series' "
+                          "cycle", 0.0, failures)
+    else:
+        coarse = _Solver(rotor, min(NTST_BRANCH, ntst))
+        branch, note, complete = _along_branch(model, omega_w, rotor, coarse, law, sampled, p_run, wall, failures)
+        if branch is not None:
+            located = [sp for sp in branch.special if sp.kind == "UZ" and sp.located]
+            located += _across_folds(coarse, branch, p_run, wall, failures)
+            for sp in located:
+                try:  # the cycle located on the branch, corrected on the full mesh
+                    c = build.cycle(solver.refine(sp.orbit, adapt=1), "continued from the Hopf point")
+                except FAILURES as exc:
+                    failures.append(f"the branch's cycle at the run's speed on NTST {ntst}: {exc}")
+                    continue
+                if not _same(c, found):
+                    found.append(c)
+        out = CycleSearch(speed_rad_s, found, complete, wall, note, 0.0, failures)
     if out.chosen is not None:
-        build._estimate(out.chosen, _point_of(out.chosen))
+        build.estimate(out.chosen)
     out.seconds = time.process_time() - t0
     return out
 
 
-def _point_of(c: ExactCycle) -> PeriodicPoint:
-    assert c.orbit is not None
-    return PeriodicPoint(c.orbit.p, c.period_s, c.orbit.amplitude, np.zeros(0, complex), complex(1.0),
-                         c.max_multiplier, c.stable, c.orbit)
+def _from_seeds(build: _Builder, seeds: Sequence[tuple[RotorReduction, PredictedCycle]], p_run: float,
+                failures: list[str]) -> list[ExactCycle]:
+    """Step 1: each usable series cycle corrected by Newton at the run's speed (distinct results only)."""
+    found: list[ExactCycle] = []
+    for red, cyc in seeds:
+        if not usable_seed(cyc):
+            continue
+        try:
+            c = build.cycle(build.solver.refine(_seed(build.rotor, red, cyc, p_run)), "Newton from the series' cycle")
+        except FAILURES as exc:
+            failures.append(f"series cycle RMS {cyc.amplitude_rms(0):.4g} c_r: {exc}")
+            continue
+        if not _same(c, found):
+            found.append(c)
+    return found
 
 
 def _across_folds(solver: _Solver, branch: PeriodicBranch, p_run: float, wall: float,
@@ -355,7 +353,7 @@ def _across_folds(solver: _Solver, branch: PeriodicBranch, p_run: float, wall: f
         try:
             again = solver.follow(a.orbit, p_run, int(np.sign(lp.p - a.p)), wall, (-np.inf, np.inf),
                                   _Returned(p_run, side), step=reach / 8, step_max=reach / 8, max_steps=40)
-        except (RuntimeError, np.linalg.LinAlgError, ValueError) as exc:
+        except FAILURES as exc:
             failures.append(f"the fold at {lp.p:+.4g} rpm beyond the run's speed: {exc}")
             continue
         out += [sp for sp in again.special if sp.kind == "UZ" and sp.located]
@@ -414,7 +412,7 @@ def _along_branch(model: RotorModel, omega_w: float, rotor: ActuatedRotor, solve
         try:
             branch = solver.follow(_seed(rotor, red, cycles[0], p0), p_run, direction, wall, p_range,
                                    _StableCrossing(p_run))
-        except (RuntimeError, np.linalg.LinAlgError, ValueError) as exc:
+        except FAILURES as exc:
             failures.append(f"branch from {p0:+g} rpm: {exc}")
             continue
         status = str(branch.status)

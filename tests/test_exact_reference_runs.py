@@ -57,7 +57,7 @@ def test_at_1_khz_the_delayed_reference_finds_no_stable_cycle_and_the_lock_step_
     Hopf point to the wall, finds no stable cycle at +3 rpm; the lock-step run at 1 kHz grows, from its first to
     its last whole period: whip, on that evidence."""
     sc = load_scenario()
-    law = law_for_scenario(sc, LawRequest(gamma=-2e13, force_limit_n=1.0, delay_samples=0, sample_rate_hz=1000.0))
+    law = law_for_scenario(sc, LawRequest.of(gamma=-2e13, force_limit_n=1.0, delay_samples=0, sample_rate_hz=1000.0))
     cfg = replace(RunConfig(), name="khz", duration_s=3.0, law=law, speed_offset_rpm=3.0, log_dir=tmp_path,
                   plots=False)
     s, _ = run_inprocess(sc, cfg)

@@ -73,7 +73,8 @@ def test_inprocess_controller_agrees_bit_for_bit_with_the_process(tmp_path):
     """Oracle: the separate controller process over the bus. Same code, same quantization: identical runs."""
     sc = apply_overrides(load_scenario(), ["bearing.length=0.0175"])
     cfg = RunConfig(name="cmp", speed_offset_rpm=2.0, duration_s=0.3, log_dir=tmp_path, plots=False,
-                    law=ControlLaw.uniform(-8e13, delay_samples=3, sample_rate_hz=2000.0))
+                    law=ControlLaw.uniform(-8e13, delay_samples=3, sample_rate_hz=2000.0),
+                    exact_reference=False)  # the runs are compared with each other, not with a reference
     _, rec = run_inprocess(sc, cfg, keep_samples=True)
     b = run_cosim(sc, cfg)
     plant = [m.data for m in read_messages(b["log_path"], ["/plant"])]

@@ -46,6 +46,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-delay-in-reference", action="store_true",
                    help="compare with the continuous-actuator CMR cycle instead of the default reference, which "
                    "includes the controller's zero-order hold and --delay-samples delay at --sample-rate")
+    p.add_argument("--no-exact-reference", action="store_true",
+                   help="where the series is out of its depth (no valid, converged or unsaturated cycle at this "
+                   "speed), do not compute the full model's orbit by collocation: faster set-up, but the verdict "
+                   "then has no reference there (whip only at the wall)")
     p.add_argument("--mode", choices=["lockstep", "realtime"], help=f"default {D['mode']}")
     p.add_argument("--rt-priority", type=int, metavar="P",
                    help="SCHED_FIFO priority of the master and the controller where the OS grants it (0: off; "
@@ -128,7 +132,7 @@ def config_from_args(args: argparse.Namespace, scenario) -> RunConfig:
             log_path=Path(args.log) if args.log else None, faults=faults,
             on_controller_failure=given("on_controller_failure", D["on_controller_failure"]),
             plots=not args.no_plots, progress=progress_wanted(args),
-            reference_delay=not args.no_delay_in_reference,
+            reference_delay=not args.no_delay_in_reference, exact_reference=not args.no_exact_reference,
         )
     except ValueError as exc:
         raise UserError(str(exc)) from None

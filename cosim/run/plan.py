@@ -76,7 +76,8 @@ def run_reference(op: OperatingPoint, cfg: RunConfig) -> Reference:
     """
     n = max(op.model.n_actuators, 1)
     return reference_cycle(op, cfg.cmr_gamma(op.model.n_actuators), order=cfg.reference_order,
-                           actuator=cfg.reference_actuator, force_limit_n=cfg.law.force_limits_n[:n])
+                           actuator=cfg.reference_actuator, force_limit_n=cfg.law.force_limits_n[:n],
+                           exact=cfg.exact_reference)
 
 
 def prepare_run(scenario: Scenario, cfg: RunConfig, *, omega_w_rad_s: float | None = None,

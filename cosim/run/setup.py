@@ -79,6 +79,7 @@ class RunConfig:
     external_controller: bool = False  # pair with a controller already on the bus instead of starting one
     reference_order: int | None = None  # None: adaptive, converged (cosim.run.reference.REFERENCE_CONTROL)
     reference_delay: bool = True  # the reference includes the controller's ZOH + total delay
+    exact_reference: bool = True  # where the series is out of its depth, the full model's orbit (collocation)
     plots: bool = True
     progress: bool = False  # a progress line on stderr (the CLI sets it for a terminal)
 

@@ -107,13 +107,20 @@ def test_lockstep_amplitude_and_force_follow_the_delay(default_job, tmp_path, fs
 
 
 @pytest.mark.slow
-def test_predicted_whip_from_delay_grows_in_lockstep(default_job, tmp_path):
-    """Oracle: a lock-step run at 2 kHz with 1 sample delay (lag 0.75 ms), where the delayed reduction
-    predicts no stable cycle at +5 rpm (fold crossed): the orbit grows instead of settling."""
+def test_where_the_delayed_series_sees_no_cycle_the_lockstep_run_approaches_the_exact_one(default_job, tmp_path):
+    """Oracle: a lock-step run at 2 kHz with 1 sample delay (lag 0.75 ms), +5 rpm, started at 0.0335 c_r. The
+    delayed reduction (P = 11) has no stable cycle there, which is not that none exists: the collocated
+    delay-differential equation has a stable one at 0.0467 c_r, and the run grows toward it with its growth
+    slowing (over 40 s it reaches 0.0454 c_r, 2.6 % below it): not whip. (Before the exact reference this run
+    was labelled "growing (whip)" on the series' word.)"""
     model, w, speed = default_job
     cyc, out = _lockstep(model, w, speed, 2000.0, 1, 11, 10.0, tmp_path)
     assert cyc is None
-    assert out["outcome"] in ("growing (whip)", "contact (whip)")
+    assert out["reference_source"] == "collocation" and out["reference_stable"]
+    assert out["reference_amplitude_rms_bearing1"] == pytest.approx(0.0467, abs=5e-4)
+    assert out["outcome_kind"] in ("whirl", "undetermined"), (out["outcome"], out["outcome_reason"])
+    first, last = out["amplitude_first_period_rms_bearing1"], out["amplitude_last_period_rms_bearing1"]
+    assert first < last < out["reference_amplitude_rms_bearing1"]
 
 
 # ---- the run's reference includes the delay ----------------------------------------------------------

@@ -60,7 +60,8 @@ def test_a_realtime_run_equals_the_lockstep_run_with_the_total_delay(tmp_path, m
     duration = 0.15 if rate == 1000.0 else 0.06  # 150 and 300 samples
     n = int(round(duration * rate))
     base = RunConfig(name="eq", duration_s=duration, plots=False, log_dir=tmp_path, command_timeout_s=5.0,
-                     law=ControlLaw.uniform(-8e13, 1.0, 0, rate))
+                     law=ControlLaw.uniform(-8e13, 1.0, 0, rate),
+                     exact_reference=False)  # the two runs are compared with each other (the series' reference)
     rt = execute(SC, replace(base, name="rt", mode="realtime", latency_budget_samples=budget,
                              log_path=tmp_path / "rt.mcap"))
     s = rt.summary

@@ -78,7 +78,8 @@ def realtime_row(controller: str, seconds: float, rate: float, budget: int, env:
             "cycle_p99_us": round(t["cycle_p99_us"], 1), "cycle_max_us": round(t["cycle_max_us"], 1),
             "worst_start_lateness_us": round(t["worst_start_lateness_us"], 1),
             "meaningful": s["result_meaningful"], "outcome": s["outcome"],
-            "scheduling": {k: (v or {}).get("policy") for k, v in (s.get("scheduling") or {}).items()},
+            "scheduling": {k: (v.get("policy") if isinstance(v, dict) else v)
+                           for k, v in (s.get("scheduling") or {}).items()},
             "law_check_ok": (s.get("law_check") or {}).get("ok"), "load": load()}
 
 

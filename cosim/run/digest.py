@@ -286,6 +286,16 @@ class RunDigest:
             self._ring_force[:, :m - first] = f[:, first:]
         self._ring_n += m
 
+    @property
+    def pending(self) -> int:
+        """Samples added since the last fold."""
+        return self._i
+
+    def fold(self) -> None:
+        """Fold the samples added so far now (a real-time loop does it in its idle time, a few hundred samples at a
+        time, rather than a whole block at once on its critical path)."""
+        self._fold()
+
     def finish(self) -> RunDigest:
         """Fold the part-filled block (call once the run has ended)."""
         self._fold()

@@ -404,3 +404,69 @@ def test_run_over_a_file_size_limit_ends_log_write_failed_with_its_summary(tmp_p
     assert info.returncode == 0, info.stderr
     kept = json.loads(info.stdout)["simulated_s"]
     assert 2.0 < kept < 8.0
+
+
+def test_a_flush_never_waits_for_the_compression_of_an_earlier_chunk(tmp_path):
+    """Oracle: the hand-over's contract. While the writer thread is held inside a chunk's write (its check
+    blocks), a flush returns at once (before, it waited for the queue slot: the 6-7 ms stall once a
+    second in real-time runs), a second closed chunk still may wait in the queue, and a third waits until
+    the thread takes one -- then all three are in the file, in order."""
+    import threading
+    import time
+
+    from cosim.log.mcap_writer import ChunkedWriter
+
+    gate = threading.Event()
+    entered = threading.Event()
+
+    def held():
+        entered.set()
+        assert gate.wait(10)
+
+    out = open(tmp_path / "held.mcap", "wb", buffering=0)  # noqa: SIM115 - closed below
+    w = ChunkedWriter(out, background=True)
+    w.start(profile="ros2")
+    sid = w.register_schema("s", "ros2msg", b"float64 t")
+    cid = w.register_channel("/a", "cdr", sid)
+    w.flush()
+    w.sink.settle()
+    w.sink._check = held
+    w.add_message(cid, 1, b"\x00\x01\x00\x00" + bytes(8), 1)
+    w.flush_chunk()  # chunk 1: the thread takes it and is held inside it
+    assert entered.wait(10)
+    t0 = time.monotonic()
+    w.add_message(cid, 2, b"\x00\x01\x00\x00" + bytes(8), 2)
+    w.flush()  # chunk 2 waits in the queue (depth 1); the flush job takes no slot
+    assert time.monotonic() - t0 < 0.5 and not gate.is_set()
+    w.add_message(cid, 3, b"\x00\x01\x00\x00" + bytes(8), 3)
+    third = threading.Thread(target=w.flush_chunk)  # chunk 3: no room until the thread takes chunk 2
+    third.start()
+    third.join(0.3)
+    assert third.is_alive(), "a third chunk did not wait for room"
+    gate.set()
+    third.join(10)
+    assert not third.is_alive()
+    w.finish()
+    out.close()
+    with open(tmp_path / "held.mcap", "rb") as fh:
+        times = [m.log_time for _, _, m in make_reader(fh).iter_messages()]
+    assert times == [1, 2, 3]
+
+
+def test_the_wall_clock_flush_does_not_cut_a_chunk_that_closed_on_its_own(tmp_path):
+    """Oracle: counting chunks. With chunks closing every 0.1 s of log time on their own and a wall-clock
+    flush due at every check, no extra (short) chunk appears: 1 s of 1 kHz messages makes 10 chunks plus the
+    first one (schemas) and the last; with the chunks closing only by the flush, every check cuts one."""
+    from mcap.reader import make_reader as reader
+
+    def chunks(path, **kw):
+        log = RunLog(path, CHANNELS, metadata=METADATA, flush_every_s=0.0, **kw)
+        log.started("/events", 0.0, 0.0, "run_started", "x")
+        for k in range(1, 1001):
+            log.write("/events", k * 1e-3, k * 1e-3, "tick", "x")
+        log.close()
+        with open(path, "rb") as fh:
+            return reader(fh).get_summary().statistics.chunk_count
+
+    assert chunks(tmp_path / "own.mcap", chunk_duration_s=0.1) <= 12
+    assert chunks(tmp_path / "cut.mcap", chunk_duration_s=100.0) >= 1000 // 256

@@ -3,8 +3,8 @@
 :class:`ChunkSink` writes the records outside the chunks (header, metadata, attachments), each closed
 chunk (compressed, then its message indexes) and at the end the summary and footer, keeping the
 offsets, indexes and statistics of what it has written. :class:`ThreadedSink` does the same in a
-background thread fed by a short queue, so the writer's caller (the co-simulation loop) pays only the
-hand-over; zstandard, lz4, zlib.crc32 and file writes release the GIL.
+background thread fed by a short queue (only closed chunks count against its depth), so the writer's
+caller (the co-simulation loop) pays only the hand-over; zstandard, lz4, zlib.crc32 and file writes release the GIL.
 
 A failed write (an ``OSError``: disk full, a file-size limit, a log file that vanished) is kept in
 :attr:`ChunkSink.error`; every later job is dropped, and :meth:`ChunkSink.finish` then cuts the file
@@ -15,12 +15,11 @@ stays cut at that chunk, which readers salvage).
 from __future__ import annotations
 
 import contextlib
-import queue
 import struct
 import sys
 import threading
 import zlib
-from collections import OrderedDict
+from collections import OrderedDict, deque
 from collections.abc import Callable
 from typing import IO
 
@@ -230,6 +229,9 @@ class ChunkSink:
                 return
         self._salvage(schemas, channels)
 
+    def settle(self) -> None:
+        """Return when every job submitted so far is done (here: at once); later jobs may still come."""
+
     def drain(self) -> None:
         """Wait until every submitted job is done (nothing to wait for here)."""
 
@@ -250,27 +252,57 @@ class ThreadedSink(ChunkSink):
     """A :class:`ChunkSink` whose jobs run in one background thread, in submission order.
 
     ``depth``: closed chunks that may wait in the queue; a caller that gets this far ahead waits for room.
+    Only chunks count: the small jobs (a flush, metadata) never make the caller wait, so the loop never
+    waits for the compression of a chunk it handed over earlier unless ``depth`` chunks are still waiting.
     """
 
     def __init__(self, stream: IO[bytes], compression: str = "zstd", level: int = 3,
                  check: Callable[[], None] | None = None, depth: int = 1) -> None:
         super().__init__(stream, compression, level, check)
-        self._jobs: queue.Queue = queue.Queue(maxsize=max(1, depth))
+        self._depth = max(1, depth)
+        self._jobs: deque = deque()
+        self._waiting_chunks = 0
+        self._busy = False
+        self._ready = threading.Condition(threading.Lock())
         self._thread = threading.Thread(target=self._work, name="mcap-sink", daemon=True)
         self._thread.start()
 
     def _work(self) -> None:
+        ready = self._ready
         while True:
-            job = self._jobs.get()
+            with ready:
+                self._busy = False
+                ready.notify_all()
+                while not self._jobs:
+                    ready.wait()
+                job = self._jobs.popleft()
+                self._busy = True
+                if job is not None and job[0] == "chunk":
+                    self._waiting_chunks -= 1
+                    ready.notify_all()
             if job is None:
                 return
             self.run(*job)
 
     def submit(self, job: str, *args) -> None:
-        if self._thread.is_alive():
-            self._jobs.put((job, *args))
+        if not self._thread.is_alive():
+            return
+        with self._ready:
+            if job == "chunk":
+                while self._waiting_chunks >= self._depth and self._thread.is_alive():
+                    self._ready.wait(0.1)
+                self._waiting_chunks += 1
+            self._jobs.append((job, *args))
+            self._ready.notify_all()
+
+    def settle(self) -> None:
+        with self._ready:
+            while (self._jobs or self._busy) and self._thread.is_alive():
+                self._ready.wait(0.1)
 
     def drain(self) -> None:
         if self._thread.is_alive():
-            self._jobs.put(None)
+            with self._ready:
+                self._jobs.append(None)
+                self._ready.notify_all()
             self._thread.join()

@@ -52,6 +52,7 @@ class ChunkedWriter:
         self._index: dict[int, array] = {}  # channel id -> array('Q') [log_time, offset, log_time, offset, ...]
         self._chunk_start = self._chunk_end = 0
         self._chunk_messages = 0
+        self.chunks_closed = 0  # chunks handed to the sink so far
         self._schemas: OrderedDict[int, Schema] = OrderedDict()
         self._channels: OrderedDict[int, Channel] = OrderedDict()
         self._finished = False
@@ -116,6 +117,7 @@ class ChunkedWriter:
         if self._chunk_messages == 0:
             return
         self.sink.submit("chunk", self._chunk, self._index, self._chunk_start, self._chunk_end)
+        self.chunks_closed += 1
         self._chunk = bytearray()
         self._index = {}
         self._chunk_messages = 0

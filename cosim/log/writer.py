@@ -1,12 +1,14 @@
 """MCAP run logs, the writing side: ros2msg/CDR channels readable in Foxglove.
 
 Writing order: header, metadata and attachments first, then the schemas and channels together
-with a first message, flushed at once. After that a chunk closes every ``chunk_duration_s`` of
-simulated time (default 0.5 s), at ``chunk_size`` bytes, after ``flush_every_s`` of wall time, or
-every ``flush_every_messages`` messages; a background thread compresses (zstd) and writes each
-closed chunk, so the loop pays only for appending its messages. A run killed at any moment leaves a
-file readable up to its last written chunk (:mod:`cosim.log.reader` salvages it): it loses the open
-chunk and any chunk still queued for the thread (normally none). ``log_time`` is simulated time.
+with a first message, on disk before the run goes on. After that a chunk closes every
+``chunk_duration_s`` of simulated time (default 0.5 s), at ``chunk_size`` bytes, after
+``flush_every_s`` of wall time without a chunk closing on its own (a slow lock-step run), or every
+``flush_every_messages`` messages; a background thread compresses (zstd) and writes each closed chunk,
+so the loop pays only for appending its messages and never waits for a compression unless two closed
+chunks are still waiting. A run killed at any moment leaves a file readable up to its last written
+chunk (:mod:`cosim.log.reader` salvages it): it loses the open chunk and any chunk still queued for
+the thread (normally none). ``log_time`` is simulated time.
 
 The first failed write (disk full, a file-size limit, the file or its folder removed) raises
 :class:`LogWriteError` once, from the next :meth:`RunLog.write`; later writes do nothing, and
@@ -84,6 +86,7 @@ class RunLog:
             self._channels[topic] = self._w.register_channel(topic=topic, message_encoding="cdr", schema_id=sid)
         self._count = 0
         self._last_flush = time.monotonic()
+        self._chunks_at_flush = 0
         self._flush_every_messages = flush_every_messages or (1 << 62)
         self._flush_at = self._flush_every_messages  # message count of the next flush by count
         self._next_check = min(256, self._flush_at)
@@ -102,9 +105,10 @@ class RunLog:
             raise OSError(errno.ENOENT, "the file was replaced by another during the run")
 
     def started(self, first_topic: str, t_s: float, *values) -> None:
-        """Write the first message and flush, so that schemas and channels are on disk at once."""
+        """Write the first message and wait until it is on disk with the schemas and channels."""
         self.write(first_topic, t_s, *values)
         self.flush()
+        self._w.sink.settle()
 
     def write(self, topic: str, t_s: float, *values) -> None:
         self.write_raw(topic, t_s, self._types[topic].encode(*values))
@@ -120,7 +124,12 @@ class RunLog:
         self._count = count = count + 1
         if count >= self._next_check:  # every 256 messages: the wall-clock flush; or the message-count one
             self._next_check = min(count + 256, self._flush_at)
-            if count >= self._flush_at or time.monotonic() - self._last_flush > self._flush_every_s:
+            if count >= self._flush_at:
+                self.flush()
+            elif self._w.chunks_closed != self._chunks_at_flush:  # a chunk closed on its own: that is the flush
+                self._chunks_at_flush = self._w.chunks_closed
+                self._last_flush = time.monotonic()
+            elif time.monotonic() - self._last_flush > self._flush_every_s:
                 self.flush()
 
     def _fail(self) -> None:
@@ -133,6 +142,7 @@ class RunLog:
             self._fail()
             return
         self._w.flush()
+        self._chunks_at_flush = self._w.chunks_closed
         self._flush_at = self._count + self._flush_every_messages
         self._next_check = min(self._count + 256, self._flush_at)
         self._last_flush = time.monotonic()

@@ -3,14 +3,18 @@ lock-step throughput of `rotor-cosim run`, both through the command line exactly
 
 Run:  .venv/bin/python benchmarks/bench_realtime.py [--runs 3] [--seconds 10] [--rate 5000] [--budgets 1,2]
                                                      [--controllers builtin,c] [--load] [--lockstep-runs 3]
+                                                     [--no-floor]
 
 Each real-time run is `rotor-cosim run --mode realtime --duration S --sample-rate R --latency-budget L
 --no-plots --json`; the C controller (examples/c_controller, built with gcc) runs behind the stdio bridge on a
 private rotorbus channel and the run pairs with it (`--external-controller`). ``--load`` repeats the real-time
 runs with one core kept busy by another process (a Python busy loop). The lock-step rows are `rotor-cosim run
 --duration 4 --no-plots --json` (three runs, median cycles/s) and, as the baseline measured in the same run,
-the in-process loop (controller core in this process, no bus, no log). The load average is printed with
-every row: real-time and throughput figures mean something only on a quiet machine.
+the in-process loop (controller core in this process, no bus, no log). The real-time rows' baseline is the
+machine's floor, measured in the same run before them: ``benchmarks/c/rt_floor.c``, a C SCHED_FIFO sleeper
+at the sample rate on each CPU with no work at all; a miss the floor would also have had (a wake later than L
+periods) is the machine's, not the tool's. The load average is printed with every row: real-time and
+throughput figures mean something only on a quiet machine.
 """
 
 from __future__ import annotations
@@ -83,6 +87,17 @@ def realtime_row(controller: str, seconds: float, rate: float, budget: int, env:
             "law_check_ok": (s.get("law_check") or {}).get("ok"), "load": load()}
 
 
+def floor_rows(seconds: float, rate: float, build: Path) -> list[dict]:
+    """The machine's floor, measured in the same run: ``benchmarks/c/rt_floor.c`` (a C SCHED_FIFO sleeper at the
+    sample rate, nothing else) on CPU 0 and CPU 1 at once, for as long as one real-time run."""
+    binary = build / "rt_floor"
+    subprocess.run(["gcc", "-O2", "-o", str(binary), str(ROOT / "benchmarks" / "c" / "rt_floor.c")], check=True)
+    procs = [subprocess.Popen([str(binary), str(cpu), repr(rate), repr(seconds), "10"], stdout=subprocess.PIPE,
+                              text=True) for cpu in (0, 1)]
+    rows = [json.loads(p.communicate(timeout=seconds + 60)[0]) for p in procs]
+    return [{**r, "load": load()} for r in rows]
+
+
 def lockstep_rows(runs: int, env: dict, log_dir: Path) -> dict:
     from controller.law import ControlLaw
     from cosim.run.executor import run_inprocess
@@ -111,6 +126,8 @@ def main() -> None:
     ap.add_argument("--controllers", default="builtin,c")
     ap.add_argument("--load", action="store_true", help="also with one core busy with another job")
     ap.add_argument("--lockstep-runs", type=int, default=3)
+    ap.add_argument("--no-floor", dest="floor", action="store_false",
+                    help="skip the machine-floor baseline (benchmarks/c/rt_floor.c)")
     args = ap.parse_args()
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
     with tempfile.TemporaryDirectory(prefix="bench-rt-") as tmp:
@@ -121,6 +138,9 @@ def main() -> None:
             hog = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if loaded else None
             try:
                 time.sleep(1.0 if loaded else 0.0)
+                if args.floor:
+                    for row in floor_rows(args.seconds, args.rate, log_dir):
+                        print(json.dumps({"loaded": loaded, "floor": row}), flush=True)
                 for controller in args.controllers.split(","):
                     for budget in (int(b) for b in args.budgets.split(",")):
                         for _ in range(args.runs):
